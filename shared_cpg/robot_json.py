@@ -1,0 +1,274 @@
+"""Reading and writing ``robot.json`` (format documented in ``docs/robot-json.md``).
+
+Reading is strict: anything that is not exactly a valid robot raises :class:`RobotFileError`,
+whose message is one line naming the file, the field and what was expected. Writing is
+canonical (fixed key order, modules in breadth-first order, connections in hinge order), so a
+canonical file read and written again is the same bytes. Only ``json`` is used: this runs as
+root on the Pi and must never build objects from data.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from .body import BodyError, ModuleSpec, build_body
+from .cpg import BrainParameters, Connection, neighbour_pairs
+from .robot import DEFAULT_CONTROL_HZ, Robot
+
+FORMAT = "robot.json"
+VERSION = 1
+SUPPORTED_VERSIONS = (1,)
+
+_TOP_KEYS = {"format", "version", "id", "control_hz", "body", "brain", "meta"}
+_MODULE_KEYS = {"id", "type", "parent", "face", "rotation"}
+
+
+class RobotFileError(ValueError):
+    """A robot description that cannot be used; the message is one line."""
+
+    def __init__(self, source: str, field: str, message: str):
+        super().__init__(f"{source}: {field}: {message}")
+        self.source = source
+        self.field = field
+        self.message = message
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"non-finite number {name}")
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    result: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in result:
+            raise ValueError(f"key {key!r} appears twice in one object")
+        result[key] = value
+    return result
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return (isinstance(value, (int, float))) and not isinstance(value, bool)
+
+
+class _Reader:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, field: str, message: str) -> RobotFileError:
+        return RobotFileError(self.source, field, message)
+
+    def obj(self, value: Any, field: str, *, allowed: set[str] | None = None, required: tuple[str, ...] = ()) -> dict:
+        if not isinstance(value, dict):
+            raise self.fail(field or "document", f"expected an object, got {_kind(value)}")
+        if allowed is not None:
+            unknown = sorted(set(value) - allowed)
+            if unknown:
+                raise self.fail(f"{field}.{unknown[0]}" if field else unknown[0], f"unknown field; expected one of {', '.join(sorted(allowed))}")
+        for key in required:
+            if key not in value:
+                raise self.fail(f"{field}.{key}" if field else key, "missing required field")
+        return value
+
+    def integer(self, value: Any, field: str) -> int:
+        if not _is_int(value):
+            raise self.fail(field, f"expected an integer, got {_kind(value)}")
+        return value
+
+    def number(self, value: Any, field: str) -> float:
+        if not _is_number(value):
+            raise self.fail(field, f"expected a number, got {_kind(value)}")
+        if not math.isfinite(value):
+            raise self.fail(field, f"expected a finite number, got {value!r}")
+        return float(value)
+
+    def string(self, value: Any, field: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(field, f"expected a string, got {_kind(value)}")
+        return value
+
+    def array(self, value: Any, field: str) -> list:
+        if not isinstance(value, list):
+            raise self.fail(field, f"expected an array, got {_kind(value)}")
+        return value
+
+
+def _kind(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, (int, float)):
+        return f"number {value!r}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return "an array"
+    return "an object"
+
+
+def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
+    """Validate a parsed ``robot.json`` document and build the :class:`Robot`."""
+    r = _Reader(source)
+    top = r.obj(data, "", allowed=_TOP_KEYS, required=("format", "version", "id", "body", "brain"))
+    if top["format"] != FORMAT:
+        raise r.fail("format", f"expected {FORMAT!r}, got {_kind(top['format'])}")
+    version = top["version"]
+    if not _is_int(version) or version not in SUPPORTED_VERSIONS:
+        raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS} (this toolkit's formats), got {_kind(version)}")
+    robot_id = r.string(top["id"], "id")
+    control_hz = r.number(top.get("control_hz", DEFAULT_CONTROL_HZ), "control_hz")
+    if not 0 < control_hz <= 1000:
+        raise r.fail("control_hz", f"expected a rate in (0, 1000] Hz, got {control_hz!r}")
+    meta = top.get("meta", {})
+    r.obj(meta, "meta")
+
+    body_obj = r.obj(top["body"], "body", allowed={"modules"}, required=("modules",))
+    modules = r.array(body_obj["modules"], "body.modules")
+    specs = []
+    for i, m in enumerate(modules):
+        where = f"body.modules[{i}]"
+        r.obj(m, where, allowed=_MODULE_KEYS, required=("id", "type"))
+        module_type = r.string(m["type"], f"{where}.type")
+        is_core = module_type == "core"
+        parent = m.get("parent")
+        face = m.get("face")
+        if not is_core:
+            if "parent" not in m:
+                raise r.fail(f"{where}.parent", "missing required field")
+            parent = r.integer(parent, f"{where}.parent")
+            face = r.string(face, f"{where}.face") if "face" in m else None
+            if face is None:
+                raise r.fail(f"{where}.face", "missing required field")
+        elif parent is not None:
+            raise r.fail(f"{where}.parent", "expected no parent for the core")
+        specs.append(
+            ModuleSpec(
+                id=r.integer(m["id"], f"{where}.id"),
+                type=module_type,
+                parent=parent,
+                face=face,
+                rotation=r.integer(m.get("rotation", 0), f"{where}.rotation"),
+            )
+        )
+    try:
+        body = build_body(specs)
+    except BodyError as error:
+        raise r.fail(error.field, error.message) from None
+
+    brain_obj = r.obj(top["brain"], "brain", allowed={"type", "hinges", "connections"}, required=("type", "hinges"))
+    if brain_obj["type"] != "cpg":
+        raise r.fail("brain.type", f"expected 'cpg', got {_kind(brain_obj['type'])}")
+    hinge_ids = [h.id for h in body.hinges]
+    order = {module_id: k for k, module_id in enumerate(hinge_ids)}
+    weights: dict[int, float] = {}
+    for i, h in enumerate(r.array(brain_obj["hinges"], "brain.hinges")):
+        where = f"brain.hinges[{i}]"
+        r.obj(h, where, allowed={"module", "weight"}, required=("module", "weight"))
+        module_id = r.integer(h["module"], f"{where}.module")
+        if module_id not in order:
+            raise r.fail(f"{where}.module", f"expected the id of a hinge module, got {module_id}")
+        if module_id in weights:
+            raise r.fail(f"{where}.module", f"hinge {module_id} is listed twice")
+        weights[module_id] = r.number(h["weight"], f"{where}.weight")
+    missing = [m for m in hinge_ids if m not in weights]
+    if missing:
+        raise r.fail("brain.hinges", f"expected a weight for every hinge; hinge {missing[0]} has none")
+
+    pairs = set(neighbour_pairs(body))
+    coupling: dict[tuple[int, int], float] = {}
+    for i, c in enumerate(r.array(brain_obj.get("connections", []), "brain.connections")):
+        where = f"brain.connections[{i}]"
+        r.obj(c, where, allowed={"from", "to", "weight"}, required=("from", "to", "weight"))
+        ends = []
+        for key in ("from", "to"):
+            module_id = r.integer(c[key], f"{where}.{key}")
+            if module_id not in order:
+                raise r.fail(f"{where}.{key}", f"expected the id of a hinge module, got {module_id}")
+            ends.append(order[module_id])
+        weight = r.number(c["weight"], f"{where}.weight")
+        a, b = ends
+        if a > b:
+            a, b, weight = b, a, -weight  # x_from' += w x_to is x_to' -= w x_from
+        if (a, b) not in pairs:
+            raise r.fail(where, f"expected hinges at tree distance <= 2; {c['from']} and {c['to']} are not neighbours")
+        if (a, b) in coupling:
+            raise r.fail(where, f"the connection between {c['from']} and {c['to']} is listed twice")
+        coupling[(a, b)] = weight
+    absent = sorted(pairs - set(coupling))
+    if absent:
+        a, b = absent[0]
+        raise r.fail(
+            "brain.connections", f"expected a weight for every neighbouring pair; {hinge_ids[a]}-{hinge_ids[b]} has none"
+        )
+    brain = BrainParameters(
+        hinge_weights=tuple(weights[m] for m in hinge_ids),
+        connections=tuple(Connection(a, b, coupling[(a, b)]) for a, b in sorted(coupling)),
+    )
+    return Robot(id=robot_id, body=body, brain=brain, control_hz=control_hz, meta=meta)
+
+
+def robot_to_dict(robot: Robot) -> dict[str, Any]:
+    """The canonical ``robot.json`` document of a robot."""
+    hinges = robot.body.hinges
+    modules = []
+    for m in robot.body.modules:
+        entry: dict[str, Any] = {"id": m.id, "type": m.type}
+        if m.parent is not None:
+            entry.update(parent=m.parent, face=m.face, rotation=m.rotation)
+        modules.append(entry)
+    data: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "id": robot.id,
+        "control_hz": robot.control_hz,
+        "body": {"modules": modules},
+        "brain": {
+            "type": "cpg",
+            "hinges": [{"module": h.id, "weight": w} for h, w in zip(hinges, robot.brain.hinge_weights)],
+            "connections": [
+                {"from": hinges[c.a].id, "to": hinges[c.b].id, "weight": c.weight} for c in robot.brain.connections
+            ],
+        },
+    }
+    if robot.meta:
+        data["meta"] = robot.meta
+    return data
+
+
+def dumps_robot(robot: Robot) -> str:
+    return json.dumps(robot_to_dict(robot), indent=2, allow_nan=False) + "\n"
+
+
+def loads_robot(text: str, *, source: str = "<robot>") -> Robot:
+    try:
+        data = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant)
+    except json.JSONDecodeError as error:
+        raise RobotFileError(source, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})") from None
+    except ValueError as error:
+        raise RobotFileError(source, "json", f"expected valid JSON ({error})") from None
+    return robot_from_dict(data, source=source)
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Read and validate a ``robot.json`` file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise RobotFileError(str(path), "file", f"expected a readable UTF-8 text file ({error.__class__.__name__}: {error.strerror if isinstance(error, OSError) else error})") from None
+    return loads_robot(text, source=str(path))
+
+
+def save_robot(robot: Robot, path: str | Path) -> None:
+    """Write ``robot.json`` atomically (a crash leaves the old file or the new one, never half)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(dumps_robot(robot), encoding="utf-8")
+    tmp.replace(path)
