@@ -1,0 +1,147 @@
+"""Command line for robot files: validate them, or print the joint targets their brain produces.
+
+    python -m shared_cpg check ROBOT.json [ROBOT.json ...]
+    python -m shared_cpg targets ROBOT.json --seconds 2 [--theta RAD]
+
+``check`` reads each file with the same strict reader the simulator and the firmware use and
+prints a short summary (modules, hinges with their grid cells, connections, control rate).
+``targets`` prints, as CSV, the joint targets (rad, hinge order) of a fresh controller ticking
+at the robot's control rate: row k is tick k at t = k / control_hz, unsteered unless ``--theta``
+fixes a steering angle. A bad file gives one line on stderr, ``error: <file>: <field>:
+<expected>``, and exit code 2; so does a bad option (argparse). Standard library only: this
+runs on the Pi.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from collections import Counter
+
+from .body import BRICK, CORE, HINGE
+from .controller import Controller
+from .robot import Robot
+from .robot_json import RobotFileError, load_robot
+
+EXIT_BAD_INPUT = 2
+
+
+def summary(robot: Robot, *, source: str) -> str:
+    """A few human-readable lines about a robot (what ``check`` prints)."""
+    counts = Counter(m.type for m in robot.body.modules)
+    lines = [
+        f"{source}: ok",
+        f"  id: {robot.id}",
+        f"  modules: {len(robot.body.modules)} "
+        f"({counts[CORE]} core, {counts[BRICK]} brick{'s' * (counts[BRICK] != 1)}, "
+        f"{counts[HINGE]} hinge{'s' * (counts[HINGE] != 1)})",
+        "  hinges (order: module id @ grid cell x,y,z): "
+        + (
+            ", ".join(f"{h.id} @ ({h.position[0]},{h.position[1]},{h.position[2]})" for h in robot.body.hinges)
+            or "none"
+        ),
+        f"  connections: {len(robot.brain.connections)}",
+        f"  control rate: {robot.control_hz:g} Hz",
+    ]
+    return "\n".join(lines)
+
+
+def _check(args: argparse.Namespace) -> int:
+    status = 0
+    for path in args.robot:
+        try:
+            robot = load_robot(path)
+        except RobotFileError as error:
+            print(f"error: {error}", file=sys.stderr)
+            status = EXIT_BAD_INPUT
+            continue
+        print(summary(robot, source=path))
+    return status
+
+
+def _targets(args: argparse.Namespace) -> int:
+    try:
+        robot = load_robot(args.robot)
+    except RobotFileError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    controller = Controller(robot)
+    ticks = round(args.seconds * robot.control_hz)
+    out = sys.stdout
+    out.write(",".join(["t_s"] + [f"hinge_{h.id}" for h in robot.body.hinges]) + "\n")
+    for k in range(ticks):
+        row = controller.tick(args.theta)
+        out.write(",".join([repr(k / robot.control_hz)] + [repr(v) for v in row]) + "\n")
+    out.flush()
+    return 0
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and 0 <= value <= 3600):
+        raise argparse.ArgumentTypeError(f"expected seconds in [0, 3600], got {text!r}")
+    return value
+
+
+def _angle(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an angle in radians, got {text!r}") from None
+    if not -math.pi < value <= math.pi:
+        raise argparse.ArgumentTypeError(f"expected an angle in (-pi, pi] radians, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m shared_cpg",
+        description="Validate robot.json files and print the joint targets of their CPG brain "
+        "(format: docs/robot-json.md).",
+        epilog="Exit codes: 0 ok, 2 bad input (one line on stderr naming the file and the field).",
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    check = commands.add_parser(
+        "check",
+        help="validate robot files and summarise them",
+        description="Read each robot file strictly and print its modules, hinges (with grid cells), "
+        "connections and control rate. Exit 2 if any file is bad.",
+    )
+    check.add_argument("robot", nargs="+", metavar="ROBOT.json", help="robot files to validate")
+    check.set_defaults(run=_check)
+    targets = commands.add_parser(
+        "targets",
+        help="print the joint-target sequence as CSV",
+        description="Print t_s and one column per hinge (rad, hinge order) for every control tick "
+        "of a fresh controller: row k is tick k at t = k / control_hz.",
+    )
+    targets.add_argument("robot", metavar="ROBOT.json", help="robot file")
+    targets.add_argument(
+        "--seconds", type=_seconds, default=2.0, help="length of the sequence in seconds (default: %(default)s)"
+    )
+    targets.add_argument(
+        "--theta",
+        type=_angle,
+        default=None,
+        help="steer with this fixed error angle in rad, > 0 = target on the right (default: no steering)",
+    )
+    targets.set_defaults(run=_targets)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except BrokenPipeError:  # e.g. `... targets robot.json | head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
