@@ -36,8 +36,26 @@ class RobotFileError(ValueError):
         self.message = message
 
 
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name}")
+def _parse_constant(name: str) -> float:
+    # NaN / Infinity / -Infinity parse to floats so the field check can name where they are.
+    return float(name)
+
+
+def _first_non_finite(value: Any, field: str) -> str | None:
+    """The path of the first NaN or infinity inside free-form data (``meta``), if any."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return field
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, list):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = _first_non_finite(item, f"{field}[{key}]" if isinstance(key, int) else f"{field}.{key}")
+        if found:
+            return found
+    return None
 
 
 def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
@@ -128,6 +146,9 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
         raise r.fail("control_hz", f"expected a rate in (0, 1000] Hz, got {control_hz!r}")
     meta = top.get("meta", {})
     r.obj(meta, "meta")
+    bad = _first_non_finite(meta, "meta")
+    if bad:
+        raise r.fail(bad, "expected a finite number (robot.json is strict JSON)")
 
     body_obj = r.obj(top["body"], "body", allowed={"modules"}, required=("modules",))
     modules = r.array(body_obj["modules"], "body.modules")
@@ -148,6 +169,10 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
                 raise r.fail(f"{where}.face", "missing required field")
         elif parent is not None:
             raise r.fail(f"{where}.parent", "expected no parent for the core")
+        elif face is not None:
+            raise r.fail(f"{where}.face", "expected no face for the core")
+        elif m.get("rotation", 0) != 0:
+            raise r.fail(f"{where}.rotation", "expected no rotation (or 0) for the core")
         specs.append(
             ModuleSpec(
                 id=r.integer(m["id"], f"{where}.id"),
@@ -248,11 +273,13 @@ def dumps_robot(robot: Robot) -> str:
 
 def loads_robot(text: str, *, source: str = "<robot>") -> Robot:
     try:
-        data = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant)
+        data = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_parse_constant)
     except json.JSONDecodeError as error:
         raise RobotFileError(source, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})") from None
     except ValueError as error:
         raise RobotFileError(source, "json", f"expected valid JSON ({error})") from None
+    except RecursionError:
+        raise RobotFileError(source, "json", "expected a robot description, got nesting too deep to read") from None
     return robot_from_dict(data, source=source)
 
 
