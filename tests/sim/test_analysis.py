@@ -1,0 +1,174 @@
+"""Every statistic of sim.analysis on hand-made inputs with answers worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.analysis import (
+    COMPLEX_TO_EASY,
+    EASY_TO_COMPLEX,
+    MANN_WHITNEY,
+    WELCH,
+    compare_systems,
+    confidence_band,
+    correlation,
+    cosine_similarity,
+    generation_band,
+    learning_delta,
+    pca,
+    per_run_generation,
+    ratio_of_means,
+    transfer_by_direction,
+    transferability,
+)
+
+T_975_DF2 = 4.303  # Student's t table, two-sided 95 %, 2 degrees of freedom
+
+
+def test_confidence_band_is_t_times_standard_error():
+    values = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 9.0]])
+    mean, lower, upper, n = confidence_band(values)
+    np.testing.assert_allclose(mean, [3.0, 5.0])
+    # column 0: sd 2, se 2 / sqrt(3); column 1: sd sqrt(13), se sqrt(13 / 3)
+    half = T_975_DF2 * np.array([2 / math.sqrt(3), math.sqrt(13 / 3)])
+    np.testing.assert_allclose(upper - mean, half, rtol=1e-3)
+    np.testing.assert_allclose(mean - lower, half, rtol=1e-3)
+    assert n.tolist() == [3, 3]
+
+
+def test_confidence_band_ignores_missing_runs_and_needs_two():
+    values = np.array([[1.0, 5.0], [3.0, math.nan]])
+    mean, lower, upper, n = confidence_band(values)
+    assert mean.tolist() == [2.0, 5.0]
+    assert n.tolist() == [2, 1]
+    assert math.isnan(lower[1]) and math.isnan(upper[1])
+    assert upper[0] - mean[0] == pytest.approx(12.706 * 1.0, rel=1e-3)  # sd sqrt(2), se 1, t(df=1)
+
+
+def test_per_run_generation_mean_and_max():
+    runs = ["a", "a", "a", "b", "b"]
+    gens = [0, 0, 1, 0, 1]
+    vals = [1.0, 3.0, 5.0, 10.0, -2.0]
+    labels, g, mean = per_run_generation(runs, gens, vals)
+    assert labels == ["a", "b"] and g.tolist() == [0, 1]
+    np.testing.assert_allclose(mean, [[2.0, 5.0], [10.0, -2.0]])
+    _, _, top = per_run_generation(runs, gens, vals, reducer="max")
+    np.testing.assert_allclose(top, [[3.0, 5.0], [10.0, -2.0]])
+    band = generation_band(runs, gens, vals, reducer="max")
+    np.testing.assert_allclose(band.mean, [6.5, 1.5])
+
+
+def test_learning_delta():
+    np.testing.assert_allclose(learning_delta([0.5, 1.0, -0.2], [1.5, 1.0, 0.3]), [1.0, 0.0, 0.5])
+
+
+SURVIVORS = [
+    # run 0: flat -> rugged at generation 10, rugged -> flat at 20
+    dict(run=0, generation=10, terrain_before="flat", terrain_after="rugged", fitness_before=2.0, fitness_after=1.0),
+    dict(run=0, generation=10, terrain_before="flat", terrain_after="rugged", fitness_before=4.0, fitness_after=1.0),
+    dict(run=0, generation=20, terrain_before="rugged", terrain_after="flat", fitness_before=1.0, fitness_after=3.0),
+    dict(run=0, generation=20, terrain_before="rugged", terrain_after="flat", fitness_before=3.0, fitness_after=5.0),
+    # run 1: a negative mean before the change has no meaningful ratio
+    dict(run=1, generation=10, terrain_before="flat", terrain_after="rugged", fitness_before=-1.0, fitness_after=0.2),
+    dict(run=1, generation=10, terrain_before="flat", terrain_after="rugged", fitness_before=0.5, fitness_after=0.4),
+    dict(run=1, generation=20, terrain_before="rugged", terrain_after="flat", fitness_before=0.5, fitness_after=0.25),
+]
+
+
+def test_transferability_of_a_made_up_survivor_table():
+    transfers = transferability(SURVIVORS)
+    assert [(t.run, t.generation, t.direction) for t in transfers] == [
+        (0, 10, EASY_TO_COMPLEX),
+        (0, 20, COMPLEX_TO_EASY),
+        (1, 10, EASY_TO_COMPLEX),
+        (1, 20, COMPLEX_TO_EASY),
+    ]
+    assert transfers[0].ratio == pytest.approx(1.0 / 3.0)  # mean 1 / mean 3
+    assert transfers[1].ratio == pytest.approx(2.0)  # mean 4 / mean 2
+    assert math.isnan(transfers[2].ratio) and transfers[2].mean_before == pytest.approx(-0.25)
+    assert transfers[3].ratio == pytest.approx(0.5)
+    assert transfers[0].survivors == 2
+    by = transfer_by_direction(transfers)
+    np.testing.assert_allclose(by["easy_to_complex"], [1 / 3])
+    np.testing.assert_allclose(by["complex_to_easy"], [2.0, 0.5])
+    np.testing.assert_allclose(sorted(by["all"]), [1 / 3, 0.5, 2.0])
+
+
+def test_transferability_rejects_a_non_change():
+    with pytest.raises(ValueError, match="flat"):
+        transferability([dict(run=0, generation=3, terrain_before="flat", terrain_after="flat", fitness_before=1, fitness_after=1)])
+
+
+def test_mann_whitney_exact_p():
+    # Complete separation of 3 vs 3: U = 0, exact two-sided p = 2 / C(6, 3) = 0.1.
+    r = compare_systems([1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
+    assert r.test == MANN_WHITNEY
+    assert r.statistic == 0.0
+    assert r.p_value == pytest.approx(0.1)
+    assert (r.n_a, r.n_b) == (3, 3)
+
+
+def test_welch_t_statistic():
+    # means 2.5 and 5, variances 5/3 and 20/3: t = -2.5 / sqrt(5/12 + 20/12) = -sqrt(3)
+    r = compare_systems([1.0, 2.0, 3.0, 4.0], [2.0, 4.0, 6.0, 8.0], test="welch")
+    assert r.test == WELCH
+    assert r.statistic == pytest.approx(-math.sqrt(3))
+    assert 0.1 < r.p_value < 0.2
+
+
+def test_compare_systems_without_data_and_bad_option():
+    r = compare_systems([math.nan], [1.0, 2.0])
+    assert math.isnan(r.p_value) and r.n_a == 0
+    with pytest.raises(ValueError, match="test"):
+        compare_systems([1.0], [2.0], test="anova")
+
+
+def test_cosine_similarity_known_vectors():
+    assert cosine_similarity(np.array([1.0, 0.0]), np.array([0.0, 1.0])) == 0.0
+    assert cosine_similarity(np.array([1.0, 1.0]), np.array([2.0, 2.0])) == pytest.approx(1.0)
+    assert cosine_similarity(np.array([1.0, 0.0]), np.array([-3.0, 0.0])) == pytest.approx(-1.0)
+    assert cosine_similarity(np.array([1.0, 2.0, 3.0]), np.array([4.0, 5.0, 6.0])) == pytest.approx(32 / math.sqrt(14 * 77))
+    assert cosine_similarity(np.ones((2, 3)), np.ones((2, 3))) == pytest.approx(1.0)
+    assert cosine_similarity(None, np.ones(3)) == 0.0  # initial population: no parent
+    assert cosine_similarity(np.zeros(3), np.ones(3)) == 0.0
+    with pytest.raises(ValueError):
+        cosine_similarity(np.ones(3), np.ones(4))
+
+
+def test_correlation():
+    x = np.arange(6.0)
+    c = correlation(x, 2 * x + 1)
+    assert c.n == 6 and c.pearson_r == pytest.approx(1.0) and c.spearman_rho == pytest.approx(1.0)
+    c = correlation(x, x**3)
+    assert c.spearman_rho == pytest.approx(1.0) and c.pearson_r < 0.95
+    c = correlation([1.0, 2.0, math.nan, 4.0], [4.0, 3.0, 9.0, 1.0])
+    assert c.n == 3 and c.pearson_r < -0.9
+    assert math.isnan(correlation([1.0, 2.0], [2.0, 1.0]).pearson_r)
+
+
+def test_pca_of_points_on_a_line():
+    traits = np.array([[0.0, 0.0, 5.0], [1.0, 1.0, 5.0], [2.0, 2.0, 5.0]])
+    r = pca(traits)
+    np.testing.assert_allclose(r.explained_variance_ratio, [1.0, 0.0], atol=1e-12)
+    # both varying traits correlate perfectly with PC1; the constant one not at all
+    np.testing.assert_allclose(r.loadings[:, 0], [1.0, 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(r.scores[:, 0], [-math.sqrt(2), 0.0, math.sqrt(2)], atol=1e-12)
+    np.testing.assert_allclose(r.scale, [1.0, 1.0, 1.0])
+
+
+def test_pca_of_independent_traits_and_sign_convention():
+    traits = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 2.0], [0.0, -2.0]])
+    r = pca(traits)
+    # after standardising both traits have variance 1 and are uncorrelated: equal shares
+    np.testing.assert_allclose(r.explained_variance_ratio, [0.5, 0.5])
+    assert np.all(r.loadings.max(axis=0) > 0)
+    with pytest.raises(ValueError):
+        pca(np.ones((1, 8)))
+
+
+def test_ratio_of_means():
+    assert ratio_of_means([2.0, 4.0], [1.0, 2.0, math.nan]) == pytest.approx(2.0)
+    assert math.isnan(ratio_of_means([1.0], [0.0]))
