@@ -1,0 +1,390 @@
+"""Closed-loop evaluation of a robot in MuJoCo: the point-navigation task of SPEC 5.
+
+One evaluation runs ``protocol.duration_s`` of simulated time. At every control tick (1 /
+control_hz) the core's pose gives theta to the current target (``shared_cpg.heading_error``),
+the CPG outputs are steered (``shared_cpg.steer``) and become the servos' position targets;
+then MuJoCo advances one control period in a single ``mj_step(model, data, nstep)`` call, so
+the Python work per tick is a few microseconds. The core's (x, y) is sampled at
+``protocol.sample_hz`` including t = 0 (301 samples for 60 s at 5 Hz); a target counts as
+reached, and the controller turns to the next one, at the first sample within 0.1 m of it, the
+same rule the scorer applies. After the last target the robot keeps steering to it. The
+trajectory is scored by ``shared_cpg.point_navigation_fitness``, the scorer of tracked runs.
+
+The CPG is linear and does not feel the physics, so its outputs for the whole run are computed
+up front from ``shared_cpg.CpgNetwork``'s Phi (NumPy products of the same matrix); steering is
+applied per tick. Joint targets equal ``shared_cpg.Controller``'s to rounding (tests compare
+them with tests/vectors).
+
+An evaluation is *unstable* when MuJoCo produces NaN/inf or warns of a bad acceleration (it
+then resets the state), when a constraint buffer overflows, or when the core leaves the
+10 x 10 m arena or flies (z above 1 m or below -1 m). It scores :data:`FAILED_FITNESS`,
+ranks below every stable robot, and the caller carries on. Same robot, terrain, physics and
+protocol: same result, bit for bit (MuJoCo is deterministic on one thread).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from shared_cpg import (
+    JOINT_RANGE_RAD,
+    PHYSICAL_TARGETS,
+    SIM_TARGETS,
+    Body,
+    BrainParameters,
+    CpgNetwork,
+    Robot,
+    heading_error,
+    point_navigation_fitness,
+    slowdown,
+)
+from shared_cpg.fitness import REACH_RADIUS_M
+from shared_cpg.steering import joint_sides
+
+from .model import ARENA_SIZE_M, PhysicsSettings, build_model, build_spec
+from .terrain import Terrain
+
+#: Fitness of an unstable evaluation: far below anything a stable robot can score in the arena
+#: (whose worst is about -12: 6 m from the target plus a 60 m path), finite so means stay finite.
+FAILED_FITNESS = -100.0
+FLY_HEIGHT_M = 1.0
+_BAD_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_CONTACTFULL,
+    mujoco.mjtWarning.mjWARN_CNSTRFULL,
+)
+
+
+def _targets_tuple(targets: Sequence[Sequence[float]]) -> tuple[tuple[float, float], ...]:
+    return tuple((float(t[0]), float(t[1])) for t in targets)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """What one evaluation measures: its length, its targets in order, its sampling rate.
+
+    ``targets=()`` runs without steering (theta is None at every tick).
+    """
+
+    duration_s: float
+    targets: tuple[tuple[float, float], ...] = SIM_TARGETS
+    sample_hz: float = 5.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "targets", _targets_tuple(self.targets))
+        object.__setattr__(self, "duration_s", float(self.duration_s))
+        object.__setattr__(self, "sample_hz", float(self.sample_hz))
+        if not self.duration_s > 0:
+            raise ValueError(f"duration_s: expected a positive number of seconds, got {self.duration_s!r}")
+        if not self.sample_hz > 0:
+            raise ValueError(f"sample_hz: expected a positive rate, got {self.sample_hz!r}")
+
+
+SIM_PROTOCOL = Protocol(60.0, SIM_TARGETS)
+PHYSICAL_PROTOCOL = Protocol(24.0, PHYSICAL_TARGETS)
+PROTOCOLS = {"sim": SIM_PROTOCOL, "physical": PHYSICAL_PROTOCOL}
+
+
+def protocol_by_name(name: str) -> Protocol:
+    """``"sim"`` (SPEC 5: 60 s, targets (1, -1), (0, -2)) or ``"physical"`` (SPEC 9: 24 s,
+    targets (0.4, 0), (0, -0.4))."""
+    try:
+        return PROTOCOLS[name]
+    except KeyError:
+        raise ValueError(f"protocol: expected one of {', '.join(PROTOCOLS)}, got {name!r}") from None
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """The outcome of one evaluation (plain data, picklable).
+
+    Attributes:
+        fitness: SPEC 5 fitness, or :data:`FAILED_FITNESS` when unstable.
+        targets_reached: targets reached in order.
+        path_length: length (m) of the sampled path.
+        trajectory: samples (t_s, x_m, y_m) of the core; for an unstable run, those before it
+            failed.
+        unstable: the simulation failed (see the module docstring); ``reason`` says how.
+    """
+
+    fitness: float
+    targets_reached: int
+    path_length: float
+    trajectory: tuple[tuple[float, float, float], ...]
+    unstable: bool = False
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready form (trajectory as [[t, x, y], ...])."""
+        return {
+            "fitness": self.fitness,
+            "targets_reached": self.targets_reached,
+            "path_length": self.path_length,
+            "unstable": self.unstable,
+            "reason": self.reason,
+            "trajectory": [list(s) for s in self.trajectory],
+        }
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    ticks: int
+    steps_per_tick: int
+    ticks_per_sample: int
+    control_period_s: float
+
+
+def _whole(ratio: float, what: str) -> int:
+    n = round(ratio)
+    if n < 1 or abs(n - ratio) > 1e-6 * max(1.0, ratio):
+        raise ValueError(f"{what}: expected a whole number, got {ratio:.6g}")
+    return n
+
+
+def schedule(protocol: Protocol, *, control_hz: float, timestep_s: float) -> _Schedule:
+    """Ticks, physics steps per tick and ticks per sample; all must divide evenly."""
+    period = 1.0 / control_hz
+    return _Schedule(
+        ticks=_whole(protocol.duration_s * control_hz, "duration_s x control_hz (control ticks)"),
+        steps_per_tick=_whole(period / timestep_s, "control period / timestep_s (physics steps per tick)"),
+        ticks_per_sample=_whole(control_hz / protocol.sample_hz, "control_hz / sample_hz (ticks per sample)"),
+        control_period_s=period,
+    )
+
+
+def cpg_outputs(brain: BrainParameters, *, control_hz: float, ticks: int) -> np.ndarray:
+    """out_i = tanh(x_i) for ticks 0..ticks-1, shape (ticks, n_hinges), from shared_cpg's Phi."""
+    network = CpgNetwork(brain, dt_s=1.0 / control_hz)
+    phi = np.asarray(network.phi, dtype=np.float64).reshape(2 * network.n, 2 * network.n)
+    state = np.asarray(network.state, dtype=np.float64)
+    states = np.empty((ticks, network.n))
+    for k in range(ticks):
+        states[k] = state[: network.n]
+        state = phi @ state
+    return np.tanh(states)
+
+
+def core_pose(qpos: np.ndarray) -> tuple[float, float, float]:
+    """(x, y, heading) of the core from its free joint's qpos (heading = yaw of the core's x axis)."""
+    w, qx, qy, qz = float(qpos[3]), float(qpos[4]), float(qpos[5]), float(qpos[6])
+    return float(qpos[0]), float(qpos[1]), math.atan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+TickHook = Callable[[int, "float | None", np.ndarray], None]
+
+
+def _failure(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray) -> str:
+    for warning in _BAD_WARNINGS:
+        if data.warning[warning].number:
+            return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
+    if not np.isfinite(qpos).all():
+        return "non-finite state"
+    half = ARENA_SIZE_M / 2
+    if abs(qpos[0]) > half or abs(qpos[1]) > half:
+        return "core left the arena"
+    if abs(qpos[2]) > FLY_HEIGHT_M:
+        return "core flew off"
+    return ""
+
+
+def run_closed_loop(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    *,
+    outputs: np.ndarray,
+    sides: np.ndarray,
+    protocol: Protocol,
+    plan: _Schedule,
+    on_tick: TickHook | None = None,
+) -> EvaluationResult:
+    """Run one evaluation from the current state of ``data`` (normally just reset).
+
+    Args:
+        model, data: the compiled robot; actuator k drives hinge k.
+        outputs: CPG outputs per tick, shape (plan.ticks, n_hinges).
+        sides: +1 / -1 / 0 per hinge (left, right, centre line).
+        protocol: duration, targets, sampling.
+        plan: from :func:`schedule`.
+        on_tick: called after the joint targets of tick k are set, before stepping, with
+            (k, theta, ctrl); for recording and rendering.
+    """
+    qpos = data.qpos[:7]
+    ctrl = data.ctrl
+    left = sides > 0
+    right = sides < 0
+    targets = protocol.targets
+    reached = 0
+    start = (float(qpos[0]), float(qpos[1]))
+    samples: list[tuple[float, float, float]] = []
+    nstep = plan.steps_per_tick
+    reason = ""
+    for k in range(plan.ticks):
+        x, y, heading = core_pose(qpos)
+        if k % plan.ticks_per_sample == 0:
+            reason = _failure(model, data, qpos)
+            if reason:
+                break
+            samples.append((k * plan.control_period_s, x, y))
+            if reached < len(targets) and math.hypot(x - targets[reached][0], y - targets[reached][1]) <= REACH_RADIUS_M:
+                reached += 1
+        signals = outputs[k].copy()
+        if targets:
+            theta = heading_error(x, y, heading, targets[min(reached, len(targets) - 1)])
+            g = slowdown(theta)
+            signals[left if theta < 0 else right] *= g
+        else:
+            theta = None
+        ctrl[:] = signals * JOINT_RANGE_RAD
+        if on_tick is not None:
+            on_tick(k, theta, ctrl)
+        mujoco.mj_step(model, data, nstep)
+    else:
+        reason = _failure(model, data, qpos)
+        if not reason:
+            x, y, _ = core_pose(qpos)
+            samples.append((plan.ticks * plan.control_period_s, x, y))
+    trajectory = tuple(samples)
+    if reason:
+        points = [(s[1], s[2]) for s in trajectory]
+        length = math.fsum(math.dist(p, q) for p, q in zip(points, points[1:]))
+        return EvaluationResult(FAILED_FITNESS, 0, length, trajectory, True, reason)
+    score = point_navigation_fitness(trajectory, targets, start=start)
+    return EvaluationResult(score.fitness, score.targets_reached, score.path_length, trajectory, False, "")
+
+
+def _hinge_sides(body: Body) -> np.ndarray:
+    return np.asarray(joint_sides([h.position[1] for h in body.hinges]), dtype=np.int64)
+
+
+class BodyEvaluator:
+    """Evaluates many brains on one body: the model is compiled once, the data reused.
+
+    This is what one RevDE run needs (280 brains on one body). Not thread-safe: one instance
+    per thread or process.
+
+    Args:
+        body: the placed body.
+        terrain: the ground.
+        protocol: duration and targets.
+        physics: settings; None = :class:`PhysicsSettings` defaults.
+    """
+
+    def __init__(
+        self,
+        body: Body,
+        *,
+        terrain: Terrain = Terrain("flat"),
+        protocol: Protocol = SIM_PROTOCOL,
+        physics: PhysicsSettings | None = None,
+    ):
+        self.body = body
+        self.terrain = terrain
+        self.protocol = protocol
+        self.physics = physics or PhysicsSettings()
+        self.model = build_model(body, terrain=terrain, physics=self.physics)
+        self.data = mujoco.MjData(self.model)
+        self.sides = _hinge_sides(body)
+
+    def evaluate(self, brain: BrainParameters, *, control_hz: float = 20.0, on_tick: TickHook | None = None) -> EvaluationResult:
+        """Evaluate one brain from the spawn pose.
+
+        Raises:
+            ValueError: when the brain does not fit the body, or the protocol's duration,
+                control period and sampling do not divide into whole ticks and steps.
+        """
+        if len(brain.hinge_weights) != len(self.sides):
+            raise ValueError(f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}")
+        plan = schedule(self.protocol, control_hz=control_hz, timestep_s=self.physics.timestep_s)
+        outputs = cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks)
+        mujoco.mj_resetData(self.model, self.data)
+        return run_closed_loop(
+            self.model, self.data, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, on_tick=on_tick
+        )
+
+
+def evaluate(
+    robot: Robot,
+    *,
+    terrain: Terrain = Terrain("flat"),
+    protocol: Protocol = SIM_PROTOCOL,
+    physics: PhysicsSettings | None = None,
+) -> EvaluationResult:
+    """Evaluate one robot (body, brain, control rate) on a terrain under a protocol."""
+    evaluator = BodyEvaluator(robot.body, terrain=terrain, protocol=protocol, physics=physics)
+    return evaluator.evaluate(robot.brain, control_hz=robot.control_hz)
+
+
+class Simulation:
+    """Low-level stepping of one robot, for the firmware's simulated plant and the tracking twin.
+
+    The caller decides the joint targets (``set_joint_targets``) and advances time
+    (``advance``); nothing here runs a controller. ``spec_hook(spec)`` may add cameras, lights
+    or textures before the model is compiled. After :meth:`reset` and each :meth:`advance`,
+    ``data`` is fully computed (``mj_forward``), ready to render or read.
+
+    Args:
+        robot_or_body: a :class:`shared_cpg.Robot` or a :class:`shared_cpg.Body`.
+        terrain: the ground.
+        physics: settings; None = defaults.
+        targets: (x, y) of red visual-only target cubes.
+        spec_hook: edits the :class:`mujoco.MjSpec` before compiling.
+    """
+
+    def __init__(
+        self,
+        robot_or_body: Robot | Body,
+        *,
+        terrain: Terrain = Terrain("flat"),
+        physics: PhysicsSettings | None = None,
+        targets: Sequence[Sequence[float]] = (),
+        spec_hook: Callable[[mujoco.MjSpec], None] | None = None,
+    ):
+        self.robot = robot_or_body if isinstance(robot_or_body, Robot) else None
+        self.body = robot_or_body.body if isinstance(robot_or_body, Robot) else robot_or_body
+        self.terrain = terrain
+        self.physics = physics or PhysicsSettings()
+        self.targets = _targets_tuple(targets)
+        self.spec = build_spec(self.body, terrain=terrain, physics=self.physics, targets=self.targets)
+        if spec_hook is not None:
+            spec_hook(self.spec)
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.n_joints = len(self.body.hinges)
+        mujoco.mj_forward(self.model, self.data)
+
+    def reset(self) -> None:
+        """Back to the spawn pose at t = 0, joints straight, targets zero."""
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    def core_pose(self) -> tuple[float, float, float]:
+        """(x, y, heading_rad) of the core; heading is the yaw of its x axis from world +x."""
+        return core_pose(self.data.qpos)
+
+    def set_joint_targets(self, targets_rad: Sequence[float]) -> None:
+        """Servo position targets (rad, hinge order), clipped to the servo range +-1.047."""
+        if len(targets_rad) != self.n_joints:
+            raise ValueError(f"joint targets: expected {self.n_joints} angles, got {len(targets_rad)}")
+        self.data.ctrl[:] = np.clip(np.asarray(targets_rad, dtype=np.float64), -JOINT_RANGE_RAD, JOINT_RANGE_RAD)
+
+    def advance(self, duration_s: float) -> None:
+        """Step the physics by ``duration_s`` (rounded to whole timesteps)."""
+        nstep = round(duration_s / self.model.opt.timestep)
+        if nstep > 0:
+            mujoco.mj_step(self.model, self.data, nstep)
+        mujoco.mj_forward(self.model, self.data)
+
+    def unstable(self) -> str:
+        """Why the simulation has failed (see the module docstring), or ``""``."""
+        return _failure(self.model, self.data, self.data.qpos[:7])

@@ -1,0 +1,402 @@
+"""The MuJoCo model of a robot on a terrain, built directly with :class:`mujoco.MjSpec`.
+
+No XML text and no URDF: each module of a :class:`shared_cpg.Body` becomes MuJoCo bodies and
+box geoms with the sizes and masses of SPEC 1, placed along the body tree (docs/physics.md has
+the metric layout). What the compiled model guarantees, and the tests check:
+
+* total mass = 0.250 kg (core) + 0.030 kg per brick + 0.089 kg per hinge (frame 0.011 on the
+  parent side; servo 0.058 and plate 0.020 on the moving side), inertias from the boxes;
+* every hinge is a joint limited to +-1.047 rad with armature 0.002, driven by a position
+  servo modelled as MuJoCo's ``dcmotor`` actuator: PD gains kp = 5.0 N m/rad, kd = 0.05 N m s/rad,
+  a stall torque of 0.948 N m (the force range) and a no-load speed of 6.34 rad/s (the
+  torque-speed line of a DC motor: the motor cannot drive its joint faster than that);
+* every geom carries the friction of :class:`PhysicsSettings`;
+* the core, body ``"core"``, has a free joint; the robot spawns upright, facing world +x, with
+  its lowest point exactly on the ground (no penetration, no drop).
+
+The joint targets go into ``data.ctrl`` in the hinge order of :attr:`shared_cpg.Body.hinges`;
+joint ``k`` and actuator ``k`` belong to hinge ``k``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from shared_cpg import BRICK, CORE, HINGE, JOINT_RANGE_RAD, Body, PlacedModule
+
+from .terrain import FIELD_SIZE_M, FIELD_SAMPLES, MAX_HEIGHT_M, Terrain, heights, max_height_under
+
+# --- SPEC 1 module geometry (m) and masses (kg) ---
+CORE_SIZE_M = (0.089, 0.089, 0.0603)
+CORE_MASS_KG = 0.250
+BRICK_SIZE_M = (0.0629, 0.0629, 0.0603)
+BRICK_MASS_KG = 0.030
+HINGE_FRAME_SIZE_M = (0.018, 0.053, 0.0166)
+HINGE_FRAME_MASS_KG = 0.011
+HINGE_SERVO_SIZE_M = (0.0583, 0.0512, 0.020)
+HINGE_SERVO_MASS_KG = 0.058
+HINGE_PLATE_SIZE_M = (0.002, 0.053, 0.053)
+HINGE_PLATE_MASS_KG = 0.020
+MODULE_MASS_KG = {CORE: CORE_MASS_KG, BRICK: BRICK_MASS_KG, HINGE: HINGE_FRAME_MASS_KG + HINGE_SERVO_MASS_KG + HINGE_PLATE_MASS_KG}
+
+# --- SPEC 1 servo ---
+SERVO_KP = 5.0
+SERVO_KV = 0.05
+SERVO_ARMATURE = 0.002
+SERVO_EFFORT_NM = 0.948
+SERVO_SPEED_RAD_S = 6.34
+#: Nominal supply voltage of the servo's motor model. Only the ratios matter: with the stall
+#: torque and no-load speed fixed, any voltage gives the same torque-speed line.
+SERVO_VOLTAGE_V = 6.0
+
+#: Visual-only target cubes (SPEC 9: a red cube the robot's camera looks for).
+TARGET_SIZE_M = 0.1
+TARGET_RGBA = (0.9, 0.05, 0.05, 1.0)
+ARENA_SIZE_M = 10.0
+
+_INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """How MuJoCo integrates the world; the defaults come from the convergence study
+    (``python -m sim.bench --convergence``, docs/performance.md).
+
+    Attributes:
+        timestep_s: physics step.
+        integrator: one of ``euler``, ``rk4``, ``implicit``, ``implicitfast``.
+        friction: (sliding, torsional, rolling) coefficients on every geom.
+        iterations: constraint solver iterations (Newton solver).
+        ls_iterations: line-search iterations of the solver.
+    """
+
+    timestep_s: float = 0.002
+    integrator: str = "implicitfast"
+    friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
+    iterations: int = 50
+    ls_iterations: int = 20
+
+    def __post_init__(self) -> None:
+        if self.integrator not in _INTEGRATORS:
+            raise ValueError(f"integrator: expected one of {', '.join(_INTEGRATORS)}, got {self.integrator!r}")
+        if not self.timestep_s > 0:
+            raise ValueError(f"timestep_s: expected a positive number, got {self.timestep_s!r}")
+
+
+@dataclass(frozen=True)
+class _Box:
+    name: str
+    centre: tuple[float, float, float]  # in the MuJoCo body's frame
+    size: tuple[float, float, float]  # full edge lengths
+    mass_kg: float
+    rgba: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class ModuleLayout:
+    """Where a module's parts sit, in the module's own frame (x away from the parent, origin
+    at the attachment point on the parent's face; for the core, its centre).
+
+    Attributes:
+        fixed: boxes rigidly attached on the parent side.
+        moving: boxes behind the hinge joint (hinges only), in the frame of the moving body,
+            whose origin is ``joint_at`` in the module frame.
+        faces: attachment point of each child face, in the frame of the body that carries it
+            (the moving body for a hinge).
+    """
+
+    fixed: tuple[_Box, ...]
+    moving: tuple[_Box, ...] = ()
+    joint_at: tuple[float, float, float] | None = None
+    faces: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+
+
+_CORE_RGBA = (0.95, 0.85, 0.2, 1.0)
+_BRICK_RGBA = (0.2, 0.45, 0.9, 1.0)
+_FRAME_RGBA = (0.6, 0.6, 0.6, 1.0)
+_SERVO_RGBA = (0.15, 0.15, 0.15, 1.0)
+_PLATE_RGBA = (0.9, 0.5, 0.1, 1.0)
+
+
+def module_layout(module_type: str) -> ModuleLayout:
+    """The metric layout of one module type (docs/physics.md draws it)."""
+    if module_type == CORE:
+        hx, hy, _ = (s / 2 for s in CORE_SIZE_M)
+        return ModuleLayout(
+            fixed=(_Box("core", (0.0, 0.0, 0.0), CORE_SIZE_M, CORE_MASS_KG, _CORE_RGBA),),
+            faces={"front": (hx, 0.0, 0.0), "back": (-hx, 0.0, 0.0), "left": (0.0, hy, 0.0), "right": (0.0, -hy, 0.0)},
+        )
+    if module_type == BRICK:
+        lx, ly, _ = BRICK_SIZE_M
+        return ModuleLayout(
+            fixed=(_Box("brick", (lx / 2, 0.0, 0.0), BRICK_SIZE_M, BRICK_MASS_KG, _BRICK_RGBA),),
+            faces={"front": (lx, 0.0, 0.0), "left": (lx / 2, ly / 2, 0.0), "right": (lx / 2, -ly / 2, 0.0)},
+        )
+    if module_type == HINGE:
+        frame_x = HINGE_FRAME_SIZE_M[0]
+        servo_x = HINGE_SERVO_SIZE_M[0]
+        plate_x = HINGE_PLATE_SIZE_M[0]
+        return ModuleLayout(
+            fixed=(_Box("frame", (frame_x / 2, 0.0, 0.0), HINGE_FRAME_SIZE_M, HINGE_FRAME_MASS_KG, _FRAME_RGBA),),
+            moving=(
+                _Box("servo", (servo_x / 2, 0.0, 0.0), HINGE_SERVO_SIZE_M, HINGE_SERVO_MASS_KG, _SERVO_RGBA),
+                _Box("plate", (servo_x + plate_x / 2, 0.0, 0.0), HINGE_PLATE_SIZE_M, HINGE_PLATE_MASS_KG, _PLATE_RGBA),
+            ),
+            joint_at=(frame_x, 0.0, 0.0),
+            faces={"front": (servo_x + plate_x, 0.0, 0.0)},
+        )
+    raise ValueError(f"module type: expected core, brick or hinge, got {module_type!r}")
+
+
+def body_mass_kg(body: Body) -> float:
+    """Sum of the SPEC 1 module masses of a body."""
+    return float(sum(MODULE_MASS_KG[m.type] for m in body.modules))
+
+
+def _quat(rotation: np.ndarray) -> list[float]:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
+    return quat.tolist()
+
+
+def _relative_rotation(parent: PlacedModule, child: PlacedModule) -> np.ndarray:
+    return np.asarray(parent.orientation, dtype=np.float64).T @ np.asarray(child.orientation, dtype=np.float64)
+
+
+@dataclass
+class _Placed:
+    """A MuJoCo body being built, with its world pose in the spawn configuration."""
+
+    spec_body: mujoco.MjsBody
+    rotation: np.ndarray
+    position: np.ndarray
+
+
+def build_spec(
+    body: Body,
+    *,
+    terrain: Terrain,
+    physics: PhysicsSettings = PhysicsSettings(),
+    targets: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (),
+) -> mujoco.MjSpec:
+    """The robot on its terrain, as an editable spec (add cameras or textures, then compile).
+
+    Args:
+        body: the placed body tree.
+        terrain: flat or rugged ground.
+        physics: timestep, integrator, friction.
+        targets: (x, y) of red visual-only cubes (no collisions, no mass).
+
+    Returns:
+        A spec whose core body is named ``"core"``, hinge ``k`` (hinge order) has joint and
+        actuator ``"hinge_<module id>"``, index ``k``.
+    """
+    spec = mujoco.MjSpec()
+    spec.modelname = "robot"
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    spec.option.timestep = physics.timestep_s
+    spec.option.integrator = _INTEGRATORS[physics.integrator]
+    spec.option.iterations = physics.iterations
+    spec.option.ls_iterations = physics.ls_iterations
+    spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    friction = list(physics.friction)
+
+    _add_ground(spec, terrain, friction)
+    for i, target in enumerate(targets):
+        spec.worldbody.add_geom(
+            name=f"target_{i + 1}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[TARGET_SIZE_M / 2] * 3,
+            pos=[float(target[0]), float(target[1]), max_height_under_point(terrain, target) + TARGET_SIZE_M / 2],
+            rgba=list(TARGET_RGBA),
+            contype=0,
+            conaffinity=0,
+            mass=0.0,
+            group=1,
+        )
+    spec.worldbody.add_light(name="sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7])
+
+    boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world centre and world half-extents at spawn
+    core = body.core
+    core_body = spec.worldbody.add_body(name="core")
+    core_body.add_freejoint(name="root")
+    placed: dict[int, _Placed] = {core.id: _Placed(core_body, np.eye(3), np.zeros(3))}
+    _add_boxes(core_body, module_layout(CORE).fixed, f"m{core.id}", friction, placed[core.id], boxes)
+
+    for module in body.modules[1:]:
+        parent = body.module(module.parent)
+        carrier = placed[parent.id]
+        layout = module_layout(module.type)
+        face_at = np.asarray(module_layout(parent.type).faces[module.face])
+        relative = _relative_rotation(parent, module)
+        name = f"m{module.id}"
+        frame = _Placed(
+            carrier.spec_body.add_body(name=name if module.type != HINGE else f"{name}_frame", pos=face_at.tolist(), quat=_quat(relative)),
+            carrier.rotation @ relative,
+            carrier.position + carrier.rotation @ face_at,
+        )
+        _add_boxes(frame.spec_body, layout.fixed, name, friction, frame, boxes)
+        if module.type != HINGE:
+            placed[module.id] = frame
+            continue
+        joint_at = np.asarray(layout.joint_at)
+        moving = _Placed(
+            frame.spec_body.add_body(name=f"hinge_{module.id}", pos=joint_at.tolist()),
+            frame.rotation,
+            frame.position + frame.rotation @ joint_at,
+        )
+        moving.spec_body.add_joint(
+            name=f"hinge_{module.id}",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0.0, 1.0, 0.0],
+            range=[-JOINT_RANGE_RAD, JOINT_RANGE_RAD],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            armature=SERVO_ARMATURE,
+        )
+        _add_boxes(moving.spec_body, layout.moving, name, friction, moving, boxes)
+        placed[module.id] = moving
+
+    for module in body.hinges:
+        _add_servo(spec, f"hinge_{module.id}")
+
+    core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
+    if terrain.kind != "flat":
+        core_body.pos = [0.0, 0.0, core_body.pos[2] - _terrain_clearance(spec)]
+    return spec
+
+
+def max_height_under_point(terrain: Terrain, point: tuple[float, float]) -> float:
+    half = TARGET_SIZE_M / 2
+    x, y = float(point[0]), float(point[1])
+    return max_height_under(terrain, (x - half, x + half), (y - half, y + half))
+
+
+def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float]) -> None:
+    texture = spec.add_texture(
+        name="floor",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.82, 0.82, 0.8],
+        rgb2=[0.62, 0.64, 0.66],
+        width=64,
+        height=64,
+    )
+    material = spec.add_material(name="floor", texrepeat=[ARENA_SIZE_M * 2, ARENA_SIZE_M * 2], texuniform=False)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture.name
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[ARENA_SIZE_M / 2, ARENA_SIZE_M / 2, 0.05],
+        friction=friction,
+        material="floor",
+    )
+    field = heights(terrain)
+    if field is None:
+        return
+    half = FIELD_SIZE_M / 2
+    spec.add_hfield(
+        name="terrain",
+        size=[half, half, MAX_HEIGHT_M, 0.05],
+        nrow=FIELD_SAMPLES,
+        ncol=FIELD_SAMPLES,
+        userdata=(field / MAX_HEIGHT_M).ravel().tolist(),
+    )
+    spec.worldbody.add_geom(
+        name="terrain",
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname="terrain",
+        friction=friction,
+        rgba=[0.55, 0.5, 0.42, 1.0],
+    )
+
+
+def _add_boxes(
+    spec_body: mujoco.MjsBody,
+    parts: tuple[_Box, ...],
+    prefix: str,
+    friction: list[float],
+    placed: _Placed,
+    boxes: list[tuple[np.ndarray, np.ndarray]],
+) -> None:
+    for part in parts:
+        spec_body.add_geom(
+            name=f"{prefix}_{part.name}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[s / 2 for s in part.size],
+            pos=list(part.centre),
+            mass=part.mass_kg,
+            friction=friction,
+            rgba=list(part.rgba),
+        )
+        centre = placed.position + placed.rotation @ np.asarray(part.centre)
+        half = np.abs(placed.rotation) @ (np.asarray(part.size) / 2)
+        boxes.append((centre, half))
+
+
+def _add_servo(spec: mujoco.MjSpec, joint: str) -> None:
+    actuator = spec.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    # A position-commanded DC motor: tau = kp (target - q) - kd qdot, delivered until the drive
+    # voltage saturates, which bounds the torque by stall * (1 - qdot / no_load_speed).
+    actuator.set_to_dcmotor(
+        motorconst=[0.0, 0.0],
+        resistance=0.0,
+        nominal=[SERVO_VOLTAGE_V, SERVO_EFFORT_NM, SERVO_SPEED_RAD_S],
+        saturation=[SERVO_EFFORT_NM, 0.0, 0.0],
+        controller=[SERVO_KP, 0.0, SERVO_KV, 0.0, 0.0, SERVO_VOLTAGE_V],
+        ctrlspec=int(mujoco.mjtCtrlInput.mjINPUT_POS),
+    )
+    actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    actuator.ctrlrange = [-JOINT_RANGE_RAD, JOINT_RANGE_RAD]
+
+
+def _spawn_lift(boxes: list[tuple[np.ndarray, np.ndarray]], terrain: Terrain) -> float:
+    """Height of the core centre that puts the robot's lowest point on the ground.
+
+    On the rugged terrain each box is held above the highest ground under its footprint, so
+    the robot rests on the tallest bumps beneath it without penetrating any.
+    """
+    lift = -np.inf
+    for centre, half in boxes:
+        lo, hi = centre - half, centre + half
+        ground = max_height_under(terrain, (lo[0], hi[0]), (lo[1], hi[1]))
+        lift = max(lift, ground - lo[2])
+    return float(lift)
+
+
+def _terrain_clearance(spec: mujoco.MjSpec) -> float:
+    """Smallest gap (m) between the robot and the height field, measured by MuJoCo itself.
+
+    :func:`_spawn_lift` bounds the height field by its samples, which can leave the robot a few
+    millimetres above the triangulated surface; a probe compile with a wide contact margin on the
+    terrain reports the true distances, and lowering the robot by the smallest one makes it rest
+    on the surface.
+    """
+    probe = spec.copy()
+    probe.geom("terrain").margin = 2 * MAX_HEIGHT_M
+    model = probe.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    terrain_id = model.geom("terrain").id
+    gaps = [c.dist for c in data.contact[: data.ncon] if terrain_id in (c.geom1, c.geom2)]
+    return min(gaps) if gaps else 0.0
+
+
+def build_model(
+    body: Body,
+    *,
+    terrain: Terrain,
+    physics: PhysicsSettings = PhysicsSettings(),
+    targets: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (),
+) -> mujoco.MjModel:
+    """Compile :func:`build_spec`."""
+    return build_spec(body, terrain=terrain, physics=physics, targets=targets).compile()
