@@ -1,0 +1,15 @@
+"""The Raspberry Pi firmware: run an exported robot's CPG brain on real servos.
+
+* :mod:`firmware_pi.run` - the command line and the control loop (``sudo python firmware_pi/run.py robot.json``);
+* :mod:`firmware_pi.hardware` - the ``hardware.json`` file: wiring and servo calibration;
+* :mod:`firmware_pi.servos` - calibrated angles -> PCA9685 pulses, slew limit, watchdog;
+* :mod:`firmware_pi.fake_bus` - a register-level fake I2C bus with PCA9685 chips (tests, simulation);
+* :mod:`firmware_pi.camera` - red-target detection and camera steering in a thread of its own;
+* :mod:`firmware_pi.mcap_log` - Foxglove-readable MCAP logs;
+* :mod:`firmware_pi.plant_sim` - software in the loop: the same loop against MuJoCo (loaded only
+  for ``--plant sim``; nothing else here imports MuJoCo or :mod:`sim`).
+
+Everything the robot reads is data (JSON); nothing here loads pickles or YAML objects, because
+the firmware runs as root. The submodules are imported on demand (no re-exports here) so that a
+tool needing only the servo code does not pull in OpenCV or MCAP.
+"""
