@@ -18,7 +18,8 @@ from __future__ import annotations
 import json
 import sqlite3
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -152,8 +153,20 @@ def connect(path: str | Path, *, create: bool = False) -> sqlite3.Connection:
     return connection
 
 
+@contextmanager
+def transaction(connection: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
+    """One explicit transaction (the connection is in autocommit mode): all or nothing."""
+    connection.execute("BEGIN IMMEDIATE")
+    try:
+        yield connection
+    except BaseException:
+        connection.execute("ROLLBACK")
+        raise
+    connection.execute("COMMIT")
+
+
 def write_metadata(connection: sqlite3.Connection, items: dict[str, Any]) -> None:
-    with connection:
+    with transaction(connection):
         connection.executemany(
             "INSERT OR REPLACE INTO metadata (key, value) VALUES (?, ?)",
             [(k, json.dumps(v, sort_keys=True)) for k, v in items.items()],

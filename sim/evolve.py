@@ -1,0 +1,288 @@
+"""``python -m sim.evolve``: run Lamarckian and/or Darwinian evolution experiments.
+
+With no arguments it runs the embedded default: both systems on ``flat_2`` (a dynamic
+environment: flat, rugged, flat) with the ``quick`` preset (a smoke-scale run of a few minutes
+on 2 cores, not a scientific one), writes ``results/flat_2-lamarckian.sqlite`` and
+``results/flat_2-darwinian.sqlite`` and exports each run's best robot to ``results/best/``.
+
+Each experiment (one environment x one system) is one SQLite database holding all its runs
+(``docs/database.md``). Every generation is committed in one transaction, so an interrupted
+command (Ctrl-C, ``kill -9``, a lost node) continues with ``--resume`` and ends with the same
+database an uninterrupted run would have written. Progress goes to stderr, one line per
+generation: generation, terrain, evaluations per second, ETA, best and mean fitness.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import platform
+import sys
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
+from contextlib import ExitStack
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from sim import storage
+from sim.environments import ENVIRONMENTS
+from sim.evolution import (
+    PRESETS,
+    SYSTEMS,
+    ConfigError,
+    EvolutionConfig,
+    GenerationReport,
+    Run,
+    config_from_dict,
+    config_to_dict,
+    database_path,
+    planned_evaluations,
+)
+from sim.export import export_best, git_version
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="python -m sim.evolve",
+        description=(
+            "Evolve modular robots (CPPN body + CPG brain) with RevDE lifetime learning, Lamarckian "
+            "and/or Darwinian, in static or changing terrains. One SQLite database per environment and "
+            "system under --out; the best robot of each run is exported as robot.json under OUT/best/. "
+            "With no arguments: both systems on flat_2 with the quick (smoke-scale) preset."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument(
+        "--system", choices=(*SYSTEMS, "both"), default="both",
+        help="inheritance: lamarckian writes learned weights back into the genotype, darwinian does not",
+    )  # fmt: skip
+    parser.add_argument(
+        "--env", choices=(*ENVIRONMENTS, "all"), default="flat_2",
+        help="environment: start terrain and number of terrain changes (flat_2 = flat, rugged, flat); all = the six of the paper",
+    )  # fmt: skip
+    parser.add_argument("--runs", type=int, default=1, help="repetitions per environment and system (the paper: 10)")
+    parser.add_argument("--seed", type=int, default=0, help="experiment seed; every random choice derives from it")
+    parser.add_argument(
+        "--preset", choices=tuple(PRESETS), default="quick",
+        help="paper = SPEC numbers (mu 50, lambda 25, 30 generations, 280 x 60 s assessments per robot); "
+        "quick = smoke scale (minutes); micro = seconds, for tests",
+    )  # fmt: skip
+    parser.add_argument(
+        "--config", type=Path, metavar="FILE",
+        help='JSON object overriding preset fields, e.g. {"generations": 10, "learning": {"iterations": 5}}',
+    )  # fmt: skip
+    parser.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1,
+        help="local worker processes (1 = evaluate in this process); with --executor dask and no --scheduler, LocalCluster workers",
+    )  # fmt: skip
+    parser.add_argument(
+        "--executor", choices=("local", "dask"), default="local",
+        help="local = a process pool on this machine; dask = a dask.distributed cluster (see docs/cluster.md)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--scheduler", metavar="ADDRESS",
+        help="dask scheduler address, e.g. tcp://10.0.0.1:8786 (workers started with `dask worker ADDRESS`); "
+        "without it --executor dask starts a LocalCluster",
+    )  # fmt: skip
+    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder for databases and best robots")
+    parser.add_argument(
+        "--resume", action="store_true",
+        help="continue the experiments in --out after their last committed generation (same options needed)",
+    )  # fmt: skip
+    parser.add_argument("--no-export", action="store_true", help="do not export the best robots at the end")
+    return parser
+
+
+class Progress:
+    """Prints a line per generation (and a refreshing counter on a TTY) to stderr."""
+
+    def __init__(self, total_evaluations: int, *, stream=sys.stderr):
+        self.total = total_evaluations
+        self.done = 0
+        self.started = time.monotonic()
+        self.stream = stream
+        self.tty = stream.isatty()
+
+    def rate(self) -> float:
+        elapsed = time.monotonic() - self.started
+        return self.done / elapsed if elapsed > 0 else 0.0
+
+    def eta(self) -> str:
+        rate = self.rate()
+        if rate <= 0:
+            return "?"
+        seconds = int(max(self.total - self.done, 0) / rate)
+        return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
+
+    def evaluations(self, count: int) -> None:
+        self.done += count
+        if self.tty:
+            self.stream.write(f"\r  {self.done}/{self.total} evaluations  {self.rate():.1f}/s  ETA {self.eta()}   ")
+            self.stream.flush()
+
+    def generation(self, r: GenerationReport) -> None:
+        line = (
+            f"{r.env} {r.system} run {r.run_id}: generation {r.generation + 1}/{r.generations} {r.terrain:<6} "
+            f"{self.rate():7.1f} eval/s  ETA {self.eta():>7}  best {r.best_fitness:8.4f}  mean {r.mean_fitness:8.4f}"
+        )
+        self.stream.write(("\r" if self.tty else "") + line + "\n")
+        self.stream.flush()
+
+    def skip(self, count: int) -> None:
+        """Evaluations already in the database (resume) leave the ETA's total."""
+        self.total -= count
+
+
+def load_config(preset: str, path: Path | None) -> EvolutionConfig:
+    base = PRESETS[preset]
+    if path is None:
+        return base
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ConfigError(f"{path}: expected a readable JSON file ({error.strerror})") from None
+    except json.JSONDecodeError as error:
+        raise ConfigError(f"{path}: line {error.lineno} column {error.colno}: expected valid JSON ({error.msg})") from None
+    return config_from_dict(data, base=base, source=str(path))
+
+
+def _warm(executor: Executor, workers: int) -> None:
+    # Start the workers now, from the main thread, before any dispatch thread exists.
+    for future in [executor.submit(abs, -k) for k in range(workers)]:
+        future.result()
+
+
+def make_executor(stack: ExitStack, *, kind: str, workers: int, scheduler: str | None) -> Executor | None:
+    """The executor evaluations go through; None = this process, serially."""
+    if kind == "local":
+        if workers <= 1:
+            return None
+        executor = stack.enter_context(
+            ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        )
+        _warm(executor, workers)
+        return executor
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        client = stack.enter_context(Client(scheduler))
+    else:
+        cluster = stack.enter_context(
+            LocalCluster(n_workers=max(workers, 1), threads_per_worker=1, processes=True, dashboard_address=None)
+        )
+        client = stack.enter_context(Client(cluster))
+    return client.get_executor()
+
+
+def experiment_metadata(*, env: str, system: str, config: EvolutionConfig, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+    return {
+        "schema_version": storage.SCHEMA_VERSION,
+        "experiment": {"env": env, "system": system},
+        "config": config_to_dict(config),
+        "seed": seed,
+        "versions": {
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "mujoco": mujoco.__version__,
+            "toolkit": _toolkit_version(),
+            "git": git_version(),
+        },
+        "host": {"name": platform.node(), "platform": platform.platform(), "cpus": os.cpu_count()},
+        "command": {
+            "argv": sys.argv,
+            "executor": args.executor,
+            "workers": args.workers,
+            "scheduler": args.scheduler,
+        },
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+
+
+def _toolkit_version() -> str:
+    import shared_cpg
+
+    return shared_cpg.__version__
+
+
+def _committed_evaluations(connection, run_id: int) -> int:
+    a = connection.execute("SELECT COUNT(*) FROM learning_curves WHERE run_id = ?", (run_id,)).fetchone()[0]
+    return int(a)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.runs < 1:
+        return _fail("--runs: expected at least 1")
+    if args.workers < 1:
+        return _fail("--workers: expected at least 1")
+    if args.scheduler and args.executor != "dask":
+        return _fail("--scheduler: only used with --executor dask")
+    try:
+        config = load_config(args.preset, args.config)
+    except ConfigError as error:
+        return _fail(str(error))
+    envs = ENVIRONMENTS if args.env == "all" else (args.env,)
+    systems = SYSTEMS if args.system == "both" else (args.system,)
+    experiments = [(env, system) for env in envs for system in systems]
+    args.out.mkdir(parents=True, exist_ok=True)
+    for env, system in experiments:
+        path = database_path(args.out, env, system)
+        if path.exists() and not args.resume:
+            return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
+
+    progress = Progress(sum(planned_evaluations(config, env) for env, _ in experiments) * args.runs)
+    print(
+        f"sim.evolve: preset {config.preset}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
+        f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}",
+        file=sys.stderr,
+    )
+    databases = []
+    try:
+        with ExitStack() as stack:
+            executor = make_executor(stack, kind=args.executor, workers=args.workers, scheduler=args.scheduler)
+            for env, system in experiments:
+                path = database_path(args.out, env, system)
+                connection = storage.connect(path, create=True)
+                stack.callback(connection.close)
+                if not storage.metadata(connection):
+                    storage.write_metadata(
+                        connection, experiment_metadata(env=env, system=system, config=config, seed=args.seed, args=args)
+                    )
+                for run_id in range(args.runs):
+                    done = _committed_evaluations(connection, run_id) * config.learning.budget
+                    progress.skip(done)
+                    Run(
+                        connection, system=system, env=env, run_id=run_id, seed=args.seed, config=config,
+                        executor=executor, progress=progress.generation, on_evaluations=progress.evaluations,
+                    ).run()  # fmt: skip
+                databases.append(path)
+            if not args.no_export:
+                for path in databases:
+                    for exported in export_best(path, args.out / "best", executor=executor):
+                        print(exported)
+    except storage.StorageError as error:
+        return _fail(str(error))
+    except KeyboardInterrupt:
+        print("\nsim.evolve: interrupted; continue with the same command and --resume", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _fail(message: str) -> int:
+    print(f"python -m sim.evolve: error: {message}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

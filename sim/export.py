@@ -1,0 +1,170 @@
+"""Export the best robot of each run as a ``robot.json`` ready for ``firmware_pi/run.py``.
+
+"Best" is the member of the run's **final population** with the highest fitness after
+learning (ties: the older robot). The final population is what evolution ends with in the last
+generation's terrain, which is what the paper shows and what a dynamic environment is meant to
+produce; a whole-run best could come from a terrain the run has since left. Its brain is its
+latest learned one: from its birth, or from its last re-evaluation if it survived a terrain
+change.
+
+The exported file carries, in ``meta``:
+
+* ``provenance``: experiment (env, system), run, generation born, robot id, seed, the preset,
+  the database file and the toolkit's git version;
+* ``fitness``: ``{flat: {sim, physical}, rugged: {sim, physical}}``, the robot evaluated again
+  with :mod:`sim.evaluator` on both terrains under both protocols (SPEC 5: 60 s, targets
+  (1, -1), (0, -2); SPEC 9: 24 s, targets (0.4, 0), (0, -0.4)); each entry holds fitness,
+  targets reached and path length;
+* ``evolution``: its fitness before/after learning in the database.
+
+Files are written atomically (temp + rename) as ``<env>-<system>-run<k>.robot.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any
+
+from shared_cpg import Robot, robot_from_dict, save_robot
+from sim import storage
+from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
+from sim.parallel import evaluate_robots
+from sim.terrain import Terrain
+
+PROTOCOLS = {"sim": SIM_PROTOCOL, "physical": PHYSICAL_PROTOCOL}
+
+
+def git_version() -> str:
+    """``git describe --always --dirty`` of the toolkit's checkout, or ``unknown``."""
+    try:
+        result = subprocess.run(
+            ["git", "describe", "--always", "--dirty"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return result.stdout.strip() or "unknown"
+
+
+def best_of_run(connection, run_id: int) -> dict[str, Any]:
+    """The best member of the run's final population: ``robot_id``, ``generation`` (born),
+    ``fitness_before``/``fitness_after`` (as carried in the final generation) and
+    ``robot_json`` (the document with its latest learned brain)."""
+    last = storage.last_generation(connection, run_id)
+    if last < 0:
+        raise storage.StorageError(f"run {run_id}: no committed generation to export")
+    members = storage.population(connection, run_id, last)
+    best = min(members, key=lambda m: (-m["fitness_after"], m["robot_id"]))
+    row = connection.execute(
+        "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ? ORDER BY generation DESC LIMIT 1",
+        (run_id, best["robot_id"]),
+    ).fetchone()
+    if row is None:
+        row = connection.execute(
+            "SELECT robot_json FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, best["robot_id"])
+        ).fetchone()
+    born = connection.execute(
+        "SELECT generation FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, best["robot_id"])
+    ).fetchone()[0]
+    return {
+        "robot_id": best["robot_id"],
+        "generation": born,
+        "final_generation": last,
+        "fitness_before": best["fitness_before"],
+        "fitness_after": best["fitness_after"],
+        "robot_json": json.loads(row[0]),
+    }
+
+
+def export_best(
+    database: str | Path,
+    out_dir: str | Path,
+    *,
+    executor: Executor | None = None,
+    terrain_seed: int | None = None,
+) -> list[Path]:
+    """Write the best robot of every run in ``database`` to ``out_dir``; returns the paths.
+
+    Raises:
+        StorageError: the database cannot be read or holds no committed generation.
+    """
+    database = Path(database)
+    connection = storage.connect(database)
+    try:
+        meta = storage.metadata(connection)
+        chosen = [(run, best_of_run(connection, run["run_id"])) for run in storage.runs(connection)]
+    finally:
+        connection.close()
+    seed = terrain_seed if terrain_seed is not None else int(meta.get("config", {}).get("terrain_seed", 0))
+    robots: list[Robot] = [robot_from_dict(best["robot_json"], source=str(database)) for _, best in chosen]
+    fitness: list[dict[str, dict[str, Any]]] = [{} for _ in chosen]
+    for kind in ("flat", "rugged"):
+        terrain = Terrain(kind, seed=seed)
+        for name, protocol in PROTOCOLS.items():
+            results = evaluate_robots(robots, terrain=terrain, protocol=protocol, executor=executor)
+            for entry, result in zip(fitness, results, strict=True):
+                entry.setdefault(kind, {})[name] = {
+                    "fitness": result.fitness,
+                    "targets_reached": result.targets_reached,
+                    "path_length": result.path_length,
+                    "unstable": result.unstable,
+                }
+    version = git_version()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for (run, best), robot, entry in zip(chosen, robots, fitness, strict=True):
+        name = f"{run['env']}-{run['system']}-run{run['run_id']}"
+        robot_meta = {
+            "provenance": {
+                "experiment": {"env": run["env"], "system": run["system"]},
+                "env": run["env"],
+                "system": run["system"],
+                "run": run["run_id"],
+                "generation": best["generation"],
+                "final_generation": best["final_generation"],
+                "robot_id": best["robot_id"],
+                "seed": run["seed"],
+                "preset": run["config"].get("preset"),
+                "database": database.name,
+                "git_version": version,
+            },
+            "fitness": entry,
+            "evolution": {"fitness_before": best["fitness_before"], "fitness_after": best["fitness_after"]},
+        }
+        exported = Robot(id=name, body=robot.body, brain=robot.brain, control_hz=robot.control_hz, meta=robot_meta)
+        path = out_dir / f"{name}.robot.json"
+        save_robot(exported, path)
+        paths.append(path)
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sim.export",
+        description="Export the best robot of every run in experiment databases as robot.json files, "
+        "with their simulated fitness on flat and rugged terrain under the sim and physical protocols.",
+    )
+    parser.add_argument("databases", nargs="+", type=Path, help="experiment databases (OUT/<env>-<system>.sqlite)")
+    parser.add_argument("--out", type=Path, default=Path("best"), help="folder for the robot.json files (default: best)")
+    args = parser.parse_args(argv)
+    try:
+        for database in args.databases:
+            for path in export_best(database, args.out):
+                print(path)
+    except storage.StorageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
