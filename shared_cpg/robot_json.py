@@ -134,12 +134,14 @@ def _kind(value: Any) -> str:
 def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
     """Validate a parsed ``robot.json`` document and build the :class:`Robot`."""
     r = _Reader(source)
-    top = r.obj(data, "", allowed=_TOP_KEYS, required=("format", "version", "id", "body", "brain"))
+    # Format and version first: a file from a newer toolkit should say so, not list its new fields.
+    top = r.obj(data, "", required=("format", "version"))
     if top["format"] != FORMAT:
         raise r.fail("format", f"expected {FORMAT!r}, got {_kind(top['format'])}")
     version = top["version"]
     if not _is_int(version) or version not in SUPPORTED_VERSIONS:
         raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS} (this toolkit's formats), got {_kind(version)}")
+    r.obj(top, "", allowed=_TOP_KEYS, required=("id", "body", "brain"))
     robot_id = r.string(top["id"], "id")
     control_hz = r.number(top.get("control_hz", DEFAULT_CONTROL_HZ), "control_hz")
     if not 0 < control_hz <= 1000:
