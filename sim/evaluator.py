@@ -40,6 +40,7 @@ from shared_cpg import (
     CpgNetwork,
     Robot,
     heading_error,
+    path_length,
     point_navigation_fitness,
     slowdown,
 )
@@ -47,7 +48,7 @@ from shared_cpg.fitness import REACH_RADIUS_M
 from shared_cpg.steering import joint_sides
 
 from .model import ARENA_SIZE_M, PhysicsSettings, build_model, build_spec
-from .terrain import Terrain
+from .terrain import FLAT, Terrain
 
 #: Fitness of an unstable evaluation: far below anything a stable robot can score in the arena
 #: (whose worst is about -12: 6 m from the target plus a 60 m path), finite so means stay finite.
@@ -252,8 +253,7 @@ def run_closed_loop(
             samples.append((plan.ticks * plan.control_period_s, x, y))
     trajectory = tuple(samples)
     if reason:
-        points = [(s[1], s[2]) for s in trajectory]
-        length = math.fsum(math.dist(p, q) for p, q in zip(points, points[1:]))
+        length = path_length([(s[1], s[2]) for s in trajectory])
         return EvaluationResult(FAILED_FITNESS, 0, length, trajectory, True, reason)
     score = point_navigation_fitness(trajectory, targets, start=start)
     return EvaluationResult(score.fitness, score.targets_reached, score.path_length, trajectory, False, "")
@@ -280,7 +280,7 @@ class BodyEvaluator:
         self,
         body: Body,
         *,
-        terrain: Terrain = Terrain("flat"),
+        terrain: Terrain = FLAT,
         protocol: Protocol = SIM_PROTOCOL,
         physics: PhysicsSettings | None = None,
     ):
@@ -312,7 +312,7 @@ class BodyEvaluator:
 def evaluate(
     robot: Robot,
     *,
-    terrain: Terrain = Terrain("flat"),
+    terrain: Terrain = FLAT,
     protocol: Protocol = SIM_PROTOCOL,
     physics: PhysicsSettings | None = None,
 ) -> EvaluationResult:
@@ -341,7 +341,7 @@ class Simulation:
         self,
         robot_or_body: Robot | Body,
         *,
-        terrain: Terrain = Terrain("flat"),
+        terrain: Terrain = FLAT,
         physics: PhysicsSettings | None = None,
         targets: Sequence[Sequence[float]] = (),
         spec_hook: Callable[[mujoco.MjSpec], None] | None = None,

@@ -27,7 +27,7 @@ import numpy as np
 
 from shared_cpg import BRICK, CORE, HINGE, JOINT_RANGE_RAD, Body, PlacedModule
 
-from .terrain import FIELD_SIZE_M, FIELD_SAMPLES, MAX_HEIGHT_M, Terrain, heights, max_height_under
+from .terrain import FIELD_SAMPLES, FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, max_height_under
 
 # --- SPEC 1 module geometry (m) and masses (kg) ---
 CORE_SIZE_M = (0.089, 0.089, 0.0603)
@@ -224,7 +224,9 @@ def build_spec(
             mass=0.0,
             group=1,
         )
-    spec.worldbody.add_light(name="sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7])
+    spec.worldbody.add_light(
+        name="sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7], castshadow=False
+    )  # software GL renders shadows ~5x slower
 
     boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world centre and world half-extents at spawn
     core = body.core

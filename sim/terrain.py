@@ -55,6 +55,10 @@ class Terrain:
         return self.kind if self.seed == 0 else f"{self.kind}:{self.seed}"
 
 
+#: The flat terrain, the default everywhere.
+FLAT = Terrain("flat")
+
+
 def terrain_from_name(name: str) -> Terrain:
     """Parse ``flat``, ``rugged`` or ``rugged:SEED`` (as printed by :attr:`Terrain.name`)."""
     kind, _, seed = name.partition(":")

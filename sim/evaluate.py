@@ -1,0 +1,163 @@
+"""``python -m sim.evaluate ROBOT.json``: score one robot in MuJoCo and print the result.
+
+Examples::
+
+    python -m sim.evaluate examples/spider.robot.json
+    python -m sim.evaluate robot.json --terrain rugged --protocol physical --json
+    python -m sim.evaluate robot.json --targets 1,0 1,1 --duration 30 --video run.mp4
+
+Bad input (an unreadable or malformed robot file, an unknown option, a bad number) prints one
+line naming what is wrong and exits with code 2. ``--video`` without an offscreen GL backend
+says so on stderr and evaluates without a video (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .render import choose_gl_backend
+
+USAGE_ERROR = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (argparse would print the usage too)
+        self.exit(USAGE_ERROR, f"{self.prog}: {message} (see --help)\n")
+
+
+def _target(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres (like 1,-1), got {text!r}") from None
+    return x, y
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="python -m sim.evaluate",
+        description="Simulate one robot (robot.json) on the point-navigation task and print its fitness "
+        "(SPEC 5: F = progress to the targets - 0.1 x path length).",
+    )
+    parser.add_argument("robot", type=Path, help="the robot.json file to evaluate")
+    parser.add_argument("--terrain", default="flat", choices=("flat", "rugged"), help="ground (default: flat)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the rugged terrain's bumps (default: 0)")
+    parser.add_argument(
+        "--protocol",
+        default="sim",
+        choices=("sim", "physical"),
+        help="sim: 60 s, targets (1,-1) (0,-2); physical: 24 s, targets (0.4,0) (0,-0.4), as on the floor (default: sim)",
+    )
+    parser.add_argument("--duration", type=_positive, metavar="S", help="simulated seconds (default: the protocol's)")
+    parser.add_argument(
+        "--targets", type=_target, nargs="+", metavar="X,Y", help="targets in order, metres (default: the protocol's)"
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
+    parser.add_argument("--video", type=Path, metavar="OUT.mp4", help="also render the run to a video (needs EGL or OSMesa)")
+    parser.add_argument("--timestep", type=_positive, metavar="S", help="physics timestep in seconds (default: the chosen setting)")
+    parser.add_argument(
+        "--integrator", choices=("euler", "implicitfast", "implicit", "rk4"), help="MuJoCo integrator (default: the chosen setting)"
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.video is not None:
+        choose_gl_backend()  # must happen before mujoco is imported
+
+    import dataclasses
+
+    from shared_cpg import RobotFileError, load_robot
+
+    from .evaluator import Protocol, evaluate, protocol_by_name
+    from .model import PhysicsSettings
+    from .render import NoGLBackend, render_evaluation
+    from .terrain import Terrain
+
+    prog = "sim.evaluate"
+    try:
+        robot = load_robot(args.robot)
+    except RobotFileError as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return USAGE_ERROR
+    base = protocol_by_name(args.protocol)
+    protocol = Protocol(
+        args.duration if args.duration is not None else base.duration_s,
+        tuple(args.targets) if args.targets is not None else base.targets,
+        base.sample_hz,
+    )
+    physics = PhysicsSettings()
+    if args.timestep is not None:
+        physics = dataclasses.replace(physics, timestep_s=args.timestep)
+    if args.integrator is not None:
+        physics = dataclasses.replace(physics, integrator=args.integrator)
+    terrain = Terrain(args.terrain, args.seed)
+
+    started = time.perf_counter()
+    result = None
+    video_written = False
+    try:
+        if args.video is not None:
+            try:
+                result = render_evaluation(robot, args.video, terrain=terrain, protocol=protocol, physics=physics)
+                video_written = True
+            except NoGLBackend as error:
+                print(f"{prog}: {error}; evaluating without a video", file=sys.stderr)
+            except OSError as error:
+                print(f"{prog}: {args.video}: cannot write the video ({error})", file=sys.stderr)
+                return USAGE_ERROR
+        if result is None:
+            result = evaluate(robot, terrain=terrain, protocol=protocol, physics=physics)
+    except ValueError as error:  # durations, rates and timesteps that do not divide evenly
+        print(f"{prog}: {args.robot}: {error}", file=sys.stderr)
+        return USAGE_ERROR
+    wall_s = time.perf_counter() - started
+
+    if args.json:
+        document = {
+            "robot": robot.id,
+            "file": str(args.robot),
+            "terrain": terrain.name,
+            "protocol": {"name": args.protocol, "duration_s": protocol.duration_s, "targets": [list(t) for t in protocol.targets], "sample_hz": protocol.sample_hz},
+            "physics": dataclasses.asdict(physics),
+            **result.to_dict(),
+            "wall_s": wall_s,
+        }
+        if video_written:
+            document["video"] = str(args.video)
+        print(json.dumps(document, allow_nan=False))
+        return 0
+    final = result.trajectory[-1] if result.trajectory else (0.0, float("nan"), float("nan"))
+    targets = " ".join(f"({x:g}, {y:g})" for x, y in protocol.targets) or "none"
+    print(f"robot {robot.id}: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges, {robot.control_hz:g} Hz control")
+    print(f"terrain {terrain.name}, protocol {args.protocol}: {protocol.duration_s:g} s, targets {targets}")
+    if result.unstable:
+        print(f"UNSTABLE simulation ({result.reason}) at t = {final[0]:.1f} s: fitness {result.fitness:g} (failed)")
+    else:
+        print(
+            f"fitness {result.fitness:.4f}   targets reached {result.targets_reached}/{len(protocol.targets)}   "
+            f"path length {result.path_length:.3f} m   final position ({final[1]:+.3f}, {final[2]:+.3f}) m"
+        )
+    print(f"{len(result.trajectory)} samples at {protocol.sample_hz:g} Hz, {wall_s:.2f} s wall time")
+    if video_written:
+        print(f"video: {args.video}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""Spreading evaluations over workers through any :class:`concurrent.futures.Executor`.
+
+What travels to a worker is plain data: the robot as its ``robot.json`` document (a dict) and
+the frozen :class:`~sim.terrain.Terrain`, :class:`~sim.evaluator.Protocol` and
+:class:`~sim.model.PhysicsSettings`; never a compiled model. Each worker process keeps a small
+cache of :class:`~sim.evaluator.BodyEvaluator` keyed by (body, terrain, protocol, physics), so
+the 280 evaluations of one RevDE run compile the body once per worker. Results come back as
+:class:`~sim.evaluator.EvaluationResult`, in the order of the jobs.
+
+Executors that work: ``None`` (in this process, one after the other), a
+``ProcessPoolExecutor`` (:func:`process_pool`), and dask's ``Client(...).get_executor()`` on a
+local or remote cluster. Threads (``ThreadPoolExecutor``) also work: every thread gets its own
+cache, since a MuJoCo ``MjData`` must not be shared between threads.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass
+
+from shared_cpg import Body, BrainParameters, Robot, robot_from_dict, robot_to_dict
+
+from .evaluator import SIM_PROTOCOL, BodyEvaluator, EvaluationResult, Protocol
+from .model import PhysicsSettings
+from .terrain import FLAT, Terrain
+
+#: Bodies kept compiled per worker (one RevDE run needs one; a generation's offspring differ).
+CACHE_SIZE = 8
+
+
+@dataclass(frozen=True)
+class Job:
+    """One evaluation: a robot on a terrain (its ``seed`` picks the rugged bumps) under a protocol."""
+
+    robot: Robot
+    terrain: Terrain = FLAT
+    protocol: Protocol = SIM_PROTOCOL
+    physics: PhysicsSettings | None = None
+
+
+_local = threading.local()
+
+
+def _cache() -> OrderedDict:
+    cache = getattr(_local, "cache", None)
+    if cache is None:
+        cache = _local.cache = OrderedDict()
+    return cache
+
+
+def _body_evaluator(body_document: dict, body: Body, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings | None) -> BodyEvaluator:
+    key = (json.dumps(body_document, sort_keys=True), terrain, protocol, physics or PhysicsSettings())
+    cache = _cache()
+    evaluator = cache.get(key)
+    if evaluator is None:
+        evaluator = BodyEvaluator(body, terrain=terrain, protocol=protocol, physics=physics)
+        cache[key] = evaluator
+        while len(cache) > CACHE_SIZE:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return evaluator
+
+
+def evaluate_payload(
+    robot_document: dict, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings | None
+) -> EvaluationResult:
+    """Worker side of one job: rebuild the robot from its ``robot.json`` dict and evaluate it
+    with the worker's cached :class:`BodyEvaluator` for that body."""
+    robot = robot_from_dict(robot_document, source=f"<job {robot_document.get('id', '?')}>")
+    evaluator = _body_evaluator(robot_document["body"], robot.body, terrain, protocol, physics)
+    return evaluator.evaluate(robot.brain, control_hz=robot.control_hz)
+
+
+def evaluate_jobs(jobs: Iterable[Job], *, executor: Executor | None = None) -> list[EvaluationResult]:
+    """Evaluate jobs, in order, on ``executor`` (None: here, serially)."""
+    payloads = [(robot_to_dict(job.robot), job.terrain, job.protocol, job.physics) for job in jobs]
+    if executor is None:
+        return [evaluate_payload(*payload) for payload in payloads]
+    futures = [executor.submit(evaluate_payload, *payload) for payload in payloads]
+    return [future.result() for future in futures]
+
+
+def evaluate_robots(
+    robots: Sequence[Robot],
+    *,
+    terrain: Terrain = FLAT,
+    protocol: Protocol = SIM_PROTOCOL,
+    physics: PhysicsSettings | None = None,
+    executor: Executor | None = None,
+) -> list[EvaluationResult]:
+    """Evaluate whole robots (each with its own body and control rate) on one terrain."""
+    return evaluate_jobs((Job(robot, terrain, protocol, physics) for robot in robots), executor=executor)
+
+
+def evaluate_brains(
+    body: Body,
+    brains: Sequence[BrainParameters],
+    *,
+    terrain: Terrain = FLAT,
+    protocol: Protocol = SIM_PROTOCOL,
+    control_hz: float = 20.0,
+    physics: PhysicsSettings | None = None,
+    executor: Executor | None = None,
+) -> list[EvaluationResult]:
+    """Evaluate many brains on one body (RevDE's candidates), in order."""
+    robots = [Robot(id=f"candidate-{i}", body=body, brain=brain, control_hz=control_hz) for i, brain in enumerate(brains)]
+    return evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)
+
+
+def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """A process pool of ``workers`` processes (default: one per CPU core)."""
+    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
