@@ -341,7 +341,8 @@ def simulated_poses(robot, *, duration_s: float, fps: float, terrain=None, targe
     """Core poses of ``robot`` simulated in MuJoCo, in its start frame, one per video frame.
 
     The brain runs closed loop as on the real robot: at every control tick theta is the heading
-    error to the current target (SPEC 4), and targets are taken in order once reached (SPEC 5).
+    error to the current target (SPEC 4), targets are taken in order once reached (SPEC 5) and
+    after the last one the robot keeps steering to it, as in ``sim.evaluator``.
     """
     from shared_cpg import PHYSICAL_TARGETS, Controller, heading_error
     from shared_cpg.fitness import REACH_RADIUS_M
@@ -365,7 +366,7 @@ def simulated_poses(robot, *, duration_s: float, fps: float, terrain=None, targe
             x, y, heading = sim.core_pose()
             while current < len(targets) and math.hypot(x - targets[current][0], y - targets[current][1]) <= REACH_RADIUS_M:
                 current += 1
-            theta = heading_error(x, y, heading, tuple(targets[current])) if current < len(targets) else None
+            theta = heading_error(x, y, heading, tuple(targets[min(current, len(targets) - 1)])) if targets else None
             sim.set_joint_targets(controller.tick(theta))
             next_control += control_dt
         if sim.time_s < t_frame:

@@ -1,0 +1,498 @@
+"""Track a robot's tag with the overhead camera and score the run (SPEC 9, physical protocol).
+
+    python -m tracking.track --source video.mp4 --camera camera.json --floor floor.json --out runs/r1/flat/run01
+
+Per frame, the robot's tag36h11 tag is found with pupil-apriltags in a window around its last
+place (the whole frame only when it was lost), its corners are undistorted and their rays cut
+with the plane of the tag, ``--tag-height`` above the floor, using the camera pose of the floor
+calibration. The centre of the four floor corners is the robot's position, the direction from
+the tag's left edge to its right edge its heading (plus ``--tag-yaw``).
+
+The run starts (``--start``) when the robot first moves (``motion``: 1 cm from where it stood),
+when Enter is pressed (``key``, live cameras), or at the first detection (``now``); it lasts
+``--duration`` seconds. Outliers are rejected, gaps marked, the track smoothed, resampled to
+5 Hz, moved into the robot's start frame (origin at its start point, +x along its start
+heading, +y to its left, as the simulation's spawn) and scored with
+``shared_cpg.point_navigation_fitness`` on ``--targets``.
+
+Written into ``--out`` (all at the end, each atomically, nothing if the run fails):
+``trajectory.csv`` (5 Hz scored samples), ``frames.csv`` (every frame's raw and smoothed pose),
+``fitness.json``, ``track.mcap`` (Foxglove: poses, detections, downscaled frames, metadata) and
+``path.png``. Failures (unreadable video, wrong calibration file, tag never seen) print one
+line and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from calibration.files import (
+    CalibrationFileError,
+    CameraCalibration,
+    FloorCalibration,
+    load_camera,
+    load_floor,
+    write_bytes_atomic,
+    write_json_atomic,
+)
+from calibration.geometry import plane_homography, rays_to_plane, undistort_normalized
+from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
+
+from .detect import RegionTracker, TagDetection
+from .source import FrameSource, SourceError
+from .trajectory import (
+    Gap,
+    Observation,
+    Sample,
+    find_gaps,
+    interpolate_pose,
+    motion_start,
+    reject_outliers,
+    resample,
+    smooth,
+    to_start_frame,
+)
+
+RUN_FORMAT = "tracked-run"
+RUN_VERSION = 1
+SAMPLE_HZ = 5.0
+START_MODES = ("motion", "key", "now")
+
+
+class TrackingError(ValueError):
+    """A run that cannot be tracked; the message is one line."""
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """How a run is tracked and scored (defaults: SPEC 9's physical protocol)."""
+
+    tag_id: int = 0
+    tag_height_m: float = 0.0603
+    tag_yaw_rad: float = 0.0
+    duration_s: float = 24.0
+    targets: tuple[tuple[float, float], ...] = PHYSICAL_TARGETS
+    start: str = "motion"
+    motion_threshold_m: float = 0.01
+    max_interval_s: float = 0.1
+    image_every_s: float = 0.5
+    max_wait_s: float = 120.0
+
+
+@dataclass(frozen=True)
+class FrameRecord:
+    """What the tracker saw in one frame."""
+
+    frame: int
+    t_s: float
+    detection: TagDetection | None
+    observation: Observation | None
+    detect_ms: float
+
+
+@dataclass
+class TrackedRun:
+    """Everything a tracked run produced (plain data)."""
+
+    settings: TrackSettings
+    frames: list[FrameRecord]
+    kept: list[Observation]
+    rejected: list[Observation]
+    smoothed: list[Observation]
+    gaps: list[Gap]
+    t0_s: float
+    start: tuple[float, float, float]
+    samples: list[Sample]
+    fitness: float
+    targets_reached: int
+    path_length_m: float
+    complete: bool
+    images: list[tuple[float, bytes]] = field(default_factory=list)
+    tracker_fps: float = 0.0
+
+
+class TagLocator:
+    """Maps a tag detection to the robot's floor pose at the tag's height."""
+
+    def __init__(self, camera: CameraCalibration, floor: FloorCalibration, *, height_m: float, yaw_rad: float = 0.0):
+        self.camera = camera
+        self.homography = plane_homography(np.array(floor.rvec), np.array(floor.tvec), height_m=height_m)
+        self.yaw_rad = yaw_rad
+
+    def locate(self, detection: TagDetection) -> tuple[float, float, float]:
+        corners = rays_to_plane(undistort_normalized(self.camera, detection.corners_px), self.homography)
+        centre = corners.mean(axis=0)
+        forward = (corners[1] + corners[2] - corners[0] - corners[3]) / 2
+        heading = math.atan2(forward[1], forward[0]) + self.yaw_rad
+        return float(centre[0]), float(centre[1]), math.remainder(heading, 2 * math.pi)
+
+
+def _check_sizes(camera: CameraCalibration, floor: FloorCalibration, frame: np.ndarray, source: str) -> None:
+    h, w = frame.shape[:2]
+    for what, size in (("camera calibration", camera.image_size), ("floor calibration", floor.image_size)):
+        if (w, h) != tuple(size):
+            raise TrackingError(f"{source}: frames are {w}x{h} but the {what} is for {size[0]}x{size[1]}")
+
+
+def _jpeg(frame: np.ndarray, detection: TagDetection | None) -> bytes:
+    small = cv2.resize(frame, (frame.shape[1] // 2, frame.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
+    if detection is not None:
+        cv2.polylines(small, [np.round(detection.corners_px / 2).astype(np.int32)], True, (0, 200, 255), 1)
+    ok, data = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 70])
+    return data.tobytes() if ok else b""
+
+
+def track_frames(
+    frames: Iterable[tuple[float, np.ndarray]],
+    camera: CameraCalibration,
+    floor: FloorCalibration,
+    settings: TrackSettings,
+    *,
+    source: str = "<frames>",
+    start_event: threading.Event | None = None,
+    key_time: list[float] | None = None,
+    full_search_every: int = 1,
+) -> tuple[list[FrameRecord], list[tuple[float, bytes]], float]:
+    """Detect and locate the tag in every frame until the run is over.
+
+    Returns:
+        (frame records, downscaled JPEGs with their times, tracker throughput in frames/s).
+    """
+    tracker = RegionTracker(settings.tag_id)
+    locator = TagLocator(camera, floor, height_m=settings.tag_height_m, yaw_rad=settings.tag_yaw_rad)
+    records: list[FrameRecord] = []
+    images: list[tuple[float, bytes]] = []
+    next_image = 0.0
+    stop_at = math.inf
+    rest: list[tuple[float, float]] = []
+    beyond = 0
+    lost_frames = 0
+    busy_s = 0.0
+    for k, (t, frame) in enumerate(frames):
+        if k == 0:
+            _check_sizes(camera, floor, frame, source)
+        started = time.perf_counter()
+        search_full = tracker.last is not None or lost_frames % max(full_search_every, 1) == 0
+        detection = tracker.update(frame, search_full=search_full)
+        observation = None
+        if detection is not None:
+            x, y, heading = locator.locate(detection)
+            observation = Observation(k, t, x, y, heading)
+            lost_frames = 0
+        else:
+            lost_frames += 1
+        elapsed = time.perf_counter() - started
+        busy_s += elapsed
+        records.append(FrameRecord(k, t, detection, observation, 1000 * elapsed))
+        if t >= next_image:
+            images.append((t, _jpeg(frame, detection)))
+            next_image = t + settings.image_every_s
+        # When is the run over? Known once the start is: it ends duration_s after it.
+        if stop_at == math.inf:
+            if settings.start == "now" and observation is not None:
+                stop_at = t + settings.duration_s
+            elif settings.start == "key" and start_event is not None and start_event.is_set():
+                stop_at = (key_time[0] if key_time else t) + settings.duration_s
+            elif settings.start == "motion" and observation is not None:
+                if len(rest) < 5:
+                    rest.append((observation.x_m, observation.y_m))
+                else:
+                    centre = np.median(np.array(rest), axis=0)
+                    far = math.hypot(observation.x_m - centre[0], observation.y_m - centre[1]) > settings.motion_threshold_m
+                    beyond = beyond + 1 if far else 0
+                    if beyond >= 3:
+                        stop_at = t + settings.duration_s
+            if stop_at == math.inf and t > settings.max_wait_s:
+                break
+        if t > stop_at + 1.0:
+            break
+    fps = len(records) / busy_s if busy_s > 0 else 0.0
+    return records, images, fps
+
+
+def score_run(
+    records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_s: float | None = None
+) -> TrackedRun:
+    """Outlier rejection, gaps, smoothing, start, 5 Hz resampling and the SPEC 5 score.
+
+    Raises:
+        TrackingError: the tag was never seen, or the run never started.
+    """
+    observations = [r.observation for r in records if r.observation is not None]
+    if not observations:
+        raise TrackingError(f"tag {settings.tag_id}: expected the robot's tag36h11 tag in view, it was never seen in {len(records)} frames")
+    kept, rejected = reject_outliers(observations)
+    gaps = find_gaps(kept, max_interval_s=settings.max_interval_s)
+    smoothed = smooth(kept, gaps)
+    if settings.start == "now":
+        t0 = smoothed[0].t_s
+    elif settings.start == "key":
+        if key_t_s is None:
+            raise TrackingError("start: expected Enter to be pressed to start the run (--start key), it never was")
+        t0 = key_t_s
+    else:
+        found = motion_start(smoothed, threshold_m=settings.motion_threshold_m)
+        if found is None:
+            raise TrackingError(f"start: expected the robot to move ({settings.motion_threshold_m * 1000:.0f} mm, --start motion), it never did")
+        t0 = found
+    start = interpolate_pose(smoothed, t0)
+    resampled = resample(smoothed, gaps, t0_s=t0, duration_s=settings.duration_s, rate_hz=SAMPLE_HZ)
+    samples = to_start_frame(resampled, start)
+    score = point_navigation_fitness([(s.x_m, s.y_m) for s in samples], settings.targets)
+    complete = records[-1].t_s >= t0 + settings.duration_s - 1e-6
+    return TrackedRun(
+        settings=settings,
+        frames=list(records),
+        kept=kept,
+        rejected=rejected,
+        smoothed=smoothed,
+        gaps=gaps,
+        t0_s=t0,
+        start=start,
+        samples=samples,
+        fitness=score.fitness,
+        targets_reached=score.targets_reached,
+        path_length_m=score.path_length,
+        complete=complete,
+    )
+
+
+# ---------------------------------------------------------------------------------------- outputs
+
+
+def trajectory_csv(run: TrackedRun) -> str:
+    lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
+    lines += [
+        f"{s.t_s:.3f},{s.x_m:.5f},{s.y_m:.5f},{s.heading_rad:.5f},{s.floor_x_m:.5f},{s.floor_y_m:.5f},{s.floor_heading_rad:.5f},{int(s.gap)}"
+        for s in run.samples
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def frames_csv(run: TrackedRun) -> str:
+    smoothed = {o.frame: o for o in run.smoothed}
+    rejected = {o.frame for o in run.rejected}
+    lines = ["frame,t_s,detected,outlier,raw_x_m,raw_y_m,raw_heading_rad,x_m,y_m,heading_rad,detect_ms"]
+    for r in run.frames:
+        o, s = r.observation, smoothed.get(r.frame)
+        raw = f"{o.x_m:.5f},{o.y_m:.5f},{o.heading_rad:.5f}" if o else ",,"
+        smooth_txt = f"{s.x_m:.5f},{s.y_m:.5f},{s.heading_rad:.5f}" if s else ",,"
+        lines.append(f"{r.frame},{r.t_s:.4f},{int(o is not None)},{int(r.frame in rejected)},{raw},{smooth_txt},{r.detect_ms:.2f}")
+    return "\n".join(lines) + "\n"
+
+
+def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
+    s = run.settings
+    return {
+        "format": RUN_FORMAT,
+        "version": RUN_VERSION,
+        "fitness": run.fitness,
+        "targets_reached": run.targets_reached,
+        "path_length_m": run.path_length_m,
+        "targets": [list(t) for t in s.targets],
+        "duration_s": s.duration_s,
+        "sample_hz": SAMPLE_HZ,
+        "complete": run.complete,
+        "start": {
+            "mode": s.start,
+            "t_s": run.t0_s,
+            "floor_x_m": run.start[0],
+            "floor_y_m": run.start[1],
+            "floor_heading_rad": run.start[2],
+        },
+        "frames": len(run.frames),
+        "frames_detected": sum(r.observation is not None for r in run.frames),
+        "outliers": len(run.rejected),
+        "gaps": [{"after_s": g.after_s - run.t0_s, "before_s": g.before_s - run.t0_s} for g in run.gaps],
+        "gap_samples": sum(smp.gap for smp in run.samples),
+        "tag_id": s.tag_id,
+        "tag_height_m": s.tag_height_m,
+        "tracker_fps": run.tracker_fps,
+        **provenance,
+    }
+
+
+def path_png(run: TrackedRun) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=100)
+    xs = np.array([s.x_m for s in run.samples])
+    ys = np.array([s.y_m for s in run.samples])
+    ax.plot(xs, ys, "-", color="tab:blue", lw=1.5, label="tracked path (5 Hz)")
+    gap = np.array([s.gap for s in run.samples])
+    if gap.any():
+        ax.plot(xs[gap], ys[gap], "x", color="tab:red", ms=5, label="in a gap (interpolated)")
+    ax.plot(0, 0, "o", color="tab:green", ms=9, label="start")
+    ax.annotate("", xy=(0.08, 0), xytext=(0, 0), arrowprops={"arrowstyle": "->", "color": "tab:green"})
+    for i, (tx, ty) in enumerate(run.settings.targets):
+        ax.add_patch(plt.Circle((tx, ty), 0.1, color="tab:red", alpha=0.15))
+        ax.plot(tx, ty, "s", color="tab:red", ms=8)
+        ax.annotate(f"P{i + 1}", (tx, ty), textcoords="offset points", xytext=(6, 6))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, start heading)")
+    ax.set_ylabel("y (m, to the robot's left)")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"fitness {run.fitness:.3f}, {run.targets_reached} targets, path {run.path_length_m:.2f} m")
+    ax.legend(loc="best", fontsize=8)
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", bbox_inches="tight")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def write_mcap(run: TrackedRun, path: Path, *, metadata: dict) -> None:
+    from firmware_pi.mcap_log import McapLog
+
+    with McapLog(path) as log:
+        log.metadata("tracking", {k: v for k, v in metadata.items() if v is not None})
+        for r in run.frames:
+            ns = int(round(r.t_s * 1e9))
+            if r.observation is not None:
+                o = r.observation
+                log.pose("/tracking/floor_pose", time_ns=ns, x=o.x_m, y=o.y_m, z=run.settings.tag_height_m, yaw_rad=o.heading_rad, frame_id="floor")
+            log.log("/tracking/detection", {"frame": r.frame, "detected": r.observation is not None, "detect_ms": r.detect_ms}, time_ns=ns)
+        for s in run.samples:
+            ns = int(round((s.t_s + run.t0_s) * 1e9))
+            log.pose("/tracking/start_frame_pose", time_ns=ns, x=s.x_m, y=s.y_m, yaw_rad=s.heading_rad, frame_id="start")
+            log.log("/tracking/sample", {"t_s": s.t_s, "x_m": s.x_m, "y_m": s.y_m, "gap": s.gap}, time_ns=ns)
+        for t, data in run.images:
+            if data:
+                log.image("/camera/overhead", time_ns=int(round(t * 1e9)), data=data, format="jpeg", frame_id="overhead_camera")
+        log.text(f"fitness {run.fitness:.4f}, {run.targets_reached} targets reached", time_ns=int(round(run.frames[-1].t_s * 1e9)), name="tracking")
+
+
+def write_outputs(run: TrackedRun, out_dir: str | Path, *, provenance: dict) -> list[Path]:
+    """Write the run's files into ``out_dir``; each file appears whole or not at all."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    png = path_png(run)
+    doc = fitness_document(run, provenance=provenance)
+    write_mcap(run, out / "track.mcap", metadata={**provenance, "fitness": run.fitness})
+    write_bytes_atomic(out / "trajectory.csv", trajectory_csv(run).encode())
+    write_bytes_atomic(out / "frames.csv", frames_csv(run).encode())
+    write_bytes_atomic(out / "path.png", png)
+    write_json_atomic(out / "fitness.json", doc)  # last: its presence marks a finished run
+    return [out / n for n in ("trajectory.csv", "frames.csv", "track.mcap", "path.png", "fitness.json")]
+
+
+# -------------------------------------------------------------------------------------------- CLI
+
+
+def parse_targets(values: Sequence[str]) -> tuple[tuple[float, float], ...]:
+    targets = []
+    for v in values:
+        parts = v.split(",")
+        if len(parts) != 2:
+            raise ValueError(v)
+        targets.append((float(parts[0]), float(parts[1])))
+    return tuple(targets)
+
+
+def track_source(
+    source: str, camera: CameraCalibration, floor: FloorCalibration, settings: TrackSettings
+) -> TrackedRun:
+    """Open ``source``, track it and score the run (no files written)."""
+    with FrameSource(source) as frames:
+        event: threading.Event | None = None
+        key_time: list[float] = []
+        if settings.start == "key":
+            if not frames.live:
+                raise TrackingError(f"{source}: start: --start key needs a live camera; use motion or now for a video")
+            event = threading.Event()
+            t_start = time.monotonic()
+
+            def wait_key() -> None:
+                input("tracking.track: press Enter to start the run\n")
+                key_time.append(time.monotonic() - t_start)
+                event.set()
+
+            threading.Thread(target=wait_key, daemon=True).start()
+        records, images, fps = track_frames(frames, camera, floor, settings, source=source, start_event=event, key_time=key_time)
+    if not records:
+        raise SourceError(f"{source}: source: expected frames, got none")
+    run = score_run(records, settings, key_t_s=key_time[0] if key_time else None)
+    run.images = images
+    run.tracker_fps = fps
+    return run
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m tracking.track",
+        description="Track the robot's AprilTag from the overhead camera, score the run and write its files.",
+    )
+    parser.add_argument("--source", required=True, help="camera index (0), or a video file")
+    parser.add_argument("--camera", required=True, help="camera calibration JSON (python -m calibration.camera)")
+    parser.add_argument("--floor", required=True, help="floor calibration JSON (python -m calibration.floor)")
+    parser.add_argument("--out", required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png")
+    parser.add_argument("--tag-id", type=int, default=0, help="id of the robot's tag36h11 tag (default 0)")
+    parser.add_argument("--tag-height", type=float, default=0.0603, help="height of the tag's face above the floor, m (default 0.0603, the core's top)")
+    parser.add_argument("--tag-yaw", type=float, default=0.0, help="robot heading minus tag heading, degrees (default 0: tag x along robot x)")
+    parser.add_argument("--duration", type=float, default=24.0, help="run length in seconds (default 24, SPEC 9)")
+    parser.add_argument("--targets", nargs="+", default=["0.4,0", "0,-0.4"], metavar="X,Y", help="targets in the start frame, m (default 0.4,0 0,-0.4)")
+    parser.add_argument("--start", choices=START_MODES, default="motion", help="when the run starts: first motion (default), Enter key, or now")
+    parser.add_argument("--robot-id", help="robot id recorded in fitness.json (for sim.gap)")
+    parser.add_argument("--terrain", choices=("flat", "rugged"), help="terrain recorded in fitness.json (for sim.gap)")
+    args = parser.parse_args(argv)
+    try:
+        targets = parse_targets(args.targets)
+    except ValueError:
+        print(f"--targets: expected X,Y pairs in metres such as 0.4,0, got {' '.join(args.targets)}", file=sys.stderr)
+        return 2
+    if args.duration <= 0:
+        print(f"--duration: expected a positive number of seconds, got {args.duration}", file=sys.stderr)
+        return 2
+    settings = TrackSettings(
+        tag_id=args.tag_id,
+        tag_height_m=args.tag_height,
+        tag_yaw_rad=math.radians(args.tag_yaw),
+        duration_s=args.duration,
+        targets=targets,
+        start=args.start,
+    )
+    try:
+        camera = load_camera(args.camera)
+        floor = load_floor(args.floor)
+        run = track_source(args.source, camera, floor, settings)
+    except (CalibrationFileError, SourceError) as error:
+        print(error, file=sys.stderr)
+        return 2
+    except TrackingError as error:
+        print(f"{args.source}: {error}", file=sys.stderr)
+        return 2
+    provenance = {
+        "source": args.source,
+        "camera": args.camera,
+        "floor": args.floor,
+        "robot_id": args.robot_id,
+        "terrain": args.terrain,
+    }
+    write_outputs(run, args.out, provenance=provenance)
+    detected = sum(r.observation is not None for r in run.frames)
+    warn = "" if run.complete else " (the source ended before the run did: missing samples are marked as gaps)"
+    print(
+        f"tracking.track: fitness {run.fitness:.4f}, {run.targets_reached} targets reached, path {run.path_length_m:.3f} m; "
+        f"{detected}/{len(run.frames)} frames with the tag, {len(run.rejected)} outliers, {len(run.gaps)} gaps; "
+        f"tracker {run.tracker_fps:.0f} frames/s; wrote {args.out}{warn}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
