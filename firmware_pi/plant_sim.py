@@ -1,0 +1,324 @@
+"""Software in the loop: the firmware's unchanged control loop against the MuJoCo simulation.
+
+``python firmware_pi/run.py robot.json --plant sim`` runs exactly the code the robot runs, with
+only the world swapped at its lowest boundaries:
+
+* **Servos.** The loop writes pulses through the real Adafruit PCA9685 driver into the
+  register-level fake chip (:mod:`firmware_pi.fake_bus`). Before every stretch of physics the
+  plant decodes each channel's pulse back to a joint target with the inverse of the hardware
+  file's calibration (so clamping, slew limiting and the 4.9 us PWM step all act, as on the
+  robot) and hands it to the simulated servos (:class:`sim.evaluator.Simulation`). A channel that
+  is off keeps its last target.
+* **Camera.** A camera is added to the simulated core (front top edge, looking along the body's
+  +x, the hardware file's resolution and horizontal field of view) through ``spec_hook``. Frames
+  are rendered offscreen at the camera's frame rate *in simulated time* and handed to the
+  firmware's own camera thread and red-target detector. The plant waits until the thread has
+  processed each frame, so a run is deterministic. As on the floor, only the current target's
+  red cube is shown: when a 5 Hz sample comes within r of it, it is removed and the next appears.
+  Without a GL backend (``MUJOCO_GL=egl|osmesa``) the run goes on without camera steering, and
+  says so.
+* **Time.** The loop's clock is the simulation's: sleeping until a deadline steps the physics to
+  it, so the loop runs as fast as the machine allows and its timing figures are those of the
+  simulated schedule (lateness 0).
+
+The core's trajectory is sampled at the protocol's 5 Hz and scored with
+:func:`shared_cpg.point_navigation_fitness` on :data:`shared_cpg.PHYSICAL_TARGETS`, next to
+:func:`sim.evaluator.evaluate` of the same robot under ``PHYSICAL_PROTOCOL`` (what
+``python -m sim.evaluate --protocol physical`` reports), whose steering uses the true pose
+instead of a camera. This is the only module of :mod:`firmware_pi` that imports MuJoCo or
+:mod:`sim`, and only ``--plant sim`` imports it.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from shared_cpg import Robot, point_navigation_fitness
+from shared_cpg.fitness import REACH_RADIUS_M
+
+from .fake_bus import fake_servo_hat
+from .hardware import Hardware, check_robot_mapping
+from .servos import angle_for_pulse
+
+CAMERA_NAME = "pi_camera"
+#: Camera mount on the core, in the core body's frame (m): front top edge, looking forward.
+CAMERA_POS_M = (0.040, 0.0, 0.036)
+
+
+class RenderedFrames:
+    """A frame source fed by the plant; :meth:`push` returns once the previous frame is processed.
+
+    The firmware's camera thread calls :meth:`read` when it is ready for the next frame; the
+    plant's :meth:`push` hands one over and waits until the thread is back in :meth:`read` (it has
+    run the detector and published the detection), which keeps simulated runs deterministic.
+    """
+
+    def __init__(self, *, timeout_s: float = 5.0):
+        self.timeout_s = timeout_s
+        self._frames: queue.Queue = queue.Queue(maxsize=1)
+        self._ready = threading.Event()
+        self._closed = threading.Event()
+        self.pushed = 0
+
+    def read(self) -> np.ndarray | None:
+        self._ready.set()
+        while not self._closed.is_set():
+            try:
+                frame = self._frames.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._ready.clear()
+            return frame
+        return None
+
+    def push(self, frame: np.ndarray) -> bool:
+        """Hand over a frame; False if no camera thread took it within ``timeout_s``."""
+        if not self._ready.wait(self.timeout_s):
+            return False
+        self._ready.clear()
+        self._frames.put(frame)
+        self.pushed += 1
+        # back in read() = done with this frame
+        deadline = self.timeout_s
+        while not self._ready.wait(0.05):
+            deadline -= 0.05
+            if deadline <= 0 or self._closed.is_set():
+                return False
+        return True
+
+    def close(self) -> None:
+        self._closed.set()
+
+
+class SimClock:
+    """The loop's clock in simulated time: sleeping until ``t`` steps the physics to ``t``."""
+
+    def __init__(self, plant: SimPlant, *, epoch0_ns: int):
+        self.plant = plant
+        self._epoch0_ns = epoch0_ns
+
+    def now(self) -> float:
+        return round(self.plant.time_s, 9)  # whole timesteps: no -1e-15 s "lateness"
+
+    def sleep_until(self, t_s: float, stop: threading.Event) -> None:
+        if not stop.is_set():
+            self.plant.advance_to(t_s)
+
+    def epoch_ns(self, t_s: float) -> int:
+        return self._epoch0_ns + round(t_s * 1e9)
+
+
+class SimPlant:
+    """The simulated robot behind the fake servo HAT and the simulated camera.
+
+    Args:
+        robot: the robot being run.
+        hardware: its hardware file (calibration to decode pulses, camera settings).
+        duration_s: the run length (trajectory samples stop there).
+        terrain: "flat" or "rugged".
+        seed: terrain seed.
+        camera: render the on-board camera (False: no steering).
+        compare: also evaluate the robot with ``sim.evaluator.evaluate`` (physical protocol).
+        progress: receives human-readable notes.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        hardware: Hardware,
+        *,
+        duration_s: float = 24.0,
+        terrain: str = "flat",
+        seed: int = 0,
+        camera: bool = True,
+        compare: bool = True,
+        progress: Callable[[str], None] | None = None,
+    ):
+        import time
+
+        from sim.render import NoGLBackend, choose_gl_backend
+
+        choose_gl_backend()  # before mujoco is imported for the first time
+        import mujoco
+
+        from sim.evaluator import PHYSICAL_PROTOCOL, Simulation
+        from sim.render import open_renderer
+        from sim.terrain import Terrain
+
+        self._mujoco = mujoco
+        self.robot = robot
+        self.hardware = hardware
+        self.duration_s = duration_s
+        self.compare = compare
+        self.say = progress or (lambda line: None)
+        self.protocol = PHYSICAL_PROTOCOL
+        self.targets = tuple(tuple(t) for t in self.protocol.targets)
+        self.terrain = Terrain(terrain, seed)
+        self.servos = check_robot_mapping(hardware, [h.id for h in robot.body.hinges])
+        cam = hardware.camera
+        self.sim = Simulation(
+            robot, terrain=self.terrain, targets=self.targets, spec_hook=self._add_camera if camera else None
+        )
+        self.timestep_s = float(self.sim.model.opt.timestep)
+        self.clock = SimClock(self, epoch0_ns=time.time_ns())
+        self.bus, self.chip = fake_servo_hat(address=hardware.i2c.address, clock=self.clock.now)
+        self.joint_targets = [0.0] * len(self.servos)
+        self.sample_period_s = 1.0 / self.protocol.sample_hz
+        self.samples: list[tuple[float, float, float]] = []
+        self.reached = 0
+        self.unstable = ""
+        self.log = None
+        self._at: Callable[[float], int] | None = None
+        self._next_sample_s = 0.0
+        self.frame_period_s = 1.0 / cam.fps
+        self._next_frame_s = 0.0
+        self.frames_rendered = 0
+        self.renderer = None
+        self.frame_source: RenderedFrames | None = None
+        self.camera_note = "camera off (--camera none)" if not camera else ""
+        self._target_geoms = [self.sim.model.geom(f"target_{i + 1}").id for i in range(len(self.targets))]
+        self._target_pos = [self.sim.model.geom_pos[g].copy() for g in self._target_geoms]
+        if camera:
+            try:
+                self.renderer = open_renderer(self.sim.model, width=cam.width_px, height=cam.height_px)
+                self.frame_source = RenderedFrames()
+            except NoGLBackend as error:
+                self.camera_note = f"{error}: --plant sim runs without camera steering"
+                self.say(self.camera_note)
+        self._show_current_target()
+        self._sample()
+
+    # -- model ---------------------------------------------------------------------------------
+    def _add_camera(self, spec: Any) -> None:
+        cam = self.hardware.camera
+        hfov = math.radians(cam.hfov_deg)
+        fovy_deg = math.degrees(2.0 * math.atan(math.tan(hfov / 2.0) * cam.height_px / cam.width_px))
+        # MuJoCo cameras look along their -z with +y up: x -> body -y (image right), y -> body +z.
+        spec.body("core").add_camera(
+            name=CAMERA_NAME, pos=list(CAMERA_POS_M), xyaxes=[0, -1, 0, 0, 0, 1], fovy=fovy_deg
+        )
+
+    def _show_current_target(self) -> None:
+        """Only the target being sought is on the floor (reached ones are taken away)."""
+        model = self.sim.model
+        for i, geom in enumerate(self._target_geoms):
+            model.geom_pos[geom] = self._target_pos[i] if i == self.reached else (0.0, 0.0, -50.0)
+
+    # -- time ----------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.sim.time_s
+
+    def _apply_pulses(self) -> None:
+        for k, servo in enumerate(self.servos):
+            pulse = self.chip.pulse_us(servo.channel)
+            if pulse is not None:
+                self.joint_targets[k] = angle_for_pulse(servo, pulse)
+        self.sim.set_joint_targets(self.joint_targets)
+
+    def _sample(self) -> None:
+        t = self._next_sample_s
+        self._next_sample_s += self.sample_period_s
+        if t > self.duration_s + 1e-9 or self.unstable:
+            return
+        self.unstable = self.sim.unstable()
+        if self.unstable:
+            self.say(f"simulation unstable at t = {t:.1f} s: {self.unstable}")
+            return
+        x, y, heading = self.sim.core_pose()
+        self.samples.append((t, x, y))
+        if self.reached < len(self.targets):
+            tx, ty = self.targets[self.reached]
+            if math.hypot(x - tx, y - ty) <= REACH_RADIUS_M:
+                self.reached += 1
+                self.say(f"t {t:5.1f} s  target {self.reached} reached")
+                self._show_current_target()
+        if self.log is not None and self._at is not None:
+            self.log.pose("/sim/core_pose", time_ns=self._at(t), x=x, y=y, yaw_rad=heading)
+
+    def _frame(self) -> None:
+        self._next_frame_s += self.frame_period_s
+        if self.renderer is None or self.frame_source is None:
+            return
+        self.renderer.update_scene(self.sim.data, camera=CAMERA_NAME)
+        rgb = self.renderer.render()
+        self.frames_rendered += 1
+        self.frame_source.push(np.ascontiguousarray(rgb[:, :, ::-1]))
+
+    def advance_to(self, t_s: float) -> None:
+        """Step the physics to ``t_s``, sampling the trajectory and rendering frames on the way."""
+        half = self.timestep_s / 2.0
+        while True:
+            now = self.time_s
+            if now >= self._next_sample_s - half:
+                self._sample()
+                continue
+            if now >= self._next_frame_s - half:
+                self._frame()
+                continue
+            if now >= t_s - half:
+                return
+            stop_at = min(t_s, self._next_sample_s, self._next_frame_s)
+            self._apply_pulses()
+            nstep = max(1, round((stop_at - now) / self.timestep_s))
+            self.sim.advance(nstep * self.timestep_s)
+
+    # -- run hooks -----------------------------------------------------------------------------
+    def attach_log(self, log: Any, at: Callable[[float], int]) -> None:
+        self.log, self._at = log, at
+        for t, x, y in self.samples:  # the spawn sample was taken before the log existed
+            log.pose("/sim/core_pose", time_ns=at(t), x=x, y=y, yaw_rad=self.sim.core_pose()[2])
+
+    def summary(self) -> dict[str, Any]:
+        """Score the run (physical protocol) and compare with ``sim.evaluator.evaluate``."""
+        if self.frame_source is not None:
+            self.frame_source.close()
+        score = point_navigation_fitness(self.samples, self.targets) if self.samples else None
+        result: dict[str, Any] = {
+            "terrain": self.terrain.kind,
+            "seed": self.terrain.seed,
+            "samples": len(self.samples),
+            "frames_rendered": self.frames_rendered,
+            "camera": self.camera_note or "rendered",
+            "unstable": self.unstable,
+            "trajectory": [list(s) for s in self.samples],
+        }
+        lines = []
+        if score is not None:
+            result.update(fitness=score.fitness, targets_reached=score.targets_reached, path_length_m=score.path_length)
+            lines.append(
+                f"software in the loop ({self.terrain.kind}, camera steering): fitness {score.fitness:.3f}, "
+                f"{score.targets_reached} targets, path {score.path_length:.2f} m"
+            )
+        if self.unstable:
+            lines.append(f"simulation unstable: {self.unstable}")
+        if self.camera_note:
+            lines.append(self.camera_note)
+        if self.compare:
+            from sim.evaluator import evaluate
+
+            reference = evaluate(self.robot, terrain=self.terrain, protocol=self.protocol)
+            result.update(
+                reference_fitness=reference.fitness,
+                reference_targets_reached=reference.targets_reached,
+                reference_path_length_m=reference.path_length,
+            )
+            lines.append(
+                f"sim.evaluate --protocol physical (pose steering): fitness {reference.fitness:.3f}, "
+                f"{reference.targets_reached} targets, path {reference.path_length:.2f} m"
+            )
+        result["lines"] = lines
+        return result
+
+    def close(self) -> None:
+        if self.frame_source is not None:
+            self.frame_source.close()
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
