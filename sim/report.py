@@ -366,6 +366,11 @@ def _save(fig, path: Path) -> Path:
 
 
 def _mark_changes(ax, schedule: Sequence[str]) -> None:
+    """Dotted verticals at terrain changes (red: easy to complex, black: complex to easy);
+    also makes the generation axis integer-valued."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     for g, direction in terrain_changes(schedule):
         ax.axvline(g - 0.5, color=CHANGE_COLOURS[direction], linestyle=":", linewidth=1.2)
 
@@ -504,14 +509,13 @@ def figure_transferability(setups: _Setups, out: Path) -> tuple[Section, dict]:
                 tests.append((env, direction, setups.systems[0], setups.systems[1], result.n_a, result.n_b,
                               float(np.mean(a)) if a.size else math.nan, float(np.mean(b)) if b.size else math.nan,
                               result.test, result.statistic, result.p_value))
-                top = max([float(np.max(x)) for x in (a, b) if x.size] or [0.0])
-                ax.text(e, top * 1.05 if top > 0 else 0.05, f"p={_fmt_p(result.p_value)}", ha="center", fontsize=7)
         ax.axhline(1.0, color="grey", linewidth=0.8)
-        ax.set_xticks(range(len(dynamic)), dynamic)
+        p_values = {t[0]: t[-1] for t in tests if t[1] == direction}
+        ax.set_xticks(range(len(dynamic)), [f"{env}\np={_fmt_p(p_values.get(env, math.nan))}" for env in dynamic])
         ax.set_title(titles[direction])
         ax.set_ylabel("transferability (after / before)")
-        if not dynamic:
-            ax.text(0.5, 0.5, "no terrain change\nin these experiments", ha="center", va="center", transform=ax.transAxes)
+        if not any(values.get((env, s, direction), np.array([])).size for env in dynamic for s in setups.systems):
+            ax.text(0.5, 0.5, "no change with a ratio\nin this direction", ha="center", va="center", transform=ax.transAxes)
     handles, labels = axes[0][0].get_legend_handles_labels()
     if handles:
         axes[0][0].legend(fontsize=7)
@@ -674,11 +678,13 @@ def figure_pca(setups: _Setups, out: Path) -> Section:
                 ax.plot(outline[:, 0], outline[:, 1], "-", color=setups.colour(system), linewidth=1)
         loadings = result.loadings if result.loadings.shape[1] == 2 else np.column_stack([result.loadings, np.zeros(8)])
         reach = float(np.max(np.abs(scores))) if np.max(np.abs(scores)) > 0 else 1.0
-        arrow_scale = reach / max(float(np.max(np.abs(loadings))), 1e-9)
+        arrow_scale = 0.8 * reach / max(float(np.max(np.abs(loadings))), 1e-9)
         for name, (lx, ly) in zip(morphology.DESCRIPTOR_NAMES, loadings, strict=True):
             ax.annotate("", xy=(lx * arrow_scale, ly * arrow_scale), xytext=(0, 0), arrowprops=dict(arrowstyle="->", color="#444444"))
-            ax.text(lx * arrow_scale * 1.08, ly * arrow_scale * 1.08, name, fontsize=7, color="#444444")
+            ax.text(lx * arrow_scale * 1.1, ly * arrow_scale * 1.1, name, fontsize=7, color="#444444", ha="center", va="center")
             loading_rows.append((env, name, lx, ly))
+        ax.set_xlim(min(ax.get_xlim()[0], -1.2 * reach), max(ax.get_xlim()[1], 1.2 * reach))
+        ax.set_ylim(min(ax.get_ylim()[0], -1.2 * reach), max(ax.get_ylim()[1], 1.2 * reach))
         ratio = list(result.explained_variance_ratio) + [0.0]
         ax.set_xlabel(f"Dim1 ({100 * ratio[0]:.0f} %)")
         ax.set_ylabel(f"Dim2 ({100 * ratio[1]:.0f} %)")
@@ -742,7 +748,7 @@ def render_robots(jobs: list[dict], *, timeout_s: float = 120.0) -> str | None:
 
 
 def _render_worker(job_file: str) -> int:
-    """Child process: render each job's robot on flat ground with MuJoCo (exit 0 on success)."""
+    """Child process: render each job's robot on its terrain with MuJoCo (exit 0 on success)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -757,16 +763,17 @@ def _render_worker(job_file: str) -> int:
     try:
         for job in jobs:
             body = robot_from_dict(job["robot_json"]).body
-            model = build_model(body, terrain=Terrain("flat"))
+            model = build_model(body, terrain=Terrain(job.get("terrain", "flat"), seed=job.get("terrain_seed", 0)))
             data = mujoco.MjData(model)
             mujoco.mj_forward(model, data)
             if renderer is not None:
                 renderer.close()
             renderer = mujoco.Renderer(model, *RENDER_SIZE_PX)
             camera = mujoco.MjvCamera()
-            camera.lookat[:] = data.body("core").xpos
-            extent = max(1, max(abs(c) for m in body.modules for c in m.position[:2]))
-            camera.distance = 0.45 + 0.16 * extent
+            centres = data.xpos[1:]  # every body but the world
+            middle = (centres.min(axis=0) + centres.max(axis=0)) / 2
+            camera.lookat[:] = middle
+            camera.distance = 0.5 + 2.0 * float(np.max(np.linalg.norm(centres - middle, axis=1)))
             camera.azimuth = 135.0
             camera.elevation = -35.0
             renderer.update_scene(data, camera=camera)
@@ -813,16 +820,18 @@ def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> S
     import matplotlib.image as mpimg
     import matplotlib.pyplot as plt
 
-    best = []
+    best, exp_of = [], []
     for env in setups.envs:
         for system in setups.systems:
-            finals = sorted((f for e in setups.get(env, system) for f in e.final), key=lambda f: -f.fitness)
+            finals = sorted(((f, e) for e in setups.get(env, system) for f in e.final), key=lambda fe: -fe[0].fitness)
             if finals:
-                best.append((env, system, finals[0]))
+                best.append((env, system, finals[0][0]))
+                exp_of.append(finals[0][1])
     jobs = []
     with tempfile.TemporaryDirectory() as tmp:
         for k, (_env, _system, f) in enumerate(best):
-            jobs.append({"robot_json": f.robot_json, "png": str(Path(tmp) / f"render_{k}.png")})
+            terrain_seed = int(exp_of[k].runs[0]["config"].get("terrain_seed", 0))
+            jobs.append({"robot_json": f.robot_json, "png": str(Path(tmp) / f"render_{k}.png"), "terrain": f.terrain, "terrain_seed": terrain_seed})
         backend = render_robots(jobs) if render in ("auto", "mujoco") else None
         method = f"MuJoCo offscreen render ({backend})" if backend else "drawing of the module boxes (no GL backend)"
         rows, figures = [], []
