@@ -424,7 +424,7 @@ def figure_fitness(setups: _Setups, out: Path) -> Section:
     _save(fig, out / "fitness.png")
     _write_csv(out / "fitness.csv", ["env", "system", "statistic", "generation", "mean", "ci95_low", "ci95_high", "runs"], rows)
     return Section(
-        "1. Fitness per generation",
+        "Fitness per generation",
         "Lines: mean over runs of each run's mean population fitness (after learning); dots: mean "
         "over runs of each run's best. Bands: 95 % confidence (t x standard error over runs). Dotted "
         "verticals mark terrain changes: red from flat to rugged (easy to complex), black from rugged "
@@ -458,7 +458,7 @@ def figure_learning_delta(setups: _Setups, out: Path) -> Section:
     _save(fig, out / "learning_delta.png")
     _write_csv(out / "learning_delta.csv", ["env", "system", "generation", "mean", "ci95_low", "ci95_high", "runs"], rows)
     return Section(
-        "2. Learning delta",
+        "Learning delta",
         "Fitness after learning minus fitness before learning of the robots born in each generation "
         "(mean per run, then mean over runs with the 95 % t band).",
         ["learning_delta.png"],
@@ -534,7 +534,7 @@ def figure_transferability(setups: _Setups, out: Path) -> tuple[Section, dict]:
         ],
     )
     section = Section(
-        "3. Transferability at terrain changes",
+        "Transferability at terrain changes",
         "At each change every survivor is evaluated again in the new terrain (learning included). "
         "Transferability = mean survivor fitness in the new terrain / mean fitness they had in the "
         "old one, one value per run and change (changes whose old mean is not positive have no "
@@ -616,7 +616,7 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
     )
     return [
         Section(
-            "4a. Parent-offspring similarity",
+            "Parent-offspring similarity",
             "Controller similarity: cosine of the fitter parent's and the child's brain arrays after "
             "learning (440 x 14, flattened; for a parent re-learned at a terrain change, its latest "
             "learned array before the child's birth); 0 for the initial population. Morphological "
@@ -627,7 +627,7 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
             ["similarity.csv"],
         ),
         Section(
-            "4b. Fitness against similarity",
+            "Fitness against similarity",
             "Every child with a parent (generation 1 on), fitness after learning against its "
             "similarity to its fitter parent, with Pearson's r and Spearman's rho.",
             ["similarity_scatter.png"],
@@ -695,7 +695,7 @@ def figure_pca(setups: _Setups, out: Path) -> Section:
     _write_csv(out / "pca_scores.csv", ["env", "system", "dim1", "dim2", *morphology.DESCRIPTOR_NAMES], score_rows)
     _write_csv(out / "pca_loadings.csv", ["env", "trait", "dim1", "dim2"], loading_rows)
     return Section(
-        "5. Morphological traits (PCA)",
+        "Morphological traits (PCA)",
         "Principal components of the 8 standardised traits of the robots in the last generation of "
         "every run, both systems together per environment (points), with each system's 95 % "
         "confidence ellipse and the traits' loadings as arrows (scaled to the plot).",
@@ -849,10 +849,12 @@ def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> S
             (out / f"{name}.robot.json").write_text(json.dumps(f.robot_json, indent=2) + "\n", encoding="utf-8")
             figures.append(f"{name}.png")
             body = _body(f.robot_json, name)
-            rows.append((env, system, f.run, f.robot_id, f.generation, f.terrain, f.fitness, len(body.modules), len(body.hinges), f"{name}.robot.json"))
-    _write_csv(out / "best_robots.csv", ["env", "system", "run", "robot_id", "generation", "terrain", "fitness", "modules", "hinges", "robot_json"], rows)
+            picture = f"render ({backend})" if backend else "drawing"
+            rows.append((env, system, f.run, f.robot_id, f.generation, f.terrain, f.fitness, len(body.modules), len(body.hinges), picture, f"{name}.robot.json"))
+    header = ["env", "system", "run", "robot_id", "generation", "terrain", "fitness", "modules", "hinges", "picture", "robot_json"]
+    _write_csv(out / "best_robots.csv", header, rows)
     return Section(
-        "6. Best robot of each setup",
+        "Best robot of each setup",
         f"The fittest robot of the last generation over all runs of each setup ({method}), with its "
         "fitness after learning in the last generation's terrain. Its robot.json sits beside the "
         "picture, ready for firmware_pi.",
@@ -890,7 +892,7 @@ def figure_trajectories(setups: _Setups, out: Path) -> Section:
     _save(fig, out / "trajectories.png")
     _write_csv(out / "trajectories.csv", ["env", "system", "rank", "run", "robot_id", "fitness", "t_s", "x_m", "y_m"], rows)
     return Section(
-        "7. Trajectories of the best robots",
+        "Trajectories of the best robots",
         f"The core's path of the {N_TRAJECTORIES} fittest robots of the last generation (all runs "
         "together), as stored by the evolution (learned brain; a survivor's latest re-evaluation), "
         "with the start and the targets in order.",
@@ -954,7 +956,7 @@ def summary(setups: _Setups, out: Path) -> Section:
         html_rows,
     )
     return Section(
-        "8. Summary",
+        "Summary",
         "Per run, the mean and the maximum fitness of the last generation's population; then the "
         "mean over runs with its 95 % t interval, and the best robot overall. The ratio divides the "
         f"first system's mean by the second's ({names}; ratio and p sit on the first system's row); "

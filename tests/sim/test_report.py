@@ -100,6 +100,9 @@ def test_report_numbers_match_the_databases(micro_results, tmp_path):
     out = tmp_path / "r"
     assert report.main([str(micro_results), "--out", str(out), "--quiet", "--render", "drawing"]) == 0
 
+    assert {r["picture"] for r in _csv(out / "best_robots.csv")} == {"drawing"}  # the fallback picture
+    assert "drawing of the module boxes" in (out / "report.html").read_text()
+
     summary = {row["system"]: row for row in _csv(out / "summary.csv")}
     transfers = _csv(out / "transferability.csv")
     fitness = _csv(out / "fitness.csv")
@@ -223,3 +226,17 @@ def test_drawing_of_a_body_places_every_module():
     assert centres == [(0.0, 0.0), (0.0, 1.0), (0.0, 2.0)]
     assert len(side.patches) == 3
     plt.close(fig)
+
+
+def test_offscreen_render_of_a_robot(tmp_path):
+    robot = json.loads((Path(__file__).resolve().parents[1] / "vectors" / "spider.robot.json").read_text())
+    png = tmp_path / "spider.png"
+    backend = report.render_robots([{"robot_json": robot, "png": str(png), "terrain": "rugged", "terrain_seed": 0}])
+    if backend is None:
+        pytest.skip(f"no offscreen GL backend works here (tried MUJOCO_GL in {report._gl_candidates()}); the report draws instead")
+    image = mpimg.imread(png)
+    assert image.shape[:2] == report.RENDER_SIZE_PX
+    # the yellow core must be in the picture: some pixels with high red+green and low blue
+    rgb = image[..., :3]
+    assert np.any((rgb[..., 0] > 0.7) & (rgb[..., 1] > 0.6) & (rgb[..., 2] < 0.3))
+
