@@ -35,8 +35,10 @@ if __package__ in (None, ""):  # run as a script: firmware_pi/ is sys.path[0]; i
     __package__ = "firmware_pi"  # noqa: A001 - lets the relative imports below work
 
 import argparse
+import contextlib
 import dataclasses
 import datetime as _dt
+import io
 import json
 import math
 import os
@@ -405,8 +407,13 @@ class _Stopped(Exception):
     """A signal arrived while waiting for the start button."""
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit code 2 (argparse would print the usage too)
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="firmware_pi/run.py",
         description="Run an exported robot's CPG brain on the Raspberry Pi's servos, steered by its camera.",
         epilog=(
@@ -496,14 +503,16 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 def _hardware_bus(hardware: Hardware) -> Any:
     """Blinka's I2C bus on a Pi (bus 1 via board.SCL/SDA; other buses via adafruit-extended-bus)."""
     try:
-        if hardware.i2c.bus == 1:
-            import board
-            import busio
+        # Blinka prints board-detection warnings off a Pi; the error below says what matters.
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            if hardware.i2c.bus == 1:
+                import board
+                import busio
 
-            return busio.I2C(board.SCL, board.SDA)
-        from adafruit_extended_bus import ExtendedI2C
+                return busio.I2C(board.SCL, board.SDA)
+            from adafruit_extended_bus import ExtendedI2C
 
-        return ExtendedI2C(hardware.i2c.bus)
+            return ExtendedI2C(hardware.i2c.bus)
     except Exception as error:  # Blinka raises ImportError, RuntimeError, ValueError... off a Pi
         raise InputError(
             f"{hardware.source}: i2c.bus: expected I2C bus {hardware.i2c.bus} of a Raspberry Pi with I2C enabled "

@@ -45,3 +45,19 @@ def load_targets(name: str) -> dict:
 def write_json(path: Path, data: dict) -> Path:
     path.write_text(json.dumps(data, indent=2))
     return path
+
+
+def vector_robot(name: str):
+    """The test-vector robot NAME and its recorded joint targets."""
+    from shared_cpg import load_robot
+
+    return load_robot(VECTORS / f"{name}.robot.json"), load_targets(name)
+
+
+def hinge_ids(robot) -> list[int]:
+    return [h.id for h in robot.body.hinges]
+
+
+def tick_writes(chip, channel: int) -> list:
+    """The chip's write log for one channel."""
+    return chip.history(channel)
