@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
 
 from shared_cpg import FACES, MAX_MODULES, BodyError, ModuleSpec, build_body, load_robot
 from sim.morphology import (
@@ -16,8 +17,10 @@ from sim.morphology import (
     descriptors,
     limbs_limit,
     max_normalised_similarity,
+    module_tree,
     tree_edit_distance,
 )
+from tests.strategies import bodies
 
 S = ModuleSpec
 
@@ -189,3 +192,29 @@ def test_shared_vectors_have_valid_traits(name):
     v = descriptor_vector(body)
     assert np.all((v >= 0) & (v <= 1))
     assert v[0] == pytest.approx(len(body.modules) / MAX_MODULES)
+
+
+@settings(max_examples=60, deadline=None)
+@given(bodies(), bodies(), bodies())
+def test_tree_edit_distance_is_a_metric_bounded_by_the_sizes(a, b, c):
+    ab = tree_edit_distance(a, b)
+    assert ab == tree_edit_distance(b, a)
+    assert (ab == 0) == (_labels(a) == _labels(b))
+    assert ab <= tree_edit_distance(a, c) + tree_edit_distance(c, b)
+    # never more than deleting a's non-core modules and inserting b's
+    assert abs(len(a.modules) - len(b.modules)) <= ab <= len(a.modules) + len(b.modules) - 2
+
+
+def _labels(body):
+    def walk(node):
+        return (node.label, tuple(walk(c) for c in node.children))
+
+    return walk(module_tree(body))
+
+
+@settings(max_examples=100, deadline=None)
+@given(bodies())
+def test_traits_of_any_body_lie_in_the_unit_interval(body):
+    d = descriptors(body)
+    assert all(0.0 <= d[k] <= 1.0 for k in DESCRIPTOR_NAMES), d
+    assert d["bricks"] + d["hinges"] == pytest.approx((len(body.modules) - 1) / (MAX_MODULES - 1))
