@@ -120,9 +120,7 @@ def find_databases(results_dir: Path) -> list[Path]:
     """
     if not results_dir.is_dir():
         raise ReportInputError(results_dir, "expected a folder of experiment databases, found no such folder")
-    found = sorted(
-        p for p in results_dir.rglob("*") if p.suffix in DATABASE_SUFFIXES and p.is_file() and "report" not in p.parts[len(results_dir.parts):-1]
-    )
+    found = sorted(p for p in results_dir.rglob("*") if p.suffix in DATABASE_SUFFIXES and p.is_file())
     if not found:
         raise ReportInputError(results_dir, f"expected experiment databases ({', '.join('*' + s for s in DATABASE_SUFFIXES)}), found none")
     return found
