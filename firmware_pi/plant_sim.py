@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -138,8 +138,10 @@ class SimPlant:
         seed: int = 0,
         camera: bool = True,
         compare: bool = True,
+        targets: Sequence[Sequence[float]] | None = None,
         progress: Callable[[str], None] | None = None,
     ):
+        import dataclasses
         import time
 
         from sim.render import NoGLBackend, choose_gl_backend
@@ -157,7 +159,12 @@ class SimPlant:
         self.duration_s = duration_s
         self.compare = compare
         self.say = progress or (lambda line: None)
-        self.protocol = PHYSICAL_PROTOCOL
+        self.protocol = dataclasses.replace(
+            PHYSICAL_PROTOCOL,
+            duration_s=duration_s,
+            targets=PHYSICAL_PROTOCOL.targets if targets is None else tuple(tuple(t) for t in targets),
+        )
+        self.is_physical_protocol = self.protocol == PHYSICAL_PROTOCOL
         self.targets = tuple(tuple(t) for t in self.protocol.targets)
         self.terrain = Terrain(terrain, seed)
         self.servos = check_robot_mapping(hardware, [h.id for h in robot.body.hinges])
@@ -303,16 +310,25 @@ class SimPlant:
         if self.compare:
             from sim.evaluator import evaluate
 
-            reference = evaluate(self.robot, terrain=self.terrain, protocol=self.protocol)
-            result.update(
-                reference_fitness=reference.fitness,
-                reference_targets_reached=reference.targets_reached,
-                reference_path_length_m=reference.path_length,
+            label = (
+                "sim.evaluate --protocol physical"
+                if self.is_physical_protocol
+                else f"sim.evaluate (physical protocol, {self.protocol.duration_s:g} s)"
             )
-            lines.append(
-                f"sim.evaluate --protocol physical (pose steering): fitness {reference.fitness:.3f}, "
-                f"{reference.targets_reached} targets, path {reference.path_length:.2f} m"
-            )
+            try:
+                reference = evaluate(self.robot, terrain=self.terrain, protocol=self.protocol)
+            except ValueError as error:  # a duration that is not whole ticks and samples
+                lines.append(f"{label}: not compared ({error})")
+            else:
+                result.update(
+                    reference_fitness=reference.fitness,
+                    reference_targets_reached=reference.targets_reached,
+                    reference_path_length_m=reference.path_length,
+                )
+                lines.append(
+                    f"{label} (pose steering): fitness {reference.fitness:.3f}, "
+                    f"{reference.targets_reached} targets, path {reference.path_length:.2f} m"
+                )
         result["lines"] = lines
         return result
 

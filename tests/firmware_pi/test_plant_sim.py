@@ -1,0 +1,145 @@
+"""Software in the loop: pulses through the real driver and the fake chip drive MuJoCo's servos;
+the rendered on-board camera steers through the real detector; the run is scored."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gpiozero.pins.mock import MockFactory, MockPWMPin
+
+from firmware_pi.hardware import hardware_from_dict
+from firmware_pi.mcap_log import read_messages, read_metadata
+from firmware_pi.run import run
+from firmware_pi.servos import pwm_step_us
+from shared_cpg import JOINT_RANGE_RAD, point_navigation_fitness
+from tests.firmware_pi.helpers import VECTORS, hardware_dict, hinge_ids, vector_robot, write_json
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_decoded_pulses_are_the_simulated_servo_targets():
+    from firmware_pi.plant_sim import SimPlant
+
+    robot, _ = vector_robot("plus")
+    hw = hardware_from_dict(hardware_dict(hinge_ids(robot)))
+    plant = SimPlant(robot, hw, duration_s=2.0, camera=False, compare=False)
+    seen = []
+
+    def on_tick(record):  # ctrl now holds what the previous tick's pulses decoded to
+        seen.append((np.array(plant.sim.data.ctrl), np.array(record.commanded_rad)))
+
+    try:
+        result = run(
+            robot,
+            hw,
+            bus=plant.bus,
+            clock=plant.clock,
+            duration_s=2.0,
+            pin_factory=MockFactory(pin_class=MockPWMPin),
+            plant=plant,
+            on_tick=on_tick,
+            neutral_hold_s=0.2,
+        )
+    finally:
+        plant.close()
+    assert result.stats.ticks == 40 and result.stats.missed_ticks == 0
+    tolerance = max(pwm_step_us(plant.chip.frequency_hz) / s.us_per_rad for s in plant.servos)
+    for (ctrl, _), (_, commanded_before) in zip(seen[1:], seen[:-1], strict=True):
+        assert np.max(np.abs(ctrl - np.clip(commanded_before, -JOINT_RANGE_RAD, JOINT_RANGE_RAD))) <= tolerance
+    assert np.max(np.abs(plant.sim.data.ctrl)) <= tolerance  # ended in the neutral pose (then PWM off)
+    # 5 Hz samples over the run, scored with the shared scorer on the physical targets
+    times = [s[0] for s in plant.samples]
+    assert times == pytest.approx([0.2 * i for i in range(11)])
+    summary = result.plant_summary
+    assert summary["fitness"] == point_navigation_fitness(plant.samples, plant.targets).fitness
+    x_end, y_end = plant.samples[-1][1:]
+    assert math.hypot(x_end, y_end) > 0.005  # it moved
+
+
+SCRIPT = """
+import json, math, sys
+from firmware_pi.plant_sim import SimPlant, CAMERA_POS_M
+from firmware_pi.camera import RedTargetDetector
+from firmware_pi.hardware import hardware_from_dict
+from shared_cpg import load_robot
+from sim.model import TARGET_SIZE_M
+robot = load_robot(sys.argv[1])
+hw = hardware_from_dict(json.loads(sys.argv[2]))
+out = {}
+for name, target in (("right", (0.5, -0.15)), ("left", (0.5, 0.15)), ("ahead", (0.4, 0.0))):
+    plant = SimPlant(robot, hw, duration_s=1.0, targets=[target], compare=False)
+    if plant.renderer is None:
+        print(json.dumps({"no_gl": plant.camera_note})); sys.exit(0)
+    plant.renderer.update_scene(plant.sim.data, camera="pi_camera")
+    frame = plant.renderer.render()[:, :, ::-1].copy()
+    d = RedTargetDetector(hw.camera).detect(frame)
+    x, y, _ = plant.sim.core_pose()
+    # the camera sees the cube's near face most: its centre is half a cube closer than the cube's
+    near_x = target[0] - TARGET_SIZE_M / 2
+    out[name] = {"theta": d.theta_rad, "expected": math.atan2(-(target[1] - y), near_x - x - CAMERA_POS_M[0])}
+    plant.close()
+print(json.dumps(out))
+"""
+
+
+def _subprocess(args, **kw):
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=ROOT, timeout=240, **kw)
+
+
+def test_rendered_camera_gives_the_bearing_of_the_target():
+    robot, _ = vector_robot("snake")  # no module in front of the camera
+    hw = hardware_dict(hinge_ids(robot), camera={"width_px": 160, "height_px": 120, "hfov_deg": 62.2})
+    proc = _subprocess(["-c", SCRIPT, str(VECTORS / "snake.robot.json"), json.dumps(hw)])
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    if "no_gl" in result:
+        pytest.skip(f"no offscreen GL backend: {result['no_gl']}")
+    for name, r in result.items():
+        assert r["theta"] is not None, name
+        assert r["theta"] == pytest.approx(r["expected"], abs=math.radians(1.0)), name
+    assert result["right"]["theta"] > 0.2 and result["left"]["theta"] < -0.2 and abs(result["ahead"]["theta"]) < 0.03
+
+
+def test_sil_cli_scores_and_compares(tmp_path: Path):
+    robot, _ = vector_robot("spider")
+    hw = write_json(tmp_path / "hw.json", hardware_dict(hinge_ids(robot)))
+    log = tmp_path / "sil.mcap"
+    proc = _subprocess(
+        [
+            str(ROOT / "firmware_pi" / "run.py"),
+            str(VECTORS / "spider.robot.json"),
+            "--hardware",
+            str(hw),
+            "--plant",
+            "sim",
+            "--duration",
+            "3",
+            "--log",
+            str(log),
+            "-q",
+            "--neutral-hold",
+            "0.1",
+        ]
+    )
+    assert proc.returncode == 0, proc.stderr
+    line = proc.stdout.strip().splitlines()[-1]
+    assert line.startswith("robot spider: 60/60 ticks in 3.00 s (completed)")
+    assert "software in the loop (flat, camera steering): fitness" in line
+    assert "sim.evaluate (physical protocol, 3 s) (pose steering): fitness" in line
+    plant = read_metadata(log)["plant"]
+    sil, reference = float(plant["fitness"]), float(plant["reference_fitness"])
+    assert abs(sil - reference) < 0.2  # the same robot in the same world: close, not equal (camera vs pose)
+    poses = list(read_messages(log, topics=["/sim/core_pose"]))
+    assert len(poses) == 16
+    if plant["camera"] == "rendered":
+        detections = [m for _, _, m in read_messages(log, topics=["/camera/detection"])]
+        assert len(detections) >= 45 and detections[0]["seen"]  # the first target is straight ahead
+        assert abs(detections[0]["theta_rad"]) < math.radians(3)
+    else:
+        assert "without camera steering" in line
