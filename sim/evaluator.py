@@ -181,18 +181,61 @@ def core_pose(qpos: np.ndarray) -> tuple[float, float, float]:
 TickHook = Callable[[int, "float | None", np.ndarray], None]
 
 
-def _failure(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray) -> str:
-    for warning in _BAD_WARNINGS:
-        if data.warning[warning].number:
-            return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
+def _state_failure(qpos: np.ndarray, time_s: float, expected_time_s: float) -> str:
     if not np.isfinite(qpos).all():
         return "non-finite state"
+    if abs(time_s - expected_time_s) > 1e-6:  # MuJoCo resets the data after a bad acceleration
+        return "MuJoCo reset the simulation (bad acceleration)"
     half = ARENA_SIZE_M / 2
     if abs(qpos[0]) > half or abs(qpos[1]) > half:
         return "core left the arena"
     if abs(qpos[2]) > FLY_HEIGHT_M:
         return "core flew off"
     return ""
+
+
+def _failure(data: mujoco.MjData, qpos: np.ndarray, expected_time_s: float) -> str:
+    for warning in _BAD_WARNINGS:
+        if data.warning[warning].number:
+            return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
+    return _state_failure(qpos, float(data.time), expected_time_s)
+
+
+class _Navigation:
+    """The task side of one run: samples, target order, theta, steering, the score."""
+
+    def __init__(self, outputs: np.ndarray, sides: np.ndarray, protocol: Protocol, plan: _Schedule, start: tuple[float, float]):
+        self.outputs = outputs
+        self.left = sides > 0
+        self.right = sides < 0
+        self.targets = protocol.targets
+        self.plan = plan
+        self.start = start
+        self.reached = 0
+        self.samples: list[tuple[float, float, float]] = []
+        self.reason = ""
+
+    def sample(self, t_s: float, x: float, y: float) -> None:
+        self.samples.append((t_s, x, y))
+        targets, reached = self.targets, self.reached
+        if reached < len(targets) and math.hypot(x - targets[reached][0], y - targets[reached][1]) <= REACH_RADIUS_M:
+            self.reached += 1
+
+    def joint_targets(self, k: int, x: float, y: float, heading: float) -> tuple[np.ndarray, float | None]:
+        signals = self.outputs[k].copy()
+        if not self.targets:
+            return signals * JOINT_RANGE_RAD, None
+        theta = heading_error(x, y, heading, self.targets[min(self.reached, len(self.targets) - 1)])
+        signals[self.left if theta < 0 else self.right] *= slowdown(theta)
+        return signals * JOINT_RANGE_RAD, theta
+
+    def result(self) -> EvaluationResult:
+        trajectory = tuple(self.samples)
+        if self.reason:
+            length = path_length([(s[1], s[2]) for s in trajectory])
+            return EvaluationResult(FAILED_FITNESS, 0, length, trajectory, True, self.reason)
+        score = point_navigation_fitness(trajectory, self.targets, start=self.start)
+        return EvaluationResult(score.fitness, score.targets_reached, score.path_length, trajectory, False, "")
 
 
 def run_closed_loop(
@@ -205,7 +248,7 @@ def run_closed_loop(
     plan: _Schedule,
     on_tick: TickHook | None = None,
 ) -> EvaluationResult:
-    """Run one evaluation from the current state of ``data`` (normally just reset).
+    """Run one evaluation from the spawn state of ``data`` (just reset, t = 0).
 
     Args:
         model, data: the compiled robot; actuator k drives hinge k.
@@ -218,45 +261,85 @@ def run_closed_loop(
     """
     qpos = data.qpos[:7]
     ctrl = data.ctrl
-    left = sides > 0
-    right = sides < 0
-    targets = protocol.targets
-    reached = 0
-    start = (float(qpos[0]), float(qpos[1]))
-    samples: list[tuple[float, float, float]] = []
+    run = _Navigation(outputs, sides, protocol, plan, (float(qpos[0]), float(qpos[1])))
     nstep = plan.steps_per_tick
-    reason = ""
+    period = plan.control_period_s
     for k in range(plan.ticks):
         x, y, heading = core_pose(qpos)
         if k % plan.ticks_per_sample == 0:
-            reason = _failure(model, data, qpos)
-            if reason:
+            run.reason = _failure(data, qpos, k * period)
+            if run.reason:
                 break
-            samples.append((k * plan.control_period_s, x, y))
-            if reached < len(targets) and math.hypot(x - targets[reached][0], y - targets[reached][1]) <= REACH_RADIUS_M:
-                reached += 1
-        signals = outputs[k].copy()
-        if targets:
-            theta = heading_error(x, y, heading, targets[min(reached, len(targets) - 1)])
-            g = slowdown(theta)
-            signals[left if theta < 0 else right] *= g
-        else:
-            theta = None
-        ctrl[:] = signals * JOINT_RANGE_RAD
+            run.sample(k * period, x, y)
+        ctrl[:], theta = run.joint_targets(k, x, y, heading)
         if on_tick is not None:
             on_tick(k, theta, ctrl)
         mujoco.mj_step(model, data, nstep)
     else:
-        reason = _failure(model, data, qpos)
-        if not reason:
+        run.reason = _failure(data, qpos, plan.ticks * period)
+        if not run.reason:
             x, y, _ = core_pose(qpos)
-            samples.append((plan.ticks * plan.control_period_s, x, y))
-    trajectory = tuple(samples)
-    if reason:
-        length = path_length([(s[1], s[2]) for s in trajectory])
-        return EvaluationResult(FAILED_FITNESS, 0, length, trajectory, True, reason)
-    score = point_navigation_fitness(trajectory, targets, start=start)
-    return EvaluationResult(score.fitness, score.targets_reached, score.path_length, trajectory, False, "")
+            run.sample(plan.ticks * period, x, y)
+    return run.result()
+
+
+def run_closed_loop_batch(
+    model: mujoco.MjModel,
+    *,
+    outputs: Sequence[np.ndarray],
+    sides: np.ndarray,
+    protocol: Protocol,
+    plan: _Schedule,
+    nthread: int = 0,
+) -> list[EvaluationResult]:
+    """Many runs of one model at once with ``mujoco.batch`` (threads inside MuJoCo).
+
+    Bit for bit the same results as :func:`run_closed_loop` per run: the batch steps one
+    MjData per simulation exactly as ``mj_step`` does, and the task logic is the same code.
+    """
+    from mujoco import batch as mjbatch
+
+    n = len(outputs)
+    sims = mjbatch.Batch(model, nsim=n, nthread=nthread)
+    sims.reset()
+    qpos = sims.bind("qpos")
+    ctrl = sims.bind("ctrl")
+    time_s = sims.bind("time")
+    runs = [_Navigation(o, sides, protocol, plan, (float(qpos[i, 0]), float(qpos[i, 1]))) for i, o in enumerate(outputs)]
+    active = list(range(n))
+    period = plan.control_period_s
+
+    def check(i: int, expected_s: float) -> bool:
+        runs[i].reason = _state_failure(qpos[i, :7], float(time_s[i]), expected_s)
+        return not runs[i].reason
+
+    for k in range(plan.ticks):
+        sample = k % plan.ticks_per_sample == 0
+        still = []
+        for i in active:
+            x, y, heading = core_pose(qpos[i])
+            if sample:
+                if not check(i, k * period):
+                    continue
+                runs[i].sample(k * period, x, y)
+            ctrl[i], _ = runs[i].joint_targets(k, x, y, heading)
+            still.append(i)
+        active = still
+        if not active:
+            break
+        ids = np.asarray(active, dtype=np.int32) if len(active) < n else None
+        try:
+            sims.step(ids, nstep=plan.steps_per_tick)
+        except mjbatch.SimulationError:
+            for i in active:
+                if sims.status[i] != 0:
+                    runs[i].reason = f"MuJoCo error: {sims.error(i)}"
+            active = [i for i in active if not runs[i].reason]
+    for i in active:
+        if check(i, plan.ticks * period):
+            x, y, _ = core_pose(qpos[i])
+            runs[i].sample(plan.ticks * period, x, y)
+    return [run.result() for run in runs]
 
 
 def _hinge_sides(body: Body) -> np.ndarray:
@@ -309,6 +392,19 @@ class BodyEvaluator:
         )
 
 
+    def evaluate_many(self, brains: Sequence[BrainParameters], *, control_hz: float = 20.0, nthread: int = 0) -> list[EvaluationResult]:
+        """Evaluate many brains at once on ``nthread`` threads (0: all cores) with
+        ``mujoco.batch``; the same results as :meth:`evaluate` one by one, bit for bit."""
+        for brain in brains:
+            if len(brain.hinge_weights) != len(self.sides):
+                raise ValueError(f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}")
+        plan = schedule(self.protocol, control_hz=control_hz, timestep_s=self.physics.timestep_s)
+        outputs = [cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks) for brain in brains]
+        if not outputs:
+            return []
+        return run_closed_loop_batch(self.model, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, nthread=nthread)
+
+
 def evaluate(
     robot: Robot,
     *,
@@ -357,6 +453,9 @@ class Simulation:
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self.n_joints = len(self.body.hinges)
+        self._core_id = self.model.body("core").id
+        has_root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, "root") >= 0
+        self._root_qpos = int(self.model.jnt_qposadr[self.model.joint("root").id]) if has_root else None
         mujoco.mj_forward(self.model, self.data)
 
     def reset(self) -> None:
@@ -370,7 +469,11 @@ class Simulation:
 
     def core_pose(self) -> tuple[float, float, float]:
         """(x, y, heading_rad) of the core; heading is the yaw of its x axis from world +x."""
-        return core_pose(self.data.qpos)
+        if self._root_qpos is not None:
+            return core_pose(self.data.qpos[self._root_qpos : self._root_qpos + 7])
+        xmat = self.data.xmat[self._core_id]  # a spec_hook removed the free joint: read the frame
+        xpos = self.data.xpos[self._core_id]
+        return float(xpos[0]), float(xpos[1]), math.atan2(float(xmat[3]), float(xmat[0]))
 
     def set_joint_targets(self, targets_rad: Sequence[float]) -> None:
         """Servo position targets (rad, hinge order), clipped to the servo range +-1.047."""
@@ -387,4 +490,14 @@ class Simulation:
 
     def unstable(self) -> str:
         """Why the simulation has failed (see the module docstring), or ``""``."""
-        return _failure(self.model, self.data, self.data.qpos[:7])
+        for warning in _BAD_WARNINGS:
+            if self.data.warning[warning].number:
+                return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
+        if not np.isfinite(self.data.qpos).all():
+            return "non-finite state"
+        x, y, z = (float(v) for v in self.data.xpos[self._core_id])
+        if max(abs(x), abs(y)) > ARENA_SIZE_M / 2:
+            return "core left the arena"
+        if abs(z) > FLY_HEIGHT_M:
+            return "core flew off"
+        return ""

@@ -266,6 +266,9 @@ def build_spec(
             armature=SERVO_ARMATURE,
         )
         _add_boxes(moving.spec_body, layout.moving, name, friction, moving, boxes)
+        # Frame and servo touch at the joint. MuJoCo filters parent-child contacts anyway, except
+        # under a body welded to the world (a caller may weld the core), so exclude them outright.
+        spec.add_exclude(bodyname1=f"{name}_frame", bodyname2=f"hinge_{module.id}")
         placed[module.id] = moving
 
     for module in body.hinges:

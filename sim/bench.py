@@ -1,0 +1,255 @@
+"""Benchmarks of the evaluator (``python -m sim.bench``) and the physics convergence study
+(``python -m sim.bench --convergence``). Numbers, not tests: every speed is printed next to a
+reference measured in the same run, so the ratios hold on any machine.
+
+Speed (default): for a 10-module robot on flat and rugged ground, 60 s simulated,
+
+* wall seconds per evaluation, compile time, and the ratio of the full evaluation to a bare
+  loop of ``mj_step(model, data, nstep)`` over the same compiled model replaying the same
+  controls (so both simulate the same contacts);
+* learning throughput: evaluations per second for one RevDE iteration (30 candidates on one
+  body) in-process, on 1 and 2 worker processes (``sim.parallel``), on 2 threads, and with
+  ``mujoco.batch`` (:meth:`sim.evaluator.BodyEvaluator.evaluate_many`), with the speed-up of 2
+  workers over 1;
+* peak resident memory per worker process.
+
+Convergence (``--convergence``): 20 fixed random robots (seeded), each evaluated on flat and
+rugged ground with every (integrator, timestep) candidate and with the fine reference (RK4,
+0.5 ms); prints per setting the median absolute relative fitness error against the reference
+on each terrain, the wall time per evaluation, and picks the fastest setting within 5 % on both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import resource
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from shared_cpg import BRICK, FACES, HINGE, BrainParameters, Connection, ModuleSpec, Robot, build_body, neighbour_pairs
+from shared_cpg.body import child_frame, core_module
+
+from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
+from .model import PhysicsSettings
+from .parallel import Job, evaluate_brains, evaluate_jobs, process_pool
+from .terrain import Terrain
+
+REFERENCE = PhysicsSettings(timestep_s=0.0005, integrator="rk4")
+CANDIDATES: tuple[tuple[str, float], ...] = tuple(
+    (integrator, timestep_s)
+    for integrator in ("euler", "implicitfast", "rk4")
+    for timestep_s in (0.001, 0.002, 0.0025, 0.005)
+)
+TOLERANCE = 0.05
+
+
+def random_robot(seed: int, *, n_modules: int | None = None, hinge_probability: float = 0.6, weight_scale: float = 1.5) -> Robot:
+    """A random valid robot from a seed: grown breadth-agnostic from the core over random open
+    faces (SPEC 1 rules), weights uniform in [-weight_scale, weight_scale]."""
+    rng = np.random.default_rng(seed)
+    target = int(rng.integers(2, 11)) if n_modules is None else n_modules
+    specs = [ModuleSpec(0, "core")]
+    occupied = {(0, 0, 0)}
+    open_faces = [(core_module(0), face) for face in FACES["core"]]
+    while len(specs) < target and open_faces:
+        parent, face = open_faces.pop(int(rng.integers(len(open_faces))))
+        module_type = HINGE if rng.random() < hinge_probability else BRICK
+        rotation = int(rng.choice((0, 90)))
+        position, _ = child_frame(parent, face, rotation)
+        if position in occupied:
+            continue
+        spec = ModuleSpec(len(specs), module_type, parent.id, face, rotation)
+        specs.append(spec)
+        occupied.add(position)
+        body = build_body(specs)
+        module = body.module(spec.id)
+        open_faces.extend((module, f) for f in FACES[module_type])
+    body = build_body(specs)
+    brain = BrainParameters(
+        tuple(float(w) for w in rng.uniform(-weight_scale, weight_scale, len(body.hinges))),
+        tuple(Connection(a, b, float(rng.uniform(-weight_scale, weight_scale))) for a, b in neighbour_pairs(body)),
+    )
+    return Robot(id=f"bench-{seed}", body=body, brain=brain)
+
+
+def bench_robot() -> Robot:
+    """The benchmark's 10-module robot: the first seed giving 10 modules with at least 5 hinges."""
+    seed = 0
+    while True:
+        robot = random_robot(seed, n_modules=10)
+        if len(robot.body.modules) == 10 and len(robot.body.hinges) >= 5:
+            return robot
+        seed += 1
+
+
+def candidate_brains(robot: Robot, count: int, *, seed: int = 1) -> list[BrainParameters]:
+    """``count`` perturbed copies of the robot's brain (as RevDE's candidates are)."""
+    rng = np.random.default_rng(seed)
+    brains = []
+    for _ in range(count):
+        brains.append(
+            BrainParameters(
+                tuple(w + float(rng.normal(0, 0.5)) for w in robot.brain.hinge_weights),
+                tuple(Connection(c.a, c.b, c.weight + float(rng.normal(0, 0.5))) for c in robot.brain.connections),
+            )
+        )
+    return brains
+
+
+def worker_peak_rss_mb() -> float:
+    """Peak resident memory of the calling process (MB)."""
+    scale = 1024.0 if sys.platform != "darwin" else 1024.0 * 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / scale
+
+
+def _best_of(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
+    import mujoco
+
+    start = time.perf_counter()
+    evaluator = BodyEvaluator(robot.body, terrain=terrain)
+    compile_ms = (time.perf_counter() - start) * 1e3
+    controls: list[np.ndarray] = []
+    result = evaluator.evaluate(robot.brain, on_tick=lambda k, theta, ctrl: controls.append(ctrl.copy()))
+    recorded = np.asarray(controls)
+    full_s = _best_of(lambda: evaluator.evaluate(robot.brain), repeats)
+    model, data = evaluator.model, evaluator.data
+    nstep = round(0.05 / model.opt.timestep)
+
+    def bare() -> None:
+        mujoco.mj_resetData(model, data)
+        for u in recorded:
+            data.ctrl[:] = u
+            mujoco.mj_step(model, data, nstep)
+
+    bare_s = _best_of(bare, repeats)
+    return f"| {terrain.kind} | {compile_ms:.1f} | {full_s:.3f} | {bare_s:.3f} | {full_s / bare_s:.3f} | {result.unstable} |"
+
+
+def _throughput_rows(robot: Robot, terrain: Terrain, brains: list[BrainParameters], workers: int, peaks: list[float]) -> list[str]:
+    def timed(executor=None) -> float:
+        return _best_of(lambda: evaluate_brains(robot.body, brains, terrain=terrain, executor=executor), 1)
+
+    rows: list[tuple[str, float]] = [("in-process, 1 core", timed())]
+    for n in (1, workers):
+        with process_pool(n) as pool:
+            evaluate_brains(robot.body, brains[:n], terrain=terrain, executor=pool)  # warm the caches
+            rows.append((f"process pool, {n} worker{'s' if n > 1 else ''}", timed(pool)))
+            peaks.extend(pool.submit(worker_peak_rss_mb).result() for _ in range(n))
+    with ThreadPoolExecutor(workers) as pool:
+        evaluate_brains(robot.body, brains[:workers], terrain=terrain, executor=pool)
+        rows.append((f"threads, {workers}", timed(pool)))
+    evaluator = BodyEvaluator(robot.body, terrain=terrain)
+    rows.append((f"mujoco.batch, {workers} threads", _best_of(lambda: evaluator.evaluate_many(brains, nthread=workers), 1)))
+    serial_s = rows[0][1]
+    lines = [f"| {terrain.kind} | {name} | {wall:.2f} | {len(brains) / wall:.2f} | {serial_s / wall:.2f}x |" for name, wall in rows]
+    one, many = rows[1][1], rows[2][1]
+    lines.append(f"| {terrain.kind} | **{workers} workers / 1 worker** | | | **{one / many:.2f}x** |")
+    return lines
+
+
+def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30) -> None:
+    robot = bench_robot()
+    print(f"robot: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges; protocol 60 s at 20 Hz control")
+    print(f"physics: {PhysicsSettings()}")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start; best of {repeats} runs\n")
+    print("| terrain | compile (ms) | evaluation (s) | bare mj_step loop (s) | ratio full / bare | unstable |")
+    print("|---|---|---|---|---|---|")
+    for terrain in (Terrain("flat"), Terrain("rugged")):
+        print(_evaluation_row(robot, terrain, repeats), flush=True)
+    print(f"\nlearning throughput: one RevDE iteration, {candidates} candidates on one body, 60 s each")
+    print("| terrain | executor | wall (s) | evaluations / s | vs in-process |")
+    print("|---|---|---|---|---|")
+    brains = candidate_brains(robot, candidates)
+    peaks: list[float] = []
+    for terrain in (Terrain("flat"), Terrain("rugged")):
+        for line in _throughput_rows(robot, terrain, brains, workers, peaks):
+            print(line, flush=True)
+    print(f"\npeak resident memory per worker process: {max(peaks):.0f} MB (max over workers)")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
+
+
+def convergence(*, robots: int = 20, workers: int = 2, duration_s: float = 60.0, seed: int = 0) -> None:
+    protocol = Protocol(duration_s, SIM_PROTOCOL.targets)
+    population = [random_robot(seed + i, n_modules=None) for i in range(robots)]
+    # Robots without hinges cannot move: every setting scores them alike, so they say nothing.
+    k = seed + robots
+    for i, robot in enumerate(population):
+        while not robot.body.hinges:
+            robot = random_robot(k)
+            k += 1
+        population[i] = robot
+    settings = [REFERENCE] + [dataclasses.replace(PhysicsSettings(), integrator=i, timestep_s=t) for i, t in CANDIDATES]
+    terrains = (Terrain("flat"), Terrain("rugged"))
+    print(f"{robots} random robots (seeds from {seed}), {duration_s:g} s, reference {REFERENCE.integrator} {REFERENCE.timestep_s * 1e3:g} ms")
+    fitness: dict[tuple[int, str], list[float]] = {}
+    wall: dict[tuple[int, str], float] = {}
+    with process_pool(workers) as pool:
+        for s, physics in enumerate(settings):
+            for terrain in terrains:
+                start = time.perf_counter()
+                jobs = [Job(robot, terrain, protocol, physics) for robot in population]
+                results = evaluate_jobs(jobs, executor=pool)
+                wall[(s, terrain.kind)] = (time.perf_counter() - start) * workers / robots
+                fitness[(s, terrain.kind)] = [r.fitness for r in results]
+                unstable = sum(r.unstable for r in results)
+                print(f"  {physics.integrator:>12} {physics.timestep_s * 1e3:4g} ms {terrain.kind:>6}: "
+                      f"{wall[(s, terrain.kind)]:.2f} s/evaluation, {unstable} unstable", file=sys.stderr, flush=True)  # fmt: skip
+
+    def error(s: int, kind: str) -> tuple[float, float]:
+        ref = np.asarray(fitness[(0, kind)])
+        got = np.asarray(fitness[(s, kind)])
+        absolute = np.abs(got - ref)
+        relative = absolute / np.maximum(np.abs(ref), 1e-9)
+        return float(np.median(relative)), float(np.median(absolute))
+
+    print("\n| integrator | timestep (ms) | flat: median rel. error | flat: median abs. error | rugged: median rel. error | rugged: median abs. error | s / evaluation flat | s / evaluation rugged | within 5 % |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    chosen = None
+    for s, physics in enumerate(settings):
+        flat_rel, flat_abs = error(s, "flat")
+        rugged_rel, rugged_abs = error(s, "rugged")
+        ok = flat_rel <= TOLERANCE and rugged_rel <= TOLERANCE
+        cost = wall[(s, "flat")] + wall[(s, "rugged")]
+        if s > 0 and ok and (chosen is None or cost < chosen[1]):
+            chosen = (physics, cost)
+        name = "rk4 (reference)" if s == 0 else physics.integrator
+        print(f"| {name} | {physics.timestep_s * 1e3:g} | {flat_rel:.3f} | {flat_abs:.4f} | {rugged_rel:.3f} | {rugged_abs:.4f} | "
+              f"{wall[(s, 'flat')]:.2f} | {wall[(s, 'rugged')]:.2f} | {'yes' if ok else 'no'} |")  # fmt: skip
+    if chosen is None:
+        print("\nno candidate is within 5 % of the reference on both terrains")
+    else:
+        print(f"\nfastest setting within {TOLERANCE:.0%} on both terrains: {chosen[0].integrator}, {chosen[0].timestep_s * 1e3:g} ms")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    parser.add_argument("--robots", type=int, default=20, help="robots in the convergence study (default: 20)")
+    parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)")
+    parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best taken (default: 3)")
+    args = parser.parse_args(argv)
+    if args.convergence:
+        convergence(robots=args.robots, workers=args.workers, duration_s=args.duration)
+    else:
+        speed(repeats=args.repeats, workers=args.workers)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
