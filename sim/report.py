@@ -37,6 +37,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -47,7 +48,7 @@ import numpy as np
 
 from shared_cpg import SIM_TARGETS, Body, RobotFileError, robot_from_dict
 
-from . import analysis, morphology
+from . import analysis, morphology, storage
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 SYSTEMS = ("lamarckian", "darwinian")
@@ -156,15 +157,13 @@ def load_experiment(path: Path, *, progress=None) -> Experiment:
         ReportInputError: the file is not an experiment database of this toolkit, is corrupt,
             or holds no committed generation.
     """
-    from . import storage
-
     try:
         connection = storage.connect(path)
     except storage.StorageError as error:
         raise ReportInputError(path, str(error).removeprefix(f"{path}: ")) from None
     try:
-        return _load(connection, path, storage, progress)
-    except sqlite3.DatabaseError as error:
+        return _load(connection, path, progress)
+    except (sqlite3.DatabaseError, zlib.error) as error:
         raise ReportInputError(path, f"unreadable database ({error})") from None
     except (KeyError, ValueError, TypeError) as error:
         if isinstance(error, ReportInputError):
@@ -174,7 +173,7 @@ def load_experiment(path: Path, *, progress=None) -> Experiment:
         connection.close()
 
 
-def _load(connection, path: Path, storage, progress) -> Experiment:
+def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
     meta = storage.metadata(connection)
     runs = storage.runs(connection)
     if not runs:
@@ -184,6 +183,10 @@ def _load(connection, path: Path, storage, progress) -> Experiment:
     if len(systems) != 1 or len(envs) != 1:
         raise ReportInputError(path, f"expected one system and one environment per database, found {sorted(systems)} x {sorted(envs)}")
     system, env = systems.pop(), envs.pop()
+    for run in runs:
+        unknown = sorted(set(run["schedule"]) - {analysis.FLAT, analysis.RUGGED})
+        if unknown:
+            raise ReportInputError(path, f"runs.schedule of run {run['run_id']}: expected flat or rugged terrains, got {unknown[0]!r}")
     tag = path.stem
     robots: list[dict] = []
     population: list[dict] = []

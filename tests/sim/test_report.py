@@ -206,6 +206,14 @@ def test_a_corrupt_database_beside_good_ones_fails_the_report(micro_results, tmp
     assert not out.exists()
 
 
+def test_database_without_runs(tmp_path, capsys):
+    from sim import storage
+
+    storage.connect(tmp_path / "flat_0-darwinian.sqlite", create=True).close()
+    assert report.main([str(tmp_path), "--quiet"]) == 2
+    assert "runs table is empty" in _one_error_line(capsys)
+
+
 def test_unknown_option_exits_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         report.main([str(tmp_path), "--render", "opengl"])
