@@ -258,7 +258,7 @@ class CameraSteering:
             while not self._stop.is_set():
                 frame = self.source.read()
                 if frame is None:
-                    self.ended = True
+                    self.ended = not self._stop.is_set()  # the source ran out on its own
                     return
                 self.process(frame)
         except Exception as error:  # a camera failing mid-run must not stop the robot
@@ -274,7 +274,11 @@ class CameraSteering:
         return detection if now_s - detection.time_s <= self.max_age_s else None
 
     def stop(self) -> None:
+        """Stop the thread and close the source (sources whose ``read`` waits for frames pushed
+        by someone else set ``close_unblocks`` so that closing them first ends the wait)."""
         self._stop.set()
+        if getattr(self.source, "close_unblocks", False):
+            self.source.close()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         self.source.close()

@@ -236,14 +236,15 @@ def run_control_loop(
                     now,
                 )
                 was_seen = seen
-            lateness.append(now - deadline)
+            late_s = now - deadline
+            lateness.append(0.0 if abs(late_s) < 1e-9 else late_s)  # float dust of k * period
             compute.append(compute_s)
             if on_tick is not None:
                 on_tick(
                     TickRecord(
                         k,
                         now - start_s,
-                        now - deadline,
+                        lateness[-1],
                         compute_s,
                         skipped,
                         theta,

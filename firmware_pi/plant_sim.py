@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 import queue
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -58,6 +59,8 @@ class RenderedFrames:
     plant's :meth:`push` hands one over and waits until the thread is back in :meth:`read` (it has
     run the detector and published the detection), which keeps simulated runs deterministic.
     """
+
+    close_unblocks = True  # CameraSteering.stop closes it first to end a waiting read()
 
     def __init__(self, *, timeout_s: float = 5.0):
         self.timeout_s = timeout_s
@@ -142,7 +145,6 @@ class SimPlant:
         progress: Callable[[str], None] | None = None,
     ):
         import dataclasses
-        import time
 
         from sim.render import NoGLBackend, choose_gl_backend
 
@@ -284,8 +286,6 @@ class SimPlant:
 
     def summary(self) -> dict[str, Any]:
         """Score the run (physical protocol) and compare with ``sim.evaluator.evaluate``."""
-        if self.frame_source is not None:
-            self.frame_source.close()
         score = point_navigation_fitness(self.samples, self.targets) if self.samples else None
         result: dict[str, Any] = {
             "terrain": self.terrain.kind,
@@ -315,12 +315,14 @@ class SimPlant:
                 if self.is_physical_protocol
                 else f"sim.evaluate (physical protocol, {self.protocol.duration_s:g} s)"
             )
+            t0 = time.perf_counter()
             try:
                 reference = evaluate(self.robot, terrain=self.terrain, protocol=self.protocol)
             except ValueError as error:  # a duration that is not whole ticks and samples
                 lines.append(f"{label}: not compared ({error})")
             else:
                 result.update(
+                    reference_wall_s=time.perf_counter() - t0,
                     reference_fitness=reference.fitness,
                     reference_targets_reached=reference.targets_reached,
                     reference_path_length_m=reference.path_length,

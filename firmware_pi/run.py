@@ -393,6 +393,14 @@ def run(
         if log is not None and plant_summary:
             log.metadata("plant", plant_summary)
         extra = tuple(plant_summary.get("lines", ())) if plant_summary else ()
+        if camera_thread is not None:
+            camera_line = f"camera {camera_thread.frames} frames, target in {camera_thread.frames_with_target}"
+            if camera_thread.error:
+                camera_line += f", camera failed: {camera_thread.error}"
+                event("ERROR", f"camera failed: {camera_thread.error}", clock.now())
+            elif camera_thread.ended:
+                camera_line += ", the camera source ended before the run"
+            extra = (camera_line, *extra)
         return RunResult(robot.id, stats, Path(log_path) if log_path is not None else None, extra, plant_summary)
     finally:
         if camera_thread is not None:
