@@ -153,3 +153,9 @@ def test_errors_do_not_depend_on_input_identity():
     before = copy.deepcopy(data)
     hardware_from_dict(data)
     assert data == before  # reading never modifies the document
+
+
+def test_the_example_hardware_file_fits_the_spider():
+    robot = load_robot(VECTORS / "spider.robot.json")
+    hw = load_hardware(Path(__file__).resolve().parents[2] / "firmware_pi" / "hardware.example.json")
+    assert [s.hinge for s in check_robot_mapping(hw, [h.id for h in robot.body.hinges])] == [1, 2, 3, 4, 5, 6, 7, 8]
