@@ -49,6 +49,7 @@ import numpy as np
 from shared_cpg import SIM_TARGETS, Body, RobotFileError, robot_from_dict
 
 from . import analysis, morphology, storage
+from .brain_genotype import gene_slots
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 SYSTEMS = ("lamarckian", "darwinian")
@@ -212,12 +213,17 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
             parent = row.get("fitter_parent_id")
             if parent is None or parent not in by_id:
                 row["controller_similarity"] = 0.0  # initial population (paper: 0)
+                row["expressed_similarity"] = 0.0
                 row["descriptor_distance"] = math.nan
                 row["tree_distance"] = math.nan
             else:
                 child_brain = storage.learned_brain(connection, run_id, row["robot_id"], before_generation=row["generation"] + 1)
                 parent_brain = storage.learned_brain(connection, run_id, parent, before_generation=row["generation"])
                 row["controller_similarity"] = analysis.cosine_similarity(child_brain, parent_brain)
+                genes = gene_slots(bodies[row["robot_id"]]).rows_cols()
+                row["expressed_similarity"] = (
+                    analysis.cosine_similarity(child_brain[genes], parent_brain[genes]) if genes[0].size else math.nan
+                )
                 row["descriptor_distance"] = morphology.descriptor_distance(
                     [row[n] for n in morphology.DESCRIPTOR_NAMES], [by_id[parent][n] for n in morphology.DESCRIPTOR_NAMES]
                 )
@@ -567,22 +573,22 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
 
     kinds = (
         ("controller_similarity", "controller (cosine)"),
+        ("expressed_similarity", "controller (expressed genes)"),
         ("descriptor_similarity", "morphology (descriptors)"),
         ("tree_similarity", "morphology (tree edit)"),
     )
     n = len(setups.envs)
-    fig, axes = plt.subplots(n, 3, figsize=(13, 3.0 * n), squeeze=False)
-    sfig, saxes = plt.subplots(n, 3, figsize=(13, 3.0 * n), squeeze=False)
+    fig, axes = plt.subplots(n, len(kinds), figsize=(4.3 * len(kinds), 3.0 * n), squeeze=False)
+    sfig, saxes = plt.subplots(n, len(kinds), figsize=(4.3 * len(kinds), 3.0 * n), squeeze=False)
     band_rows, point_rows, corr_rows = [], [], []
     for i, env in enumerate(setups.envs):
         per_system = _similarity_rows(setups, env)
         for j, (key, title) in enumerate(kinds):
             ax, sax = axes[i][j], saxes[i][j]
             for system, rows in per_system.items():
-                if key == "controller_similarity":
-                    used = rows  # generation 0 counts as 0 (no parent), as in the paper
-                else:
-                    used = [r for r in rows if math.isfinite(r[key])]
+                # controller similarities count generation 0 as 0 (no parent), as in the paper;
+                # morphological ones have no value there
+                used = [r for r in rows if math.isfinite(r[key])]
                 if not used:
                     continue
                 band = analysis.generation_band([r["run"] for r in used], [r["generation"] for r in used], [r[key] for r in used])
@@ -620,7 +626,10 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
             "Parent-offspring similarity",
             "Controller similarity: cosine of the fitter parent's and the child's brain arrays after "
             "learning (440 x 14, flattened; for a parent re-learned at a terrain change, its latest "
-            "learned array before the child's birth); 0 for the initial population. Morphological "
+            "learned array before the child's birth); 0 for the initial population. The paper's "
+            "cosine runs over the whole array, most of which no body reads and which mutation alone "
+            "moves; the second column restricts it to the genes the child's body expresses (its brain "
+            "parameter vector), where inheritance of learned weights shows. Morphological "
             "similarity: Euclidean distance of the 8 descriptors (see docs/report.md) and the APTED "
             "tree edit distance between child and fitter parent, turned into similarities by "
             "1 - d / max(d), the maximum taken over all children of both systems in the environment.",

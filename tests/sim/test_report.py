@@ -152,8 +152,14 @@ def test_report_numbers_match_the_databases(micro_results, tmp_path):
     sims = [r for r in _csv(out / "similarity.csv") if r["similarity"] == "controller_similarity"]
     assert all(_num(r["mean"]) == 0.0 for r in sims if r["generation"] == "0")
     assert all(-1.0 <= _num(r["mean"]) <= 1.0 for r in sims)
-    morph = [_num(r["value"]) for r in _csv(out / "similarity_scatter.csv") if r["similarity"] != "controller_similarity"]
+    scatter = _csv(out / "similarity_scatter.csv")
+    morph = [_num(r["value"]) for r in scatter if r["similarity"] in ("descriptor_similarity", "tree_similarity")]
     assert morph and min(morph) >= 0.0 and max(morph) <= 1.0
+    for kind in ("descriptor_similarity", "tree_similarity"):  # max-normalised: the farthest child scores 0
+        values = [_num(r["value"]) for r in scatter if r["similarity"] == kind]
+        assert min(values) == 0.0 or set(values) == {1.0}
+    expressed = [_num(r["value"]) for r in scatter if r["similarity"] == "expressed_similarity"]
+    assert expressed and all(-1.0 <= v <= 1.0 for v in expressed)
 
 
 def _one_error_line(capsys) -> str:
