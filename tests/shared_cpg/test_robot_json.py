@@ -307,7 +307,7 @@ def test_canonical_files_round_trip_to_the_same_bytes(path, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left behind
 
 
-def test_examples_exist():
+def test_examples_exist():  # examples/README.md lists them
     assert len([p for p in CANONICAL_FILES if p.parent.name == "examples"]) >= 3
 
 
@@ -344,3 +344,26 @@ def test_module_order_and_ids_in_the_file_do_not_matter():
     robot = robot_from_dict(doc)
     assert robot == robot_from_dict(copy.deepcopy(VALID))
     assert robot_to_dict(robot)["body"] == VALID["body"]  # written back in breadth-first order
+
+
+def test_the_example_in_the_format_documentation_is_valid():
+    text = (ROOT / "docs" / "robot-json.md").read_text(encoding="utf-8")
+    block = text.split("```json\n", 1)[1].split("```", 1)[0]
+    robot = loads_robot(block, source="docs/robot-json.md")
+    assert [(h.id, h.position) for h in robot.body.hinges] == [(1, (1, 0, 0)), (2, (0, 1, 0))]
+    assert robot.body.module(3).position == (2, 0, 0)
+    assert robot_to_dict(robot) == {**VALID, "meta": {"note": "free-form"}}
+
+
+@pytest.mark.parametrize("path", [p for p in CANONICAL_FILES if p.parent.name == "examples"], ids=lambda p: p.name)
+def test_examples_have_a_description_and_a_brain_that_swings(path):
+    from shared_cpg import Controller
+
+    robot = load_robot(path)
+    assert robot.meta["description"]
+    assert 1 <= len(robot.body.hinges) and len(robot.body.modules) <= 10
+    controller = Controller(robot)
+    rows = [controller.tick(None) for _ in range(int(10 * robot.control_hz))]
+    for j in range(len(robot.body.hinges)):
+        column = [row[j] for row in rows]
+        assert max(column) - min(column) > 0.5  # every joint swings by more than 0.5 rad in 10 s
