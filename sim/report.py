@@ -1000,14 +1000,25 @@ def what_was_run(experiments: Sequence[Experiment], out: Path) -> Section:
         seeds = sorted({int(r["seed"]) for r in e.runs})
         finished = sum(1 for r in e.runs if r.get("finished"))
         generations = max((r["last_generation"] for r in e.runs), default=-1) + 1
-        rows.append((str(e.path), e.env, e.system, len(e.runs), finished, generations, births, len(e.reevaluations), evaluations, " ".join(map(str, seeds))))
+        recorded_command = e.metadata.get("command")
+        argv = recorded_command.get("argv") if isinstance(recorded_command, dict) else None
+        command = "python -m sim.evolve " + " ".join(str(a) for a in argv[1:]) if argv else "not recorded"
+        recorded_versions = e.metadata.get("versions")
+        toolkit = recorded_versions.get("git", "not recorded") if isinstance(recorded_versions, dict) else "not recorded"
+        rows.append(
+            (str(e.path), e.env, e.system, len(e.runs), finished, generations, births, len(e.reevaluations), evaluations,
+             " ".join(map(str, seeds)), toolkit, command)
+        )  # fmt: skip
         configs = {json.dumps(r["config"], sort_keys=True) for r in e.runs}
         config_text = "\n".join(json.dumps(json.loads(c), indent=2, sort_keys=True) for c in sorted(configs))
         blocks.append(
             f"<details><summary>{html.escape(e.path.name)}: configuration and metadata</summary>"
             f"<pre>{html.escape(config_text)}</pre><pre>{html.escape(json.dumps(e.metadata, indent=2, sort_keys=True, default=str))}</pre></details>"
         )
-    header = ["database", "env", "system", "runs", "finished", "generations", "robots born", "re-evaluations", "evaluations", "seeds"]
+    header = [
+        "database", "env", "system", "runs", "finished", "generations", "robots born", "re-evaluations", "evaluations",
+        "seeds", "git version", "command",
+    ]  # fmt: skip
     _write_csv(out / "experiments.csv", header, rows)
     versions = _versions()
     (out / "report_info.json").write_text(
