@@ -69,6 +69,9 @@ class ReportInputError(ValueError):
         self.path = str(path)
         self.message = message
 
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.path, self.message))
+
 
 # --- loading ---------------------------------------------------------------------------------
 
@@ -172,6 +175,28 @@ def load_experiment(path: Path, *, progress=None) -> Experiment:
         raise ReportInputError(path, f"inconsistent database ({error.__class__.__name__}: {error})") from None
     finally:
         connection.close()
+
+
+def load_experiments(paths: Sequence[Path], *, workers: int = 1, progress=None) -> list[Experiment]:
+    """:func:`load_experiment` for every path, in order; ``workers`` > 1 spreads the databases
+    over that many processes (the first error found, in path order, is raised)."""
+    say = progress or (lambda _line: None)
+    if workers <= 1 or len(paths) <= 1:
+        loaded = []
+        for path in paths:
+            say(f"loading {path}")
+            loaded.append(load_experiment(path, progress=say))
+        return loaded
+    from concurrent.futures import ProcessPoolExecutor
+
+    say(f"loading {len(paths)} databases with {min(workers, len(paths))} processes")
+    with ProcessPoolExecutor(max_workers=min(workers, len(paths))) as pool:
+        futures = [pool.submit(load_experiment, path) for path in paths]
+        loaded = []
+        for path, future in zip(paths, futures, strict=True):
+            loaded.append(future.result())
+            say(f"loaded {path}")
+        return loaded
 
 
 def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
@@ -1143,6 +1168,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="best-robot pictures: 'auto' renders with MuJoCo where an offscreen GL backend works "
         "(MUJOCO_GL, else EGL, then OSMesa) and draws the module boxes otherwise; 'drawing' always draws",
     )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="processes that load databases in parallel (one database each at a time)"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == [_WORKER_FLAG]:  # the child process of render_robots
@@ -1153,13 +1181,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             print(line, file=sys.stderr, flush=True)
 
+    if args.workers < 1:
+        parser.error(f"--workers: expected at least 1, got {args.workers}")
     out = args.out if args.out is not None else args.results_dir / "report"
     try:
         paths = find_databases(args.results_dir)
-        experiments = []
-        for path in paths:
-            say(f"loading {path}")
-            experiments.append(load_experiment(path, progress=say))
+        experiments = load_experiments(paths, workers=args.workers, progress=say)
         report = build_report(experiments, out, render=args.render, progress=say)
     except ReportInputError as error:
         print(f"error: {error}", file=sys.stderr)

@@ -207,7 +207,8 @@ def test_a_corrupt_database_beside_good_ones_fails_the_report(micro_results, tmp
         (tmp_path / p.name).write_bytes(p.read_bytes())
     (tmp_path / "rugged_0-darwinian.sqlite").write_bytes(b"")  # empty file: sqlite sees no tables
     out = tmp_path / "report"
-    assert report.main([str(tmp_path), "--quiet", "--out", str(out)]) == 2
+    # loaded by two worker processes: the error still comes back as one line
+    assert report.main([str(tmp_path), "--quiet", "--out", str(out), "--workers", "2"]) == 2
     assert "rugged_0-darwinian.sqlite" in _one_error_line(capsys)
     assert not out.exists()
 
