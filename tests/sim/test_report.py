@@ -255,3 +255,12 @@ def test_offscreen_render_of_a_robot(tmp_path):
     rgb = image[..., :3]
     assert np.any((rgb[..., 0] > 0.7) & (rgb[..., 1] > 0.6) & (rgb[..., 2] < 0.3))
 
+
+
+def test_confidence_ellipse_axes():
+    # four points at (+-2, 0), (0, +-1): sample covariance diag(8/3, 2/3)
+    points = np.array([[2.0, 0.0], [-2.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    outline = report._ellipse(points)
+    assert np.max(np.abs(outline[:, 0])) == pytest.approx(math.sqrt(5.991 * 8 / 3), rel=1e-3)
+    assert np.max(np.abs(outline[:, 1])) == pytest.approx(math.sqrt(5.991 * 2 / 3), rel=1e-3)
+    assert report._ellipse(points[:2]) is None
