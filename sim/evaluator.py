@@ -11,8 +11,8 @@ same rule the scorer applies. After the last target the robot keeps steering to 
 trajectory is scored by ``shared_cpg.point_navigation_fitness``, the scorer of tracked runs.
 
 The CPG is linear and does not feel the physics, so its outputs for the whole run are computed
-up front from ``shared_cpg.CpgNetwork``'s Phi (NumPy products of the same matrix); steering is
-applied per tick. Joint targets equal ``shared_cpg.Controller``'s to rounding (tests compare
+up front: Phi = expm(W dt) of ``shared_cpg``'s W by ``shared_cpg``'s algorithm, in NumPy, and
+X_k = Phi^k X_0; steering is applied per tick with the shared steering functions. Joint targets equal ``shared_cpg.Controller``'s to rounding (tests compare
 them with tests/vectors).
 
 An evaluation is *unstable* when MuJoCo produces NaN/inf or warns of a bad acceleration (it
@@ -37,13 +37,14 @@ from shared_cpg import (
     SIM_TARGETS,
     Body,
     BrainParameters,
-    CpgNetwork,
     Robot,
+    cpg_matrix,
     heading_error,
     path_length,
     point_navigation_fitness,
     slowdown,
 )
+from shared_cpg.cpg import INITIAL_STATE
 from shared_cpg.fitness import REACH_RADIUS_M
 from shared_cpg.steering import joint_sides
 
@@ -54,6 +55,8 @@ from .terrain import FLAT, Terrain
 #: (whose worst is about -12: 6 m from the target plus a 60 m path), finite so means stay finite.
 FAILED_FITNESS = -100.0
 FLY_HEIGHT_M = 1.0
+TAYLOR_DEGREE = 18  # as shared_cpg.linalg.expm
+_BLOCK = 40
 _BAD_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -160,22 +163,55 @@ def schedule(protocol: Protocol, *, control_hz: float, timestep_s: float) -> _Sc
     )
 
 
+def cpg_transition(brain: BrainParameters, *, dt_s: float) -> np.ndarray:
+    """Phi = expm(W dt) in NumPy, by the algorithm of ``shared_cpg.linalg.expm`` (scaling and
+    squaring, degree-18 Taylor series in Horner form) on ``shared_cpg.cpg_matrix``'s W.
+
+    The pure-Python original (``shared_cpg.CpgNetwork``, which the Pi runs) takes milliseconds
+    per robot, a few percent of an evaluation; this agrees with it to ~1e-16 (tested through
+    the joint-target vectors, to 1e-12).
+    """
+    n = 2 * len(brain.hinge_weights)
+    if n == 0:
+        return np.zeros((0, 0))
+    w = np.asarray(cpg_matrix(brain), dtype=np.float64).reshape(n, n) * dt_s
+    norm = float(np.abs(w).sum(axis=0).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    scaled = w * 2.0**-squarings
+    result = np.eye(n)
+    for k in range(TAYLOR_DEGREE, 0, -1):
+        result = (scaled @ result) / k
+        result[np.diag_indices(n)] += 1.0
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
 def cpg_outputs(brain: BrainParameters, *, control_hz: float, ticks: int) -> np.ndarray:
-    """out_i = tanh(x_i) for ticks 0..ticks-1, shape (ticks, n_hinges), from shared_cpg's Phi."""
-    network = CpgNetwork(brain, dt_s=1.0 / control_hz)
-    phi = np.asarray(network.phi, dtype=np.float64).reshape(2 * network.n, 2 * network.n)
-    state = np.asarray(network.state, dtype=np.float64)
-    states = np.empty((ticks, network.n))
-    for k in range(ticks):
-        states[k] = state[: network.n]
-        state = phi @ state
-    return np.tanh(states)
+    """out_i = tanh(x_i) for ticks 0..ticks-1, shape (ticks, n_hinges): X_k = Phi^k X_0.
+
+    Propagated in blocks of :data:`_BLOCK` ticks (X_{b+j} = Phi^j X_b) to keep Python out of
+    the per-tick loop; the same products as stepping one tick at a time, to rounding.
+    """
+    n = len(brain.hinge_weights)
+    phi = cpg_transition(brain, dt_s=1.0 / control_hz)
+    powers = np.empty((_BLOCK, 2 * n, 2 * n))
+    powers[0] = np.eye(2 * n)
+    for j in range(1, _BLOCK):
+        powers[j] = phi @ powers[j - 1]
+    jump = phi @ powers[-1]
+    state = np.full(2 * n, INITIAL_STATE)
+    states = np.empty((ticks + _BLOCK, 2 * n))
+    for start in range(0, ticks, _BLOCK):
+        states[start : start + _BLOCK] = powers @ state
+        state = jump @ state
+    return np.tanh(states[:ticks, :n])
 
 
 def core_pose(qpos: np.ndarray) -> tuple[float, float, float]:
     """(x, y, heading) of the core from its free joint's qpos (heading = yaw of the core's x axis)."""
-    w, qx, qy, qz = float(qpos[3]), float(qpos[4]), float(qpos[5]), float(qpos[6])
-    return float(qpos[0]), float(qpos[1]), math.atan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+    x, y, _, w, qx, qy, qz = qpos[:7].tolist()
+    return x, y, math.atan2(2.0 * (qx * qy + w * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
 TickHook = Callable[[int, "float | None", np.ndarray], None]
@@ -205,9 +241,8 @@ class _Navigation:
     """The task side of one run: samples, target order, theta, steering, the score."""
 
     def __init__(self, outputs: np.ndarray, sides: np.ndarray, protocol: Protocol, plan: _Schedule, start: tuple[float, float]):
-        self.outputs = outputs
-        self.left = sides > 0
-        self.right = sides < 0
+        self.outputs = outputs.tolist()  # plain floats: cheaper than NumPy for a handful of joints
+        self.sides = [int(side) for side in sides]
         self.targets = protocol.targets
         self.plan = plan
         self.start = start
@@ -221,13 +256,15 @@ class _Navigation:
         if reached < len(targets) and math.hypot(x - targets[reached][0], y - targets[reached][1]) <= REACH_RADIUS_M:
             self.reached += 1
 
-    def joint_targets(self, k: int, x: float, y: float, heading: float) -> tuple[np.ndarray, float | None]:
-        signals = self.outputs[k].copy()
+    def joint_targets(self, k: int, x: float, y: float, heading: float) -> tuple[list[float], float | None]:
+        """Joint targets (rad) of tick k as shared_cpg.Controller computes them: (g out) 1.047."""
+        outputs = self.outputs[k]
         if not self.targets:
-            return signals * JOINT_RANGE_RAD, None
+            return [out * JOINT_RANGE_RAD for out in outputs], None
         theta = heading_error(x, y, heading, self.targets[min(self.reached, len(self.targets) - 1)])
-        signals[self.left if theta < 0 else self.right] *= slowdown(theta)
-        return signals * JOINT_RANGE_RAD, theta
+        g = slowdown(theta)
+        slowed = 1 if theta < 0 else -1
+        return [g * out * JOINT_RANGE_RAD if side == slowed else out * JOINT_RANGE_RAD for out, side in zip(outputs, self.sides, strict=True)], theta
 
     def result(self) -> EvaluationResult:
         trajectory = tuple(self.samples)

@@ -250,3 +250,13 @@ def test_simulation_spec_hook_clipping_and_failure_report():
         sim.set_joint_targets([0.0])
     sim.advance(0.2)
     assert sim.time_s == pytest.approx(0.2) and sim.unstable() == ""
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_numpy_cpg_transition_equals_shared_cpgs(name):
+    from shared_cpg import CpgNetwork
+    from sim.evaluator import cpg_transition
+
+    robot, _ = vector(name)
+    network = CpgNetwork(robot.brain, dt_s=0.05)
+    np.testing.assert_allclose(cpg_transition(robot.brain, dt_s=0.05), network.phi, rtol=0, atol=1e-15)
