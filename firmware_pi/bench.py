@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -101,16 +100,15 @@ def bench_log_tick(n_hinges: int) -> float:
 
 def bench_wall_schedule(robot, duration_s: float):
     hw = default_hardware([h.id for h in robot.body.hinges])
-    bus, chip = fake_servo_hat()
+    bus, _ = fake_servo_hat()
     bank = open_servo_bank(bus, hw, hw.servos)
+    records = []
     stats = run_control_loop(
-        robot, hw, bank, clock=WallClock(), duration_s=duration_s, neutral_hold_s=0.0, stop=threading.Event()
+        robot, hw, bank, clock=WallClock(), duration_s=duration_s, neutral_hold_s=0.0, on_tick=records.append
     )
-    writes = chip.history(hw.servos[0].channel)[:-2]
-    start = writes[0].time_s
     period = 1.0 / robot.control_hz
-    # the k-th write of a tick that ran is due at start + k_tick * period; drift = last lateness
-    drift_ms = 1e3 * ((writes[-1].time_s - start) - period * (stats.ticks + stats.missed_ticks - 1))
+    last = records[-1]
+    drift_ms = 1e3 * (last.time_s - last.tick * period)  # the last tick against its own deadline
     return stats, drift_ms
 
 

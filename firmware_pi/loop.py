@@ -11,7 +11,8 @@ the ones after it, so the run does not drift however long it lasts. At each tick
 
 If the loop wakes more than a whole period late, the missed ticks are counted and the CPG is
 advanced through them (without writing to the servos), so the gait stays in phase with the
-clock. Lateness (wake-up time minus deadline) and compute time are measured for every tick.
+clock. Lateness (wake-up time minus the deadline slept for, so a stall shows in full) and
+compute time are measured for every tick.
 
 Whatever ends the run (the duration, a signal, the watchdog, an exception) the loop puts
 every servo in the neutral pose, holds it briefly, and then turns the PWM off.
@@ -206,16 +207,16 @@ def run_control_loop(
             if bank.tripped:
                 raise WatchdogStop(bank.trip_reason)
             now = clock.now()
-            behind = int((now - deadline) // period_s)
+            late_s = now - deadline  # wake-up lateness against the deadline slept for
+            late_s = 0.0 if abs(late_s) < 1e-9 else late_s  # float dust of k * period
+            behind = int(late_s // period_s)
             skipped = 0
             if behind >= 1:  # woke a whole period or more late: keep the CPG in phase with the clock
                 skipped = min(behind, planned - 1 - k)
                 for _ in range(skipped):
-                    controller.tick(None)
-                    slew.step(slew.current)
+                    controller.tick(None)  # not written: the servos keep the last command
                 k += skipped
                 missed += skipped
-                deadline = start_s + k * period_s
             t_compute = time.perf_counter()
             detection = steering.latest(now) if steering is not None else None
             theta = detection.theta_rad if detection is not None else None
@@ -236,8 +237,7 @@ def run_control_loop(
                     now,
                 )
                 was_seen = seen
-            late_s = now - deadline
-            lateness.append(0.0 if abs(late_s) < 1e-9 else late_s)  # float dust of k * period
+            lateness.append(late_s)
             compute.append(compute_s)
             if on_tick is not None:
                 on_tick(

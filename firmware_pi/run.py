@@ -298,7 +298,7 @@ def run(
                     return
                 log.log(
                     "/camera/detection",
-                    {"tick_time_s": detection.time_s, **frame_info(detection)},
+                    {"time_s": detection.time_s, **frame_info(detection)},
                     time_ns=at(detection.time_s),
                 )
                 if image_hz > 0 and detection.time_s - last_image[0] >= 1.0 / image_hz:
@@ -405,6 +405,8 @@ def run(
     finally:
         if camera_thread is not None:
             camera_thread.stop()
+        elif frame_source is not None:
+            frame_source.close()
         if gpio is not None:
             gpio.close()
         if log is not None:

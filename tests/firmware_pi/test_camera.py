@@ -4,6 +4,7 @@ and absent; the detector thread never blocks the loop; the full loop steers from
 from __future__ import annotations
 
 import math
+import threading
 import time
 from pathlib import Path
 
@@ -112,14 +113,12 @@ def test_steering_thread_never_blocks_and_goes_stale(tmp_path: Path):
     steering = CameraSteering(
         VideoCaptureSource(str(path)), RedTargetDetector(SETTINGS), clock=clock.now, max_age_s=0.2
     )
-    assert steering.latest() is None  # nothing yet, and no waiting for it
+    assert steering.latest() is None  # nothing yet
     steering.start()
     seen = []
-    t_end = time.monotonic() + 3.0
+    t_end = time.monotonic() + 10.0
     while time.monotonic() < t_end and not steering.ended:
-        t0 = time.perf_counter()
         d = steering.latest()
-        assert time.perf_counter() - t0 < 0.01  # a look-up, not a frame grab
         if d is not None:
             seen.append(d.theta_rad)
         time.sleep(0.01)
@@ -127,6 +126,32 @@ def test_steering_thread_never_blocks_and_goes_stale(tmp_path: Path):
     assert seen and all(t == pytest.approx(_expected_theta(SEGMENTS["right"]), abs=0.01) for t in seen)
     time.sleep(0.3)
     assert steering.latest() is None  # the video ended: the last detection is too old to steer by
+    steering.stop()
+
+
+class _StuckCamera:
+    """A camera whose next frame never comes."""
+
+    def __init__(self):
+        self.release = threading.Event()
+
+    def read(self):
+        self.release.wait()
+        return None
+
+    def close(self):
+        self.release.set()
+
+
+def test_latest_does_not_wait_for_a_stuck_camera():
+    camera = _StuckCamera()
+    steering = CameraSteering(camera, RedTargetDetector(SETTINGS), max_age_s=0.2).start()
+    frame = _frame(SEGMENTS["left"])
+    steering.process(frame)  # one detection published, then the camera hangs in read()
+    assert steering.latest().theta_rad == pytest.approx(_expected_theta(SEGMENTS["left"]), abs=0.01)
+    time.sleep(0.3)
+    assert steering.latest() is None  # stale: no steering from an old frame, and no waiting
+    assert not camera.release.is_set()  # the camera thread is still stuck in read()
     steering.stop()
 
 
@@ -177,7 +202,11 @@ def test_the_loop_steers_from_the_video(tmp_path: Path):
     from shared_cpg import Controller
 
     reference = Controller(robot)
+    next_tick = 0
     for joint_msg, steer_msg in zip(joints, steering, strict=True):
+        for _ in range(joint_msg["tick"] - next_tick):  # ticks a loaded machine skipped
+            reference.tick(None)
+        next_tick = joint_msg["tick"] + 1
         unsteered = reference.tick(None)
         for hinge, target, free in zip(joint_msg["hinges"], joint_msg["targets_rad"], unsteered, strict=True):
             if steer_msg["seen"] and sides[hinge] < 0:

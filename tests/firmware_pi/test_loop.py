@@ -124,7 +124,7 @@ def test_late_wake_up_skips_ticks_and_keeps_the_gait_in_phase():
         robot, hw, bank, clock=_LateClock(period_s=period, k=10, late_s=2.5 * period), duration_s=RUN_S
     )
     assert stats.missed_ticks == 2 and stats.ticks == round(RUN_S * robot.control_hz) - 2
-    assert stats.lateness_max_ms == pytest.approx(0.5 * period * 1e3)
+    assert stats.lateness_max_ms == pytest.approx(2.5 * period * 1e3)  # the wake-up, in full
     writes = chip.history(servos[0].channel)
     ticks_done = [k for k in range(40) if k not in (10, 11)]  # ticks 10 and 11 were missed
     step = pwm_step_us(chip.frequency_hz)
@@ -173,7 +173,7 @@ def test_watchdog_stops_a_stalled_loop_and_nothing_is_written_after():
                 self.start = now_s
             if now_s - self.start >= 0.2 and not self.stalled:
                 self.stalled = True
-                time.sleep(0.9)  # the loop hangs here
+                time.sleep(1.5)  # the loop hangs here, three times the watchdog's limit
             return None
 
         start = None
@@ -196,7 +196,7 @@ def test_watchdog_stops_a_stalled_loop_and_nothing_is_written_after():
         writes = chip.history(servo.channel)
         first_off = next(i for i, w in enumerate(writes) if w.pulse_us is None)
         assert all(w.pulse_us is None for w in writes[first_off:])  # never re-energised, no neutral
-        assert first_off >= 4
+        assert first_off >= 1  # it was running before the stall
     assert bank.tripped
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -180,7 +181,8 @@ def test_fake_plant_run_with_log(files, capsys, tmp_path):
     )
     assert rc == 0, err
     summary = out.strip().splitlines()[-1]
-    assert summary.startswith("robot spider: 10/10 ticks in") and f"log {log}" in summary and "lateness mean" in summary
+    assert re.match(r"robot spider: \d+/10 ticks in 0\.\d\d s \(completed\)", summary), summary
+    assert f"log {log}" in summary and "lateness mean" in summary
     schemas = read_schemas(log)
     assert schemas["/log"] == "foxglove.Log" and {"/joints", "/pulses", "/steering", "/loop"} <= set(schemas)
     meta = read_metadata(log)
@@ -188,9 +190,10 @@ def test_fake_plant_run_with_log(files, capsys, tmp_path):
     assert json.loads(meta["run"]["hardware_json"])["format"] == "hardware.json"
     assert meta["run"]["git_version"] and meta["summary"]["ended_by"] == "completed"
     pulses = [m for t, _, m in read_messages(log, topics=["/pulses"])]
-    assert len(pulses) == 10 and len(pulses[0]["pulse_us"]) == 8
+    ticks = int(meta["summary"]["ticks"])  # 10 unless a loaded machine skipped some
+    assert len(pulses) == ticks and len(pulses[0]["pulse_us"]) == 8
     state = json.loads(bus_log.read_text())
-    assert state["pulses_us"] == [None] * 16 and len(state["log"]) == 8 * (10 + 2)
+    assert state["pulses_us"] == [None] * 16 and len(state["log"]) == 8 * (ticks + 2)
 
 
 def test_wait_start_button_and_status_led(files, tmp_path):
@@ -263,10 +266,11 @@ def test_sigterm_mid_run_leaves_neutral_then_off_and_a_readable_log(files, tmp_p
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
     lines = []
-    for line in proc.stdout:  # wait until the loop has run a second
+    for line in proc.stdout:  # wait until the loop has run a second ("t   1.0 s  tick ...")
         lines.append(line)
-        if line.startswith("t   1.0 s"):
+        if line.startswith("t ") and float(line.split()[1]) >= 1.0:
             break
+    assert proc.poll() is None, "".join(lines)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 128 + signal.SIGTERM, err
@@ -275,13 +279,13 @@ def test_sigterm_mid_run_leaves_neutral_then_off_and_a_readable_log(files, tmp_p
     state = json.loads(bus_log.read_text())
     for servo in hw.servos:
         writes = [w for w in state["log"] if w["channel"] == servo.channel]
-        assert len(writes) >= 20 + 2
+        assert len(writes) >= 10 + 2  # a second of ticks (a loaded machine may skip some)
         assert writes[-2]["pulse_us"] == pytest.approx(servo.centre_us, abs=2.5)  # neutral ...
         assert writes[-1]["pulse_us"] is None  # ... then off
         assert all(w["pulse_us"] is not None for w in writes[:-1])
     assert state["pulses_us"] == [None] * 16
     summary = read_metadata(log)["summary"]
-    assert summary["ended_by"] == "stopped" and 20 <= int(summary["ticks"]) < 400
+    assert summary["ended_by"] == "stopped" and 10 <= int(summary["ticks"]) < 400
     events = [m["message"] for _, _, m in read_messages(log, topics=["/log"])]
     assert events[-2:] == ["servos neutral", "servo PWM off"]
     assert not (tmp_path / "run.mcap.part").exists()

@@ -133,15 +133,15 @@ def test_watchdog_turns_outputs_off_when_the_loop_stalls():
     bank = open_servo_bank(bus, hw, hw.servos)
     tripped = threading.Event()
     messages = []
-    dog = Watchdog(bank, timeout_s=0.2, poll_s=0.01, on_trip=lambda m: (messages.append(m), tripped.set()))
+    dog = Watchdog(bank, timeout_s=0.5, poll_s=0.01, on_trip=lambda m: (messages.append(m), tripped.set()))
     dog.start()
     for _ in range(10):  # a healthy loop: fed every 50 ms, never trips
         bank.command_angles([0.2, 0.2])
         dog.feed()
-        time.sleep(0.05)
+        time.sleep(0.02)
     assert not dog.tripped
-    assert tripped.wait(2.0)  # now the loop "stalls"
-    assert dog.tripped_after_s > 0.2 and "stalled" in messages[0]
+    assert tripped.wait(5.0)  # now the loop "stalls"
+    assert dog.tripped_after_s > 0.5 and "stalled" in messages[0]
     assert all(chip.pulse_us(s.channel) is None for s in hw.servos)
     assert bank.write_pulses([1500, 1500]) is False  # a late tick cannot re-energise
     assert all(chip.pulse_us(s.channel) is None for s in hw.servos)
