@@ -14,6 +14,11 @@ first in the hinge order and ``-w`` otherwise.
 
 Parameters that map to one gene share its value. A robot's brain parameter vector is the
 vector of the distinct genes it reads (:func:`gene_slots`), the search space of RevDE.
+
+A 3D body can put a hinge in the core's own 2D cell (0, 0), above or below the core (e.g. core,
+a brick on its front rotated 90, a brick on that one's left pointing up, a hinge on that one's
+left). The centre has no row, so such a hinge reads no gene for its own weight, nor for the
+connections its row would hold: those parameters are 0 (:data:`NO_GENE`) and are not learned.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ OFFSETS: tuple[tuple[int, int], ...] = (
     (1, 0), (1, 1), (0, 1), (-1, 0), (-1, -1), (0, -1), (-1, 1), (1, -1), (2, 0), (0, 2), (-2, 0), (0, -2),
 )  # fmt: skip
 _OFFSET_COLUMN = {offset: k + 1 for k, offset in enumerate(OFFSETS)}
+#: Gene index of a parameter with no gene (a hinge in the core's column owns no row): value 0.
+NO_GENE = -1
 
 
 def cell_index(x: int, y: int) -> int:
@@ -55,9 +62,10 @@ class GeneSlots:
 
     Attributes:
         genes: the distinct (row, column) genes the body reads, in a stable order.
-        hinge_gene: for each hinge (hinge order), its index into ``genes``.
-        connection_gene: for each neighbour pair (a, b), its index into ``genes`` and the sign
-            that turns the gene into the :class:`~shared_cpg.Connection` weight.
+        hinge_gene: for each hinge (hinge order), its index into ``genes`` (or :data:`NO_GENE`).
+        connection_gene: for each neighbour pair (a, b), its index into ``genes`` (or
+            :data:`NO_GENE`) and the sign that turns the gene into the
+            :class:`~shared_cpg.Connection` weight.
     """
 
     genes: tuple[tuple[int, int], ...]
@@ -85,19 +93,22 @@ def gene_slots(body: Body) -> GeneSlots:
             genes.append(gene)
         return index[gene]
 
-    cells = [cell_index(h.position[0], h.position[1]) for h in hinges]
-    hinge_gene = tuple(slot((cell, OWN_WEIGHT)) for cell in cells)
+    # Raw index (y + 10) * 21 + (x + 10) orders the cells like cell_index and covers the centre too.
+    raw = [(h.position[1] + GRID_RADIUS) * GRID_SIDE + (h.position[0] + GRID_RADIUS) for h in hinges]
+    cells = [None if c == CENTRE else cell_index(h.position[0], h.position[1]) for c, h in zip(raw, hinges, strict=True)]
+    hinge_gene = tuple(NO_GENE if cell is None else slot((cell, OWN_WEIGHT)) for cell in cells)
     connection_gene = []
     for a, b in neighbour_pairs(body):
         pa, pb = hinges[a].position, hinges[b].position
         # The row hinge: larger cell index; for a stacked pair, the upper one.
-        a_is_row = (cells[a], pa[2]) > (cells[b], pb[2])
+        a_is_row = (raw[a], pa[2]) > (raw[b], pb[2])
         row_pos, other_pos = (pa, pb) if a_is_row else (pb, pa)
         offset = (other_pos[0] - row_pos[0], other_pos[1] - row_pos[1])
         column = STACKED if offset == (0, 0) else _OFFSET_COLUMN[offset]
         row = cells[a] if a_is_row else cells[b]
         # Gene g: x_row' += g x_other. Connection(a, b, w): x_a' += w x_b.
-        connection_gene.append((a, b, slot((row, column)), 1 if a_is_row else -1))
+        gene = NO_GENE if row is None else slot((row, column))
+        connection_gene.append((a, b, gene, 1 if a_is_row else -1))
     return GeneSlots(tuple(genes), hinge_gene, tuple(connection_gene))
 
 
@@ -114,7 +125,7 @@ def brain_vector(genotype: np.ndarray, slots: GeneSlots) -> np.ndarray:
 
 def brain_parameters(slots: GeneSlots, vector: np.ndarray) -> BrainParameters:
     """Resolved CPG weights from a brain parameter vector."""
-    values = [float(v) for v in vector]
+    values = [float(v) for v in vector] + [0.0]  # values[NO_GENE] is 0
     return BrainParameters(
         hinge_weights=tuple(values[g] for g in slots.hinge_gene),
         connections=tuple(Connection(a, b, sign * values[g]) for a, b, g, sign in slots.connection_gene),

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from shared_cpg import Body, ModuleSpec, build_body, cpg_matrix, load_robot, neighbour_pairs
 from sim.brain_genotype import (
     N_CELLS,
+    NO_GENE,
     OFFSETS,
     SHAPE,
     STACKED,
@@ -152,12 +153,21 @@ def test_stacked_hinges_share_their_rows_own_weight_and_use_column_13():
     assert slots.size == len(set(slots.genes)) == 4 + 3  # 5 hinges share 4 own weights; 3 pairs
 
 
+def _raw_cell(x: int, y: int) -> int:
+    return (y + 10) * 21 + (x + 10)  # SPEC 3's c before removing the centre
+
+
 def _row_hinge(body: Body, a: int, b: int) -> tuple[int, int]:
     """(row hinge, other hinge) of a pair, straight from SPEC 3: larger cell index, then larger z."""
     ha, hb = body.hinges[a], body.hinges[b]
-    key_a = (cell_index(*ha.position[:2]), ha.position[2])
-    key_b = (cell_index(*hb.position[:2]), hb.position[2])
+    key_a = (_raw_cell(*ha.position[:2]), ha.position[2])
+    key_b = (_raw_cell(*hb.position[:2]), hb.position[2])
     return (a, b) if key_a > key_b else (b, a)
+
+
+def _gene(genotype: np.ndarray, cell: tuple[int, int], column: int) -> float:
+    """The gene of a cell's column, 0 for the core's column (0, 0), which has no row."""
+    return 0.0 if cell == (0, 0) else genotype[cell_index(*cell), column]
 
 
 @PROPERTY
@@ -168,13 +178,13 @@ def test_forward_reads_each_weight_from_its_gene(body: Body, seed: int):
     n = len(body.hinges)
     w = cpg_matrix(params)
     for i, hinge in enumerate(body.hinges):
-        assert w[i][n + i] == genotype[cell_index(*hinge.position[:2]), 0]
+        assert w[i][n + i] == _gene(genotype, hinge.position[:2], 0)
     for a, b in neighbour_pairs(body):
         row, other = _row_hinge(body, a, b)
         rp, op = body.hinges[row].position, body.hinges[other].position
         offset = (op[0] - rp[0], op[1] - rp[1])
         column = STACKED if offset == (0, 0) else 1 + OFFSETS.index(offset)
-        gene = genotype[cell_index(*rp[:2]), column]
+        gene = _gene(genotype, rp[:2], column)
         assert w[row][other] == gene  # x_row' += gene * x_other (paper eq. 1)
     assert len(params.connections) == len(neighbour_pairs(body))
 
@@ -221,7 +231,36 @@ def test_gene_slots_are_distinct_and_stable(body: Body):
     assert len(slots.hinge_gene) == len(body.hinges)
     assert all(0 <= r < 440 and 0 <= c < 14 for r, c in slots.genes)
     used = set(slots.hinge_gene) | {g for _, _, g, _ in slots.connection_gene}
-    assert used == set(range(slots.size))
+    assert used - {NO_GENE} == set(range(slots.size))
+    centre = {i for i, h in enumerate(body.hinges) if h.position[:2] == (0, 0)}
+    assert {i for i, g in enumerate(slots.hinge_gene) if g == NO_GENE} == centre
+
+
+def test_a_hinge_above_the_core_reads_no_gene():
+    # core -> brick (front, rolled 90: its left face points up) -> brick up at (1,0,1) whose
+    # left face points back -> hinge at (0,0,1), in the core's 2D cell, which has no row. A
+    # hinge on the upper brick's front, (1,0,2), is its neighbour (tree distance 2).
+    body = build_body(
+        [
+            ModuleSpec(0, "core"),
+            ModuleSpec(1, "brick", 0, "front", 90),
+            ModuleSpec(2, "brick", 1, "left"),
+            ModuleSpec(3, "hinge", 2, "left"),
+            ModuleSpec(4, "hinge", 2, "front"),
+        ]
+    )
+    assert [(h.id, h.position) for h in body.hinges] == [(4, (1, 0, 2)), (3, (0, 0, 1))]
+    slots = gene_slots(body)
+    row = cell_index(1, 0)
+    # Hinge 4 owns its row; the pair's gene is in the row of the larger cell index: (1,0) > centre.
+    assert slots.genes == ((row, 0), (row, 4))  # column 4 is offset (-1, 0)
+    assert slots.hinge_gene == (0, NO_GENE)
+    genotype = random_brain_genotype(np.random.default_rng(0))
+    params = forward(genotype, body)
+    assert params.hinge_weights == (genotype[row, 0], 0.0)
+    assert [(c.a, c.b, c.weight) for c in params.connections] == [(0, 1, genotype[row, 4])]
+    learned = np.array([0.3, -0.7])
+    assert forward(inverse(genotype, slots, learned), body) == brain_parameters(slots, learned)
 
 
 def test_mutation_follows_the_spec_and_the_seed():
