@@ -415,7 +415,7 @@ def _band_plot(ax, band: analysis.Band, colour: str, label: str, *, dots: bool =
     ax.fill_between(band.generations, band.lower, band.upper, color=colour, alpha=alpha, linewidth=0)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Section:
     """One block of the report: a heading, an explanation, figures, tables, CSV links."""
 
