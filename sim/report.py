@@ -430,6 +430,7 @@ class Section:
 
 
 def figure_fitness(setups: _Setups, out: Path) -> Section:
+    """Figure 1: mean and max population fitness per generation with 95 % bands."""
     fig, axes = _grid(len(setups.envs))
     rows = []
     for ax, env in zip(axes, setups.envs, strict=True):
@@ -467,6 +468,7 @@ def figure_fitness(setups: _Setups, out: Path) -> Section:
 
 
 def figure_learning_delta(setups: _Setups, out: Path) -> Section:
+    """Figure 2: learning delta of the newborns per generation with 95 % bands."""
     fig, axes = _grid(len(setups.envs))
     rows = []
     for ax, env in zip(axes, setups.envs, strict=True):
@@ -499,6 +501,11 @@ def figure_learning_delta(setups: _Setups, out: Path) -> Section:
 
 
 def figure_transferability(setups: _Setups, out: Path) -> tuple[Section, dict]:
+    """Figure 3: transferability per direction, with the test between the systems.
+
+    Returns:
+        The section and the ratios keyed by (env, system, direction).
+    """
     import matplotlib.pyplot as plt
 
     per_run = []
@@ -594,6 +601,7 @@ def _similarity_rows(setups: _Setups, env: str) -> dict[str, list[dict]]:
 
 
 def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
+    """Figure 4: parent-offspring similarities per generation, and fitness against them."""
     import matplotlib.pyplot as plt
 
     kinds = (
@@ -687,6 +695,7 @@ def _ellipse(points: np.ndarray, *, chi2_95: float = 5.991) -> np.ndarray | None
 
 
 def figure_pca(setups: _Setups, out: Path) -> Section:
+    """Figure 5: PCA biplot of the 8 traits of the last generations, per environment."""
     fig, axes = _grid(len(setups.envs), width=4.6, height=4.2)
     score_rows, loading_rows = [], []
     for ax, env in zip(axes, setups.envs, strict=True):
@@ -852,6 +861,7 @@ def draw_body(ax_top, ax_side, body: Body) -> None:
 
 
 def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> Section:
+    """Figure 6: a picture of the best robot of each setup, and its robot.json."""
     import matplotlib.image as mpimg
     import matplotlib.pyplot as plt
 
@@ -899,6 +909,7 @@ def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> S
 
 
 def figure_trajectories(setups: _Setups, out: Path) -> Section:
+    """Figure 7: trajectories of the 10 best robots of the last generation per setup."""
     pairs = [(env, system) for env in setups.envs for system in setups.systems if setups.get(env, system)]
     fig, axes = _grid(len(pairs), width=3.8, height=3.8, cols=4)
     rows = []
@@ -951,6 +962,7 @@ def _final_per_run(population: Sequence[dict]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def summary(setups: _Setups, out: Path) -> Section:
+    """Table 8: final mean/max fitness, the ratio between the systems and its significance."""
     rows, html_rows = [], []
     pair = setups.systems[:2] if len(setups.systems) >= 2 else []
     for env in setups.envs:
@@ -1018,6 +1030,7 @@ def _versions() -> dict[str, str]:
 
 
 def what_was_run(experiments: Sequence[Experiment], out: Path) -> Section:
+    """What was run: databases, runs, seeds, budget, configuration, versions."""
     rows, blocks = [], []
     for e in experiments:
         births = len(e.robots)
@@ -1077,6 +1090,7 @@ th { background: #f3f3f3; } pre { background: #f7f7f7; padding: 0.6em; overflow-
 
 
 def write_html(sections: Sequence[Section], out: Path, *, title: str, intro: str) -> Path:
+    """Write ``report.html`` (relative links to the PNG and CSV files beside it)."""
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"]
     parts.append(f"<h1>{html.escape(title)}</h1><p>{html.escape(intro)}</p><ul>")
     parts += [f"<li><a href='#s{i}'>{html.escape(s.title)}</a></li>" for i, s in enumerate(sections)]
