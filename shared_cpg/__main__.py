@@ -2,12 +2,15 @@
 
     python -m shared_cpg check ROBOT.json [ROBOT.json ...]
     python -m shared_cpg targets ROBOT.json --seconds 2 [--theta RAD]
+    python -m shared_cpg bench ROBOT.json [--ticks 2000]
 
 ``check`` reads each file with the same strict reader the simulator and the firmware use and
 prints a short summary (modules, hinges with their grid cells, connections, control rate).
 ``targets`` prints, as CSV, the joint targets (rad, hinge order) of a fresh controller ticking
 at the robot's control rate: row k is tick k at t = k / control_hz, unsteered unless ``--theta``
-fixes a steering angle. A bad file gives one line on stderr, ``error: <file>: <field>:
+fixes a steering angle. ``bench`` times the brain on this machine (building it, which computes
+expm(W dt) once, and one steered tick) against the control period it must fit in, which is
+what matters on the Pi. A bad file gives one line on stderr, ``error: <file>: <field>:
 <expected>``, and exit code 2; so does a bad option (argparse). Standard library only: this
 runs on the Pi.
 """
@@ -18,6 +21,7 @@ import argparse
 import math
 import os
 import sys
+import time
 from collections import Counter
 
 from .body import BRICK, CORE, HINGE
@@ -78,6 +82,39 @@ def _targets(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    try:
+        robot = load_robot(args.robot)
+    except RobotFileError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    period_s = 1.0 / robot.control_hz
+    start = time.perf_counter()
+    controller = Controller(robot)
+    build_s = time.perf_counter() - start
+    thetas = [math.pi * ((k % 41) - 20) / 21 for k in range(args.ticks)]  # both sides steered
+    start = time.perf_counter()
+    for theta in thetas:
+        controller.tick(theta)
+    tick_s = (time.perf_counter() - start) / args.ticks
+    n = len(robot.body.hinges)
+    print(f"{args.robot}: {n} hinges, {len(robot.brain.connections)} connections, {robot.control_hz:g} Hz")
+    print(f"  build (expm of a {2 * n} x {2 * n} matrix, once): {build_s * 1e3:.3f} ms")
+    print(f"  one tick (CPG step + steering), mean of {args.ticks}: {tick_s * 1e6:.1f} us")
+    print(f"  tick / control period ({period_s * 1e3:g} ms): {tick_s / period_s:.2e}")
+    return 0
+
+
+def _ticks(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of ticks, got {text!r}") from None
+    if not 1 <= value <= 10_000_000:
+        raise argparse.ArgumentTypeError(f"expected 1 to 10000000 ticks, got {text!r}")
+    return value
+
+
 def _seconds(text: str) -> float:
     try:
         value = float(text)
@@ -131,6 +168,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="steer with this fixed error angle in rad, > 0 = target on the right (default: no steering)",
     )
     targets.set_defaults(run=_targets)
+    bench = commands.add_parser(
+        "bench",
+        help="time the brain against its control period",
+        description="Time building the controller (expm(W dt), once per robot) and one control tick "
+        "(CPG step + steering), and print the tick's share of the control period.",
+    )
+    bench.add_argument("robot", metavar="ROBOT.json", help="robot file")
+    bench.add_argument("--ticks", type=_ticks, default=2000, help="ticks to average over (default: %(default)s)")
+    bench.set_defaults(run=_bench)
     return parser
 
 

@@ -138,3 +138,15 @@ def test_a_closed_pipe_is_not_an_error():
     _, stderr = cli.communicate(timeout=60)
     assert cli.returncode == 0
     assert b"Traceback" not in stderr
+
+
+def test_bench_reports_build_and_tick_against_the_control_period():
+    result = run_cli("bench", str(VECTORS / "spider.robot.json"), "--ticks", "50")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0].endswith("spider.robot.json: 8 hinges, 10 connections, 20 Hz")
+    assert "expm of a 16 x 16 matrix" in lines[1]
+    assert "mean of 50" in lines[2]
+    share = float(lines[3].rsplit(":", 1)[1])
+    assert 0 < share < 1  # a tick must fit in the 50 ms control period on any machine that runs tests
+    assert run_cli("bench", str(VECTORS / "spider.robot.json"), "--ticks", "0").returncode == 2
