@@ -381,6 +381,8 @@ class BodyGenotypeError(ValueError):
 
 def genotype_from_dict(data: Any) -> BodyGenotype:
     """Read a document written by :func:`genotype_to_dict`, checking it is a valid CPPN."""
+    if not isinstance(data, dict):
+        raise BodyGenotypeError("body genotype: expected a JSON object with format 'cppn'")
     try:
         if data.get("format") != "cppn" or data.get("version") != 1:
             raise BodyGenotypeError("body genotype: expected format 'cppn', version 1")

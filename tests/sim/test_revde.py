@@ -1,0 +1,125 @@
+"""RevDE (SPEC 7): budget, operators, selection, and performance on known functions."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from sim import revde
+
+
+def sphere(x: np.ndarray) -> np.ndarray:
+    return -np.sum(x**2, axis=1)
+
+
+def rastrigin(x: np.ndarray) -> np.ndarray:
+    return -(10.0 * x.shape[1] + np.sum(x**2 - 10.0 * np.cos(2.0 * np.pi * x), axis=1))
+
+
+def test_default_budget_is_280_assessments():
+    params = revde.RevDEParameters()
+    assert params.budget == 10 + 9 * 30 == 280
+    calls = []
+
+    def objective(batch):
+        calls.append(len(batch))
+        return sphere(batch)
+
+    state = revde.learn(np.ones(5), objective, np.random.default_rng(0))
+    assert calls == [10] + [30] * 9
+    assert len(state.history) == 280 and state.done
+
+
+def test_initial_population_is_the_inherited_vector_plus_noise():
+    x0 = np.linspace(-1.0, 1.0, 400)
+    state, candidates = revde.ask(revde.init(x0), np.random.default_rng(1))
+    assert candidates.shape == (10, 400)
+    assert np.array_equal(candidates[0], x0)
+    noise = candidates[1:] - x0
+    assert noise.std() == pytest.approx(0.5, rel=0.05) and abs(noise.mean()) < 0.03
+
+
+def test_candidates_follow_the_reversible_mutation_and_crossover():
+    params = revde.RevDEParameters(population_size=10, crossover_probability=0.9)
+    rng = np.random.default_rng(2)
+    state = revde.init(np.zeros(6), params=params)
+    state, first = revde.ask(state, rng)
+    state = revde.tell(state, sphere(first))
+    w = state.population
+    replay = copy.deepcopy(rng)
+    state, candidates = revde.ask(state, rng)
+    assert candidates.shape == (30, 6)
+    f = params.scaling_factor
+    for t in range(10):
+        i, j, k = replay.choice(10, size=3, replace=False)
+        v1 = w[i] + f * (w[j] - w[k])
+        v2 = w[j] + f * (w[k] - v1)
+        v3 = w[k] + f * (v1 - v2)
+        keep = replay.random((3, 6)) < 0.9
+        expected = np.where(keep, np.stack([v1, v2, v3]), np.stack([w[i], w[j], w[k]]))
+        np.testing.assert_array_equal(candidates[3 * t : 3 * t + 3], expected)
+
+
+def test_selection_keeps_the_best_of_parents_and_candidates():
+    rng = np.random.default_rng(3)
+    state = revde.init(np.full(4, 2.0))
+    seen_rewards = []
+    while not state.done:
+        state, candidates = revde.ask(state, rng)
+        rewards = sphere(candidates)
+        seen_rewards.extend(rewards)
+        state = revde.tell(state, rewards)
+        # The population is the top 10 of everything seen so far, best first.
+        np.testing.assert_array_equal(state.rewards, np.sort(seen_rewards)[::-1][:10])
+    assert state.best_reward == max(seen_rewards) == state.rewards[0]
+    assert sphere(state.best_vector[None])[0] == state.best_reward
+    assert list(state.history) == seen_rewards
+
+
+def test_ask_and_tell_must_alternate():
+    state = revde.init(np.zeros(3))
+    with pytest.raises(ValueError, match="tell"):
+        revde.tell(state, np.zeros(10))
+    state, candidates = revde.ask(state, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="tell the rewards"):
+        revde.ask(state, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="expected 10 rewards"):
+        revde.tell(state, np.zeros(9))
+
+
+def test_same_generator_same_learning():
+    a = revde.learn(np.ones(8), rastrigin, np.random.default_rng(7))
+    b = revde.learn(np.ones(8), rastrigin, np.random.default_rng(7))
+    assert a.history == b.history and np.array_equal(a.best_vector, b.best_vector)
+
+
+def _random_search(x0: np.ndarray, objective, rng: np.random.Generator, budget: int) -> float:
+    """Plain random search with RevDE's budget and starting distribution: x0 and x0 + N(0, 0.5)."""
+    samples = np.vstack([x0[None, :], x0 + rng.normal(0.0, 0.5, size=(budget - 1, x0.size))])
+    return float(objective(samples).max())
+
+
+def test_revde_beats_random_search_on_rastrigin_10d():
+    wins, revde_best, random_best = 0, [], []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        x0 = rng.uniform(-5.12, 5.12, size=10)
+        learned = revde.learn(x0, rastrigin, rng).best_reward
+        searched = _random_search(x0, rastrigin, np.random.default_rng(1000 + seed), 280)
+        wins += learned > searched
+        revde_best.append(learned)
+        random_best.append(searched)
+    assert wins >= 9
+    assert np.mean(revde_best) > np.mean(random_best) + 10.0
+
+
+def test_revde_improves_the_inherited_vector_on_the_sphere():
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        x0 = rng.uniform(-2.0, 2.0, size=10)
+        state = revde.learn(x0, sphere, rng)
+        start = sphere(x0[None])[0]
+        assert state.history[0] == start
+        assert state.best_reward > start + 0.3 * abs(start)
