@@ -580,7 +580,7 @@ def main(
         elif args.plant == "fake":
             from .fake_bus import fake_servo_hat
 
-            bus, chip = fake_servo_hat(address=0x40)
+            bus, chip = fake_servo_hat(address=hardware.i2c.address)
         else:
             bus = bus_factory(hardware) if bus_factory is not None else _hardware_bus(hardware)
         if args.plant != "hardware" and pin_factory is None:

@@ -289,3 +289,27 @@ def test_sigterm_mid_run_leaves_neutral_then_off_and_a_readable_log(files, tmp_p
     events = [m["message"] for _, _, m in read_messages(log, topics=["/log"])]
     assert events[-2:] == ["servos neutral", "servo PWM off"]
     assert not (tmp_path / "run.mcap.part").exists()
+
+
+def test_hardware_plant_path_with_an_injected_bus(files, capsys):
+    """The default plant, with the Pi's I2C bus replaced by the fake one at the lowest boundary."""
+    robot_path, hw_path = files
+    rc, out, err, buses = _main(
+        [robot_path, "--hardware", hw_path, "--camera", "none", "--duration", "0.3", "--neutral-hold", "0", "-q"],
+        capsys,
+    )
+    assert rc == 0, err
+    assert out.count("\n") == 1 and out.startswith("robot spider: ")  # -q: the summary line only
+    chip = buses.chips[0]
+    hw = hardware_from_dict(json.loads(hw_path.read_text()))
+    for servo in hw.servos:
+        writes = chip.history(servo.channel)
+        assert len(writes) >= 3 and writes[-1].pulse_us is None
+
+
+def test_help_names_the_plants_and_exit_codes(capsys):
+    with pytest.raises(SystemExit) as info:
+        firmware_run.main(["--help"])
+    out = capsys.readouterr().out
+    assert info.value.code == 0
+    assert "--plant {hardware,fake,sim}" in out and "exit codes" in out and "--dry-run" in out
