@@ -877,7 +877,7 @@ def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> S
         for k, (_env, _system, f) in enumerate(best):
             terrain_seed = int(exp_of[k].runs[0]["config"].get("terrain_seed", 0))
             jobs.append({"robot_json": f.robot_json, "png": str(Path(tmp) / f"render_{k}.png"), "terrain": f.terrain, "terrain_seed": terrain_seed})
-        backend = render_robots(jobs) if render in ("auto", "mujoco") else None
+        backend = render_robots(jobs) if render == "auto" else None
         method = f"MuJoCo offscreen render ({backend})" if backend else "drawing of the module boxes (no GL backend)"
         rows, figures = [], []
         for (env, system, f), job in zip(best, jobs, strict=True):
