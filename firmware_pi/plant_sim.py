@@ -32,10 +32,12 @@ instead of a camera. This is the only module of :mod:`firmware_pi` that imports 
 from __future__ import annotations
 
 import math
+import os
 import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -128,6 +130,8 @@ class SimPlant:
         seed: terrain seed.
         camera: render the on-board camera (False: no steering).
         compare: also evaluate the robot with ``sim.evaluator.evaluate`` (physical protocol).
+        targets: the targets in order (default: the physical protocol's, SPEC 9).
+        plot_path: write a PNG of both paths here when the run ends.
         progress: receives human-readable notes.
     """
 
@@ -142,6 +146,7 @@ class SimPlant:
         camera: bool = True,
         compare: bool = True,
         targets: Sequence[Sequence[float]] | None = None,
+        plot_path: str | Path | None = None,
         progress: Callable[[str], None] | None = None,
     ):
         import dataclasses
@@ -160,6 +165,8 @@ class SimPlant:
         self.hardware = hardware
         self.duration_s = duration_s
         self.compare = compare
+        self.plot_path = plot_path
+        self.reference_trajectory: list[tuple[float, ...]] = []
         self.say = progress or (lambda line: None)
         self.protocol = dataclasses.replace(
             PHYSICAL_PROTOCOL,
@@ -321,6 +328,7 @@ class SimPlant:
             except ValueError as error:  # a duration that is not whole ticks and samples
                 lines.append(f"{label}: not compared ({error})")
             else:
+                self.reference_trajectory = [tuple(s) for s in reference.trajectory]
                 result.update(
                     reference_wall_s=time.perf_counter() - t0,
                     reference_fitness=reference.fitness,
@@ -332,7 +340,47 @@ class SimPlant:
                     f"{reference.targets_reached} targets, path {reference.path_length:.2f} m"
                 )
         result["lines"] = lines
+        if self.plot_path is not None:
+            self.plot(self.plot_path, result)
+            lines.append(f"plot {self.plot_path}")
         return result
+
+    def plot(self, path: str | Path, summary: dict[str, Any]) -> None:
+        """A PNG of the run's path (camera steering) beside the reference evaluation's (pose
+        steering), with the start, the targets and their reach circles; written atomically."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5.5, 5.0), dpi=110)
+        start = plt.Circle((0.0, 0.0), 0.02, color="0.5")
+        ax.add_patch(start)
+        for i, (tx, ty) in enumerate(self.targets):
+            ax.add_patch(plt.Circle((tx, ty), REACH_RADIUS_M, color="tab:red", alpha=0.25))
+            ax.annotate(f"P{i + 1}", (tx, ty), ha="center", va="center", color="tab:red")
+        if self.reference_trajectory:
+            ref = np.asarray(self.reference_trajectory)
+            label = f"sim.evaluate, pose steering ({summary.get('reference_fitness', float('nan')):.3f})"
+            ax.plot(ref[:, 1], ref[:, 2], "--", color="tab:blue", label=label)
+        if self.samples:
+            sil = np.asarray(self.samples)
+            label = f"firmware in the loop, camera steering ({summary.get('fitness', float('nan')):.3f})"
+            ax.plot(sil[:, 1], sil[:, 2], "-", color="tab:purple", label=label)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x (m, start heading)")
+        ax.set_ylabel("y (m, to the left)")
+        ax.set_title(f"{self.robot.id}: {self.terrain.kind}, {self.protocol.duration_s:g} s, physical targets")
+        ax.legend(loc="best", fontsize=7)
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            fig.savefig(tmp, format="png", bbox_inches="tight")
+            tmp.replace(path)
+        finally:
+            plt.close(fig)
+            tmp.unlink(missing_ok=True)
 
     def close(self) -> None:
         if self.frame_source is not None:

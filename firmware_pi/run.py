@@ -481,6 +481,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, help="sim plant: terrain seed (default: %(default)s)")
     p.add_argument(
+        "--plot",
+        metavar="PATH.png",
+        help="sim plant: draw the run's path beside sim.evaluate's (pose steering), with the targets",
+    )
+    p.add_argument(
         "--no-compare", action="store_true", help="sim plant: skip the sim.evaluate --protocol physical comparison"
     )
     p.add_argument(
@@ -552,8 +557,11 @@ def main(
                 print(line)
             print("dry run: both files are valid; nothing was written to the servos")
             return 0
-        if args.log is not None and not Path(args.log).resolve().parent.is_dir():
-            raise InputError(f"--log: expected a path in an existing directory, got {args.log}")
+        for option, value in (("--log", args.log), ("--bus-log", args.bus_log), ("--plot", args.plot)):
+            if value is not None and not Path(value).resolve().parent.is_dir():
+                raise InputError(f"{option}: expected a path in an existing directory, got {value}")
+        if args.plot is not None and args.plant != "sim":
+            raise InputError("--plot: only the sim plant has a trajectory to draw (use --plant sim)")
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, on_signal)
             signal.signal(signal.SIGINT, on_signal)
@@ -574,6 +582,7 @@ def main(
                 seed=args.seed,
                 camera=camera_source != "none",
                 compare=not args.no_compare,
+                plot_path=args.plot,
                 progress=say,
             )
             bus, clock, frame_source = plant.bus, plant.clock, plant.frame_source

@@ -125,6 +125,8 @@ def test_sil_cli_scores_and_compares(tmp_path: Path):
             "-q",
             "--neutral-hold",
             "0.1",
+            "--plot",
+            str(tmp_path / "sil.png"),
         ]
     )
     assert proc.returncode == 0, proc.stderr
@@ -132,6 +134,7 @@ def test_sil_cli_scores_and_compares(tmp_path: Path):
     assert line.startswith("robot spider: 60/60 ticks in 3.00 s (completed)")
     assert "software in the loop (flat, camera steering): fitness" in line
     assert "sim.evaluate (physical protocol, 3 s) (pose steering): fitness" in line
+    assert (tmp_path / "sil.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"plot {tmp_path / 'sil.png'}" in line
     plant = read_metadata(log)["plant"]
     sil, reference = float(plant["fitness"]), float(plant["reference_fitness"])
     assert abs(sil - reference) < 0.2  # the same robot in the same world: close, not equal (camera vs pose)
