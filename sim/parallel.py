@@ -29,8 +29,9 @@ from .evaluator import SIM_PROTOCOL, BodyEvaluator, EvaluationResult, Protocol
 from .model import PhysicsSettings
 from .terrain import FLAT, Terrain
 
-#: Bodies kept compiled per worker (one RevDE run needs one; a generation's offspring differ).
-CACHE_SIZE = 8
+#: Bodies kept compiled per worker: a generation learns up to 25 offspring in lock-step, their
+#: candidates interleaved on the workers, so keep them all (a few MB each, mostly untouched arena).
+CACHE_SIZE = 32
 
 
 @dataclass(frozen=True)

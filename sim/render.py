@@ -1,8 +1,9 @@
 """Offscreen rendering of an evaluation to an MP4 video.
 
 MuJoCo renders offscreen through EGL or OSMesa, chosen by the ``MUJOCO_GL`` environment
-variable *when mujoco is first imported*. :func:`choose_gl_backend` sets it (EGL if its
-library is present, else OSMesa) unless the user already did; a command-line tool calls it
+variable *when mujoco is first imported*. :func:`choose_gl_backend` sets it (OSMesa if its
+library is present, which works on any machine, else EGL; set ``MUJOCO_GL=egl`` yourself to
+render on a GPU) unless the user already did; a command-line tool calls it
 before importing anything that imports mujoco. Without a usable backend :func:`open_renderer`
 raises :class:`NoGLBackend` with one line saying what to install, and callers carry on without
 pictures.
@@ -30,14 +31,15 @@ class NoGLBackend(RuntimeError):
 
 
 def choose_gl_backend() -> str | None:
-    """Set ``MUJOCO_GL`` to ``egl`` or ``osmesa`` if unset and a library exists; return it.
+    """Set ``MUJOCO_GL`` to ``osmesa`` or ``egl`` if unset and a library exists; return it.
 
     Only effective before mujoco is imported for the first time.
     """
     current = os.environ.get("MUJOCO_GL")
     if current:
         return current
-    for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
+    # OSMesa first: a libEGL without a usable device (common on servers) fails only at render time.
+    for backend, library in (("osmesa", "OSMesa"), ("egl", "EGL")):
         if ctypes.util.find_library(library):
             os.environ["MUJOCO_GL"] = backend
             return backend
