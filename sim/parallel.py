@@ -108,8 +108,20 @@ def evaluate_brains(
     control_hz: float = 20.0,
     physics: PhysicsSettings | None = None,
     executor: Executor | None = None,
+    threads: int = 1,
 ) -> list[EvaluationResult]:
-    """Evaluate many brains on one body (RevDE's candidates), in order."""
+    """Evaluate many brains on one body (RevDE's candidates), in order.
+
+    With no executor and ``threads > 1`` the brains run together in this process on MuJoCo's
+    batch threads (:meth:`BodyEvaluator.evaluate_many`), with the same results.
+    """
+    if executor is None and threads > 1:
+        robot = Robot(id="candidates", body=body, brain=brains[0], control_hz=control_hz) if brains else None
+        if robot is None:
+            return []
+        document = robot_to_dict(robot)["body"]
+        evaluator = _body_evaluator(document, body, terrain, protocol, physics)
+        return evaluator.evaluate_many(brains, control_hz=control_hz, nthread=threads)
     robots = [Robot(id=f"candidate-{i}", body=body, brain=brain, control_hz=control_hz) for i, brain in enumerate(brains)]
     return evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)
 

@@ -82,3 +82,11 @@ def test_payload_is_plain_json_data():
     assert evaluate_payload(document, Terrain("flat"), SHORT, None) == evaluate(snake, protocol=SHORT)
     jobs = [Job(snake, Terrain("flat"), SHORT), Job(snake, Terrain("rugged", 4), SHORT)]
     assert evaluate_jobs(jobs) == [evaluate(snake, terrain=j.terrain, protocol=SHORT) for j in jobs]
+
+
+def test_batch_threads_in_process_give_the_same_results():
+    spider = robot("spider")
+    brains = brains_for(spider, 3, seed=7)
+    expected = evaluate_brains(spider.body, brains, terrain=Terrain("rugged"), protocol=SHORT)
+    assert evaluate_brains(spider.body, brains, terrain=Terrain("rugged"), protocol=SHORT, threads=2) == expected
+    assert evaluate_brains(spider.body, [], terrain=Terrain("rugged"), protocol=SHORT, threads=2) == []
