@@ -132,7 +132,7 @@ PRESETS: dict[str, EvolutionConfig] = {
         offspring_size=5,
         generations=6,
         learning=revde.RevDEParameters(population_size=6, iterations=4),
-        evaluation_duration_s=12.0,
+        evaluation_duration_s=10.0,
     ),
     # Tests: seconds.
     "micro": EvolutionConfig(

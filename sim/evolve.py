@@ -240,6 +240,11 @@ def main(argv: list[str] | None = None) -> int:
         path = database_path(args.out, env, system)
         if path.exists() and not args.resume:
             return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
+        if path.exists():
+            try:
+                storage.connect(path).close()
+            except storage.StorageError as error:
+                return _fail(str(error))
 
     progress = Progress(sum(planned_evaluations(config, env) for env, _ in experiments) * args.runs)
     print(
