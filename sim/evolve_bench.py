@@ -1,0 +1,106 @@
+"""Throughput of one evolution generation (``python -m sim.evolve_bench``), and what a
+paper-scale run costs. Numbers, not tests.
+
+It grows ``--offspring`` random bodies the way generation 0 does (seeded CPPNs), and learns
+them all in lock-step through :func:`sim.evolution.learn_all`, exactly as a generation does:
+
+1. reference: the same learners, in this process, one evaluation after the other;
+2. a generation on a process pool of ``--workers`` (the ``sim.evolve`` default);
+
+and prints evaluations per second of each, the speed-up of the pool over the reference, the
+CPU seconds per evaluation, and the projection to one paper-scale run (SPEC 7-8: about 775
+learners of 280 assessments of 60 s, plus the survivors' re-learning at terrain changes) in
+core-hours. ``--iterations`` shortens RevDE (2 = 10 + 30 assessments per learner) so the
+benchmark takes minutes; every assessment is a full-length evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from sim import revde
+from sim.body_genotype import develop, random_body_genotype
+from sim.brain_genotype import random_brain_genotype
+from sim.environments import ENVIRONMENTS
+from sim.evolution import PRESETS, LearningJob, learn_all, planned_evaluations
+from sim.terrain import Terrain
+
+
+def jobs(count: int, seed: int) -> list[LearningJob]:
+    """``count`` learners with at least one hinge (a hingeless body costs one evaluation)."""
+    out, k = [], 0
+    while len(out) < count:
+        rng = np.random.default_rng([seed, k])
+        body = random_body_genotype(rng)
+        k += 1
+        if not develop(body).hinges:
+            continue
+        out.append(LearningJob(("birth", len(out)), body, random_brain_genotype(rng), np.random.default_rng([seed, k, 1])))
+    return out
+
+
+def fresh(batch: list[LearningJob]) -> list[LearningJob]:
+    return [dataclasses.replace(j, rng=np.random.default_rng(j.key[1])) for j in batch]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim.evolve_bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--offspring", type=int, default=10, help="learners in the benchmark generation")
+    parser.add_argument("--iterations", type=int, default=2, help="RevDE iterations per learner (paper: 10)")
+    parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per assessment (paper: 60)")
+    parser.add_argument("--terrain", choices=("flat", "rugged"), default="flat")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--reference-learners", type=int, default=3, help="learners run serially for the reference")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    config = dataclasses.replace(
+        PRESETS["paper"],
+        learning=revde.RevDEParameters(iterations=args.iterations),
+        evaluation_duration_s=args.duration,
+    )
+    terrain = Terrain(args.terrain)
+    batch = jobs(args.offspring, args.seed)
+    per_learner = config.learning.budget
+    print(f"{args.offspring} learners x {per_learner} assessments of {args.duration:g} s on {args.terrain}, "
+          f"{args.workers} workers")  # fmt: skip
+
+    reference = fresh(batch[: args.reference_learners])
+    t0, c0 = time.perf_counter(), time.process_time()
+    learn_all(reference, terrain=terrain, config=config, executor=None)
+    serial_s = time.perf_counter() - t0
+    serial_cpu = time.process_time() - c0
+    serial_rate = len(reference) * per_learner / serial_s
+    print(f"reference, in-process serial: {serial_rate:6.2f} eval/s ({serial_cpu / (len(reference) * per_learner) * 1e3:.0f} ms CPU per evaluation)")
+
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for future in [pool.submit(abs, -k) for k in range(args.workers)]:
+            future.result()
+        t0 = time.perf_counter()
+        learn_all(fresh(batch), terrain=terrain, config=config, executor=pool)
+        pool_s = time.perf_counter() - t0
+    pool_rate = len(batch) * per_learner / pool_s
+    print(f"generation on {args.workers} workers:  {pool_rate:6.2f} eval/s  = {pool_rate / serial_rate:.2f} x the reference")
+
+    # CPU time, not wall time: robust to other load on the machine.
+    cpu_per_eval_s = serial_cpu / (len(reference) * per_learner)
+    print("projection, paper preset (280 x 60 s per learner), from the reference's CPU seconds per evaluation:")
+    paper = PRESETS["paper"]
+    scale = paper.evaluation_duration_s / args.duration
+    for env in ENVIRONMENTS:
+        evaluations = planned_evaluations(paper, env)
+        hours = evaluations * cpu_per_eval_s * scale / 3600
+        print(f"  {env:<9} {evaluations:7d} evaluations  {hours:6.1f} core-hours per run on {args.terrain} "
+              f"({hours / (pool_rate / serial_rate):.1f} h wall on this machine)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
