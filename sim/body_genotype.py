@@ -217,7 +217,9 @@ def develop_specs(genotype: BodyGenotype, *, max_modules: int = MAX_MODULES) -> 
                 continue
             rotation = ROTATIONS[_argmax(outputs[3:])]
             position, orientation = child_frame(parent, face, rotation)
-            module = PlacedModule(len(specs), module_type, parent.id, face, rotation, position, orientation, parent.depth + 1)
+            module = PlacedModule(
+                len(specs), module_type, parent.id, face, rotation, position, orientation, parent.depth + 1
+            )
             specs.append(ModuleSpec(module.id, module_type, parent.id, face, rotation))
             occupied.add(position)
             queue.append(module)
@@ -265,7 +267,10 @@ def _add_connection(genotype: BodyGenotype, rng: np.random.Generator) -> BodyGen
     sources = [n.id for n in genotype.nodes if n.kind != "output"]
     targets = [n.id for n in genotype.nodes if n.kind != "input"]
     candidates = [
-        (s, t) for s in sources for t in targets if s != t and (s, t) not in existing and not _creates_cycle(genotype, s, t)
+        (s, t)
+        for s in sources
+        for t in targets
+        if s != t and (s, t) not in existing and not _creates_cycle(genotype, s, t)
     ]
     if not candidates:
         return genotype
@@ -369,7 +374,13 @@ def genotype_to_dict(genotype: BodyGenotype) -> dict[str, Any]:
         "version": 1,
         "nodes": [{"id": n.id, "kind": n.kind, "activation": n.activation} for n in genotype.nodes],
         "connections": [
-            {"innovation": c.innovation, "source": c.source, "target": c.target, "weight": c.weight, "enabled": c.enabled}
+            {
+                "innovation": c.innovation,
+                "source": c.source,
+                "target": c.target,
+                "weight": c.weight,
+                "enabled": c.enabled,
+            }
             for c in genotype.connections
         ],
     }
@@ -388,24 +399,32 @@ def genotype_from_dict(data: Any) -> BodyGenotype:
             raise BodyGenotypeError("body genotype: expected format 'cppn', version 1")
         nodes = tuple(NodeGene(int(n["id"]), str(n["kind"]), n["activation"]) for n in data["nodes"])
         connections = tuple(
-            ConnectionGene(int(c["innovation"]), int(c["source"]), int(c["target"]), float(c["weight"]), bool(c["enabled"]))
+            ConnectionGene(
+                int(c["innovation"]), int(c["source"]), int(c["target"]), float(c["weight"]), bool(c["enabled"])
+            )
             for c in data["connections"]
         )
     except (AttributeError, KeyError, TypeError, ValueError) as error:
         if isinstance(error, BodyGenotypeError):
             raise
-        raise BodyGenotypeError(f"body genotype: expected nodes and connections ({error.__class__.__name__}: {error})") from None
+        raise BodyGenotypeError(
+            f"body genotype: expected nodes and connections ({error.__class__.__name__}: {error})"
+        ) from None
     ids = {n.id for n in nodes}
     for n in nodes:
         if n.kind not in ("input", "output", "hidden"):
-            raise BodyGenotypeError(f"body genotype: node {n.id}.kind: expected input, output or hidden, got {n.kind!r}")
+            raise BodyGenotypeError(
+                f"body genotype: node {n.id}.kind: expected input, output or hidden, got {n.kind!r}"
+            )
         if n.kind != "input" and n.activation not in ACTIVATIONS:
             raise BodyGenotypeError(f"body genotype: node {n.id}.activation: expected one of {', '.join(ACTIVATIONS)}")
     if not set(INPUT_IDS) | set(OUTPUT_IDS) <= ids:
         raise BodyGenotypeError("body genotype: nodes: expected the 5 input and 5 output nodes")
     for c in connections:
         if c.source not in ids or c.target not in ids:
-            raise BodyGenotypeError(f"body genotype: connection {c.innovation}: expected existing source and target nodes")
+            raise BodyGenotypeError(
+                f"body genotype: connection {c.innovation}: expected existing source and target nodes"
+            )
     genotype = _sorted(nodes, connections)
     try:
         _topological_order(genotype)

@@ -156,7 +156,9 @@ def config_to_dict(config: EvolutionConfig) -> dict[str, Any]:
     return data
 
 
-def config_from_dict(data: dict[str, Any], *, base: EvolutionConfig | None = None, source: str = "config") -> EvolutionConfig:
+def config_from_dict(
+    data: dict[str, Any], *, base: EvolutionConfig | None = None, source: str = "config"
+) -> EvolutionConfig:
     """Build a config from ``base`` (default: the preset named in ``data`` or paper) with the
     fields of ``data`` replaced; nested ``learning`` and ``neat`` may be partial.
 
@@ -302,7 +304,10 @@ def learn_all(
     protocol = config.protocol
     bodies = [develop(job.body_genotype) for job in jobs]
     slots = [bg.gene_slots(body) for body in bodies]
-    states = [revde.init(bg.brain_vector(job.start_genotype, s), params=config.learning) for job, s in zip(jobs, slots, strict=True)]
+    states = [
+        revde.init(bg.brain_vector(job.start_genotype, s), params=config.learning)
+        for job, s in zip(jobs, slots, strict=True)
+    ]
     best: list[tuple[float, np.ndarray, EvaluationResult] | None] = [None] * len(jobs)
     evaluations = [0] * len(jobs)
     histories: list[tuple[float, ...]] = [()] * len(jobs)
@@ -319,7 +324,12 @@ def learn_all(
     for i, s in enumerate(slots):
         if s.size == 0:
             pending.append((i, np.zeros((1, 0))))
-    _dispatch(pending, run_batch, executor, lambda i, v, results: _settle_static(i, results, best, histories, evaluations, budget))
+    _dispatch(
+        pending,
+        run_batch,
+        executor,
+        lambda i, v, results: _settle_static(i, results, best, histories, evaluations, budget),
+    )
     if on_evaluations and pending:
         on_evaluations(budget * len(pending))
 
@@ -399,9 +409,14 @@ def _tournament(population: Sequence[Individual], rng: np.random.Generator, size
     return winner
 
 
-def select_parents(population: Sequence[Individual], rng: np.random.Generator, *, count: int, tournament_size: int = 2) -> list[tuple[Individual, Individual]]:
+def select_parents(
+    population: Sequence[Individual], rng: np.random.Generator, *, count: int, tournament_size: int = 2
+) -> list[tuple[Individual, Individual]]:
     """``count`` parent pairs, each from two tournaments with replacement."""
-    return [(_tournament(population, rng, tournament_size), _tournament(population, rng, tournament_size)) for _ in range(count)]
+    return [
+        (_tournament(population, rng, tournament_size), _tournament(population, rng, tournament_size))
+        for _ in range(count)
+    ]
 
 
 def select_survivors(population: Sequence[Individual], count: int) -> list[Individual]:
@@ -422,7 +437,10 @@ def make_child_genotypes(
     if rng.random() < config.body_mutation_probability:
         body = mutate_body(body, rng, neat=config.neat)
     brain = bg.mutate(
-        fitter.heritable, streams["brain"], probability=config.brain_mutation_probability, sigma=config.brain_mutation_sigma
+        fitter.heritable,
+        streams["brain"],
+        probability=config.brain_mutation_probability,
+        sigma=config.brain_mutation_sigma,
     )
     return body, brain, fitter
 
@@ -554,7 +572,8 @@ class Run:
             generation += 1
         with storage.transaction(self.db):
             self.db.execute(
-                "UPDATE runs SET finished = 1, finished_utc = COALESCE(finished_utc, ?) WHERE run_id = ?", (_now(), self.run_id)
+                "UPDATE runs SET finished = 1, finished_utc = COALESCE(finished_utc, ?) WHERE run_id = ?",
+                (_now(), self.run_id),
             )
         return population
 
@@ -569,7 +588,9 @@ class Run:
                 body = random_body_genotype(rng, neat=c.neat)
                 brain = bg.random_brain_genotype(rng, scale=c.initial_brain_scale)
                 learn_rng = child_streams(self.seed, self.env, self.run_id, 0, slot)["learn"]
-                births.append((next_id + slot, LearningJob(("birth", next_id + slot), body, brain, learn_rng), None, None))
+                births.append(
+                    (next_id + slot, LearningJob(("birth", next_id + slot), body, brain, learn_rng), None, None)
+                )
             survivors: list[Individual] = []
         else:
             pairs = select_parents(
@@ -579,7 +600,14 @@ class Run:
             for slot, pair in enumerate(pairs):
                 streams = child_streams(self.seed, self.env, self.run_id, g, slot)
                 body, brain, fitter = make_child_genotypes(pair, streams, c)
-                births.append((next_id + slot, LearningJob(("birth", next_id + slot), body, brain, streams["learn"]), pair, fitter))
+                births.append(
+                    (
+                        next_id + slot,
+                        LearningJob(("birth", next_id + slot), body, brain, streams["learn"]),
+                        pair,
+                        fitter,
+                    )
+                )
             survivors = select_survivors(population, c.survivors)
         changed = g > 0 and self.schedule[g] != self.schedule[g - 1]
         relearn = []
@@ -588,7 +616,9 @@ class Run:
                 rng = stream(self.seed, self.env, self.run_id, g, m.robot_id, _RELEARN)
                 relearn.append(LearningJob(("reevaluation", m.robot_id), m.body_genotype, m.heritable, rng))
         jobs = [job for _, job, _, _ in births] + relearn
-        outcomes = learn_all(jobs, terrain=terrain, config=c, executor=self.executor, on_evaluations=self.on_evaluations)
+        outcomes = learn_all(
+            jobs, terrain=terrain, config=c, executor=self.executor, on_evaluations=self.on_evaluations
+        )
         by_key = {o.job.key: o for o in outcomes}
 
         robots_rows, curves, reevaluation_rows, population_rows = [], [], [], []
@@ -611,7 +641,9 @@ class Run:
                 )  # fmt: skip
                 curves.append(self._curve_row(m.robot_id, g, "reevaluation", o))
                 heritable = learned if self.system == "lamarckian" else m.heritable
-                m = dataclasses.replace(m, heritable=heritable, fitness_before=o.fitness_before, fitness_after=o.fitness_after)
+                m = dataclasses.replace(
+                    m, heritable=heritable, fitness_before=o.fitness_before, fitness_after=o.fitness_after
+                )
             new_population.append(m)
             population_rows.append(self._population_row(g, m, "survivor", kind))
         spent = sum(o.evaluations for o in outcomes)
@@ -637,7 +669,9 @@ class Run:
             )  # fmt: skip
             curves.append(self._curve_row(robot_id, g, "birth", o))
             heritable = learned if self.system == "lamarckian" else job.start_genotype
-            child = Individual(robot_id, g, job.body_genotype, job.start_genotype, heritable, o.fitness_before, o.fitness_after)
+            child = Individual(
+                robot_id, g, job.body_genotype, job.start_genotype, heritable, o.fitness_before, o.fitness_after
+            )
             new_population.append(child)
             population_rows.append(self._population_row(g, child, "offspring", kind))
         new_population.sort(key=lambda m: m.robot_id)  # canonical order: tournaments index into it

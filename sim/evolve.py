@@ -123,7 +123,11 @@ class Progress:
         if rate <= 0:
             return "?"
         seconds = int(max(self.total - self.done, 0) / rate)
-        return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else f"{seconds // 60}m{seconds % 60:02d}s"
+        return (
+            f"{seconds // 3600}h{seconds % 3600 // 60:02d}m"
+            if seconds >= 3600
+            else f"{seconds // 60}m{seconds % 60:02d}s"
+        )
 
     def evaluations(self, count: int) -> None:
         self.done += count
@@ -153,7 +157,9 @@ def load_config(preset: str, path: Path | None) -> EvolutionConfig:
     except OSError as error:
         raise ConfigError(f"{path}: expected a readable JSON file ({error.strerror})") from None
     except json.JSONDecodeError as error:
-        raise ConfigError(f"{path}: line {error.lineno} column {error.colno}: expected valid JSON ({error.msg})") from None
+        raise ConfigError(
+            f"{path}: line {error.lineno} column {error.colno}: expected valid JSON ({error.msg})"
+        ) from None
     return config_from_dict(data, base=base, source=str(path))
 
 
@@ -185,7 +191,9 @@ def make_executor(stack: ExitStack, *, kind: str, workers: int, scheduler: str |
     return client.get_executor()
 
 
-def experiment_metadata(*, env: str, system: str, config: EvolutionConfig, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+def experiment_metadata(
+    *, env: str, system: str, config: EvolutionConfig, seed: int, args: argparse.Namespace
+) -> dict[str, Any]:
     return {
         "schema_version": storage.SCHEMA_VERSION,
         "experiment": {"env": env, "system": system},
@@ -262,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
                 stack.callback(connection.close)
                 if not storage.metadata(connection):
                     storage.write_metadata(
-                        connection, experiment_metadata(env=env, system=system, config=config, seed=args.seed, args=args)
+                        connection,
+                        experiment_metadata(env=env, system=system, config=config, seed=args.seed, args=args),
                     )
                 for run_id in range(args.runs):
                     done = _committed_evaluations(connection, run_id) * config.learning.budget

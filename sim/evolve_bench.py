@@ -42,12 +42,113 @@ def jobs(count: int, seed: int) -> list[LearningJob]:
         k += 1
         if not develop(body).hinges:
             continue
-        out.append(LearningJob(("birth", len(out)), body, random_brain_genotype(rng), np.random.default_rng([seed, k, 1])))
+        out.append(
+            LearningJob(("birth", len(out)), body, random_brain_genotype(rng), np.random.default_rng([seed, k, 1]))
+        )
     return out
 
 
 def fresh(batch: list[LearningJob]) -> list[LearningJob]:
     return [dataclasses.replace(j, rng=np.random.default_rng(j.key[1])) for j in batch]
+
+
+def storage_size(path: str, *, learners: int = 775, reevaluations: int = 125, seed: int = 0) -> int:
+    """Bytes of a database holding one paper-scale run's rows, written with the real schema and
+    encoders: genotypes as evolution makes them (uniform, then mutated: incompressible), 301-sample
+    trajectories, 280-reward curves. Scalars are arbitrary; their size is what counts."""
+    import json
+
+    from sim import storage
+    from sim.body_genotype import genotype_to_dict
+    from sim.brain_genotype import mutate
+
+    rng = np.random.default_rng(seed)
+    connection = storage.connect(path, create=True)
+    body = json.dumps(genotype_to_dict(random_body_genotype(rng)))
+    robot_json = json.dumps(
+        {
+            "format": "robot.json",
+            "body": {"modules": [{"id": k} for k in range(10)]},
+            "brain": list(rng.normal(size=40)),
+        }
+    )
+    trajectory = np.column_stack([np.arange(301) / 5.0, np.cumsum(rng.normal(0, 0.01, (301, 2)), axis=0)])
+    scalars = dict.fromkeys(storage.DESCRIPTOR_COLUMNS, 0.5)
+    with storage.transaction(connection):
+        for k in range(learners):
+            genotype = mutate(random_brain_genotype(rng), rng)
+            learned = genotype.copy()
+            learned[:20] += 0.1
+            storage.insert_rows(
+                connection,
+                "robots",
+                [
+                    dict(
+                        run_id=0,
+                        robot_id=k,
+                        generation=k // 25,
+                        parent1_id=None,
+                        parent2_id=None,
+                        fitter_parent_id=None,
+                        terrain="flat",
+                        body_genotype=body,
+                        brain_inherited=storage.encode_array(genotype),
+                        brain_learned=storage.encode_array(learned),
+                        robot_json=robot_json,
+                        n_modules=10,
+                        n_hinges=5,
+                        brain_size=20,
+                        evaluations=280,
+                        fitness_before=0.1,
+                        fitness_after=0.2,
+                        targets_reached=0,
+                        path_length=1.0,
+                        trajectory=storage.encode_array(trajectory),
+                        **scalars,
+                    )
+                ],
+            )
+            storage.insert_rows(
+                connection,
+                "learning_curves",
+                [
+                    dict(
+                        run_id=0,
+                        robot_id=k,
+                        generation=k // 25,
+                        kind="birth",
+                        rewards=storage.encode_array(rng.normal(size=280)),
+                    )
+                ],
+            )
+        for k in range(reevaluations):
+            genotype = mutate(random_brain_genotype(rng), rng)
+            storage.insert_rows(
+                connection,
+                "reevaluations",
+                [
+                    dict(
+                        run_id=0,
+                        generation=10 + k // 25,
+                        robot_id=k,
+                        terrain_old="flat",
+                        terrain_new="rugged",
+                        fitness_old=0.1,
+                        fitness_before=0.1,
+                        fitness_after=0.2,
+                        brain_start=storage.encode_array(genotype),
+                        brain_learned=storage.encode_array(genotype + 0.01),
+                        robot_json=robot_json,
+                        evaluations=280,
+                        targets_reached=0,
+                        path_length=1.0,
+                        trajectory=storage.encode_array(trajectory),
+                    )
+                ],
+            )
+    connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    connection.close()
+    return os.path.getsize(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,7 +160,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--reference-learners", type=int, default=3, help="learners run serially for the reference")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--storage", metavar="PATH", help="only measure the database size of one paper-scale run at PATH"
+    )
     args = parser.parse_args(argv)
+    if args.storage:
+        size = storage_size(args.storage)
+        print(
+            f"one paper-scale run (775 robots, 125 re-evaluations): {size / 1e6:.1f} MB ({size / 775 / 1e3:.0f} KB per robot)"
+        )
+        return 0
 
     config = dataclasses.replace(
         PRESETS["paper"],
@@ -78,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
     serial_s = time.perf_counter() - t0
     serial_cpu = time.process_time() - c0
     serial_rate = len(reference) * per_learner / serial_s
-    print(f"reference, in-process serial: {serial_rate:6.2f} eval/s ({serial_cpu / (len(reference) * per_learner) * 1e3:.0f} ms CPU per evaluation)")
+    print(
+        f"reference, in-process serial: {serial_rate:6.2f} eval/s ({serial_cpu / (len(reference) * per_learner) * 1e3:.0f} ms CPU per evaluation)"
+    )
 
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         for future in [pool.submit(abs, -k) for k in range(args.workers)]:
@@ -87,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
         learn_all(fresh(batch), terrain=terrain, config=config, executor=pool)
         pool_s = time.perf_counter() - t0
     pool_rate = len(batch) * per_learner / pool_s
-    print(f"generation on {args.workers} workers:  {pool_rate:6.2f} eval/s  = {pool_rate / serial_rate:.2f} x the reference")
+    print(
+        f"generation on {args.workers} workers:  {pool_rate:6.2f} eval/s  = {pool_rate / serial_rate:.2f} x the reference"
+    )
 
     # CPU time, not wall time: robust to other load on the machine.
     cpu_per_eval_s = serial_cpu / (len(reference) * per_learner)

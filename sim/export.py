@@ -154,7 +154,9 @@ def main(argv: list[str] | None = None) -> int:
         "with their simulated fitness on flat and rugged terrain under the sim and physical protocols.",
     )
     parser.add_argument("databases", nargs="+", type=Path, help="experiment databases (OUT/<env>-<system>.sqlite)")
-    parser.add_argument("--out", type=Path, default=Path("best"), help="folder for the robot.json files (default: best)")
+    parser.add_argument(
+        "--out", type=Path, default=Path("best"), help="folder for the robot.json files (default: best)"
+    )
     args = parser.parse_args(argv)
     try:
         for database in args.databases:

@@ -255,7 +255,9 @@ def population(connection: sqlite3.Connection, run_id: int, generation: int | No
     return [dict(r) for r in connection.execute(sql + " ORDER BY generation, robot_id", args)]
 
 
-def reevaluations(connection: sqlite3.Connection, run_id: int | None = None, *, arrays: bool = False) -> list[dict[str, Any]]:
+def reevaluations(
+    connection: sqlite3.Connection, run_id: int | None = None, *, arrays: bool = False
+) -> list[dict[str, Any]]:
     """Survivor re-evaluations at terrain changes; ``arrays`` decodes the blobs too."""
     sql = "SELECT * FROM reevaluations"
     args: tuple = ()
@@ -277,10 +279,15 @@ def reevaluations(connection: sqlite3.Connection, run_id: int | None = None, *, 
     return out
 
 
-def learning_curve(connection: sqlite3.Connection, run_id: int, robot_id: int, generation: int | None = None) -> np.ndarray:
+def learning_curve(
+    connection: sqlite3.Connection, run_id: int, robot_id: int, generation: int | None = None
+) -> np.ndarray:
     """The rewards of one learning run (the birth's unless ``generation`` names a re-evaluation)."""
     if generation is None:
-        sql, args = "SELECT rewards FROM learning_curves WHERE run_id = ? AND robot_id = ? AND kind = 'birth'", (run_id, robot_id)
+        sql, args = (
+            "SELECT rewards FROM learning_curves WHERE run_id = ? AND robot_id = ? AND kind = 'birth'",
+            (run_id, robot_id),
+        )
     else:
         sql = "SELECT rewards FROM learning_curves WHERE run_id = ? AND robot_id = ? AND generation = ?"
         args = (run_id, robot_id, generation)
@@ -290,7 +297,9 @@ def learning_curve(connection: sqlite3.Connection, run_id: int, robot_id: int, g
     return decode_array(r[0])
 
 
-def learned_brain(connection: sqlite3.Connection, run_id: int, robot_id: int, *, before_generation: int | None = None) -> np.ndarray:
+def learned_brain(
+    connection: sqlite3.Connection, run_id: int, robot_id: int, *, before_generation: int | None = None
+) -> np.ndarray:
     """The robot's latest learned brain array (440 x 14): from its birth or, if it was
     re-evaluated, from the last re-evaluation before ``before_generation`` (all if None)."""
     sql = "SELECT brain_learned FROM reevaluations WHERE run_id = ? AND robot_id = ?"
@@ -300,7 +309,9 @@ def learned_brain(connection: sqlite3.Connection, run_id: int, robot_id: int, *,
         args += (before_generation,)
     r = connection.execute(sql + " ORDER BY generation DESC LIMIT 1", args).fetchone()
     if r is None:
-        r = connection.execute("SELECT brain_learned FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, robot_id)).fetchone()
+        r = connection.execute(
+            "SELECT brain_learned FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, robot_id)
+        ).fetchone()
         if r is None:
             raise KeyError((run_id, robot_id))
     return decode_array(r[0], GENOTYPE_SHAPE)
@@ -308,7 +319,9 @@ def learned_brain(connection: sqlite3.Connection, run_id: int, robot_id: int, *,
 
 def trajectory(connection: sqlite3.Connection, run_id: int, robot_id: int) -> np.ndarray:
     """(k, 3) samples (t, x, y) of the robot's learned brain at birth."""
-    r = connection.execute("SELECT trajectory FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, robot_id)).fetchone()
+    r = connection.execute(
+        "SELECT trajectory FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, robot_id)
+    ).fetchone()
     if r is None:
         raise KeyError((run_id, robot_id))
     return decode_array(r[0], (-1, 3))

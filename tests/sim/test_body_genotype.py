@@ -36,9 +36,14 @@ BRICK_OUT, HINGE_OUT, EMPTY_OUT, ROT0_OUT, ROT90_OUT = OUTPUT_IDS
 
 def hand_made(links: dict[tuple[int, int], float], activation: str = "linear") -> BodyGenotype:
     """A CPPN with only the given input -> output links (linear outputs)."""
-    nodes = tuple(NodeGene(i, "input") for i in INPUT_IDS) + tuple(NodeGene(o, "output", activation) for o in OUTPUT_IDS)
+    nodes = tuple(NodeGene(i, "input") for i in INPUT_IDS) + tuple(
+        NodeGene(o, "output", activation) for o in OUTPUT_IDS
+    )
     connections = tuple(
-        sorted((ConnectionGene(innovation_number(s, t), s, t, w) for (s, t), w in links.items()), key=lambda c: c.innovation)
+        sorted(
+            (ConnectionGene(innovation_number(s, t), s, t, w) for (s, t), w in links.items()),
+            key=lambda c: c.innovation,
+        )
     )
     return BodyGenotype(nodes, connections)
 
@@ -52,7 +57,13 @@ def test_all_bricks_grow_breadth_first_to_ten_modules():
     specs = develop_specs(hand_made({(BIAS, BRICK_OUT): 1.0}))
     assert len(specs) == MAX_MODULES
     # The core's four faces are filled first, in FACE_ORDER, then the front brick's faces.
-    assert [(s.parent, s.face) for s in specs[1:6]] == [(0, "front"), (0, "back"), (0, "left"), (0, "right"), (1, "front")]
+    assert [(s.parent, s.face) for s in specs[1:6]] == [
+        (0, "front"),
+        (0, "back"),
+        (0, "left"),
+        (0, "right"),
+        (1, "front"),
+    ]
     assert all(s.type == BRICK and s.rotation == 0 for s in specs[1:])
     body = build_body(specs)
     assert len({m.position for m in body.modules}) == MAX_MODULES
@@ -141,7 +152,16 @@ def test_same_structural_change_gets_the_same_innovation_number_everywhere():
     weights = {(c.source, c.target): c.weight for c in a.connections}
     assert weights[(BIAS, hidden)] == 1.0 and weights[(hidden, BRICK_OUT)] == 0.3
     # Splitting the same link again in the same lineage makes a different node.
-    again = _add_node(BodyGenotype(a.nodes, tuple(c if c.source != BIAS else c.__class__(c.innovation, c.source, c.target, c.weight, True) for c in a.connections)), np.random.default_rng(0))
+    again = _add_node(
+        BodyGenotype(
+            a.nodes,
+            tuple(
+                c if c.source != BIAS else c.__class__(c.innovation, c.source, c.target, c.weight, True)
+                for c in a.connections
+            ),
+        ),
+        np.random.default_rng(0),
+    )
     assert len({n.id for n in again.nodes}) == len(again.nodes)
 
 

@@ -31,7 +31,10 @@ def content(connection) -> dict[str, list]:
     for table in ("robots", "population", "reevaluations", "learning_curves"):
         tables[table] = [tuple(r) for r in connection.execute(f"SELECT * FROM {table} ORDER BY 1, 2, 3")]
     tables["runs"] = [
-        tuple(r) for r in connection.execute("SELECT run_id, system, env, seed, config, schedule, last_generation, finished FROM runs")
+        tuple(r)
+        for r in connection.execute(
+            "SELECT run_id, system, env, seed, config, schedule, last_generation, finished FROM runs"
+        )
     ]
     return tables
 
@@ -39,7 +42,9 @@ def content(connection) -> dict[str, list]:
 @pytest.fixture(scope="module")
 def databases(tmp_path_factory):
     folder = tmp_path_factory.mktemp("evolution")
-    return {system: evolve(folder / f"{system}.sqlite", system=system, seed=11) for system in ("lamarckian", "darwinian")}
+    return {
+        system: evolve(folder / f"{system}.sqlite", system=system, seed=11) for system in ("lamarckian", "darwinian")
+    }
 
 
 def heritable(connection, system: str, robot_id: int, generation: int) -> np.ndarray:
@@ -90,7 +95,9 @@ def test_each_generation_follows_the_terrain_schedule(databases):
             rows = storage.population(db, 0, g)
             assert len(rows) == CONFIG.population_size
             assert {r["terrain"] for r in rows} == {schedule[g]}
-            assert sum(r["role"] == "offspring" for r in rows) == (CONFIG.population_size if g == 0 else CONFIG.offspring_size)
+            assert sum(r["role"] == "offspring" for r in rows) == (
+                CONFIG.population_size if g == 0 else CONFIG.offspring_size
+            )
         for r in storage.robots(db, 0):
             assert r["terrain"] == schedule[r["generation"]]
 
@@ -138,7 +145,9 @@ def test_same_seed_same_database_different_seed_different(databases, tmp_path):
 
 def test_config_overrides_and_errors():
     config = config_from_dict({"generations": 7, "learning": {"iterations": 3}}, base=CONFIG)
-    assert config.generations == 7 and config.learning.iterations == 3 and config.population_size == CONFIG.population_size
+    assert (
+        config.generations == 7 and config.learning.iterations == 3 and config.population_size == CONFIG.population_size
+    )
     assert config_from_dict(json.loads(json.dumps(config_to_dict(config))), base=PRESETS["paper"]) == config
     with pytest.raises(ConfigError, match="mu_size: unknown field"):
         config_from_dict({"mu_size": 3})

@@ -28,7 +28,10 @@ def content(path: Path) -> dict[str, list]:
     for table in ("robots", "population", "reevaluations", "learning_curves"):
         tables[table] = [tuple(r) for r in connection.execute(f"SELECT * FROM {table} ORDER BY 1, 2, 3")]
     tables["runs"] = [
-        tuple(r) for r in connection.execute("SELECT run_id, system, env, seed, config, schedule, last_generation, finished FROM runs")
+        tuple(r)
+        for r in connection.execute(
+            "SELECT run_id, system, env, seed, config, schedule, last_generation, finished FROM runs"
+        )
     ]
     connection.close()
     return tables
@@ -145,4 +148,6 @@ def test_bad_input_gives_one_line_and_exit_code_2(tmp_path, capsys):
     corrupt = tmp_path / "corrupt"
     corrupt.mkdir()
     (corrupt / "flat_2-lamarckian.sqlite").write_bytes(os.urandom(4096))
-    _one_line_error(cli(*MICRO, "--system", "lamarckian", "--out", str(corrupt), "--resume"), "not an experiment database")
+    _one_line_error(
+        cli(*MICRO, "--system", "lamarckian", "--out", str(corrupt), "--resume"), "not an experiment database"
+    )
