@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="environment: start terrain and number of terrain changes (flat_2 = flat, rugged, flat); all = the six of the paper",
     )  # fmt: skip
     parser.add_argument("--runs", type=int, default=1, help="repetitions per environment and system (the paper: 10)")
+    parser.add_argument(
+        "--first-run", type=int, default=0, metavar="K",
+        help="number the runs K..K+runs-1 (to split one experiment's repetitions over several commands; "
+        "run K gives the same result whichever command runs it)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="experiment seed; every random choice derives from it")
     parser.add_argument(
         "--preset", choices=tuple(PRESETS), default="quick",
@@ -232,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.runs < 1:
         return _fail("--runs: expected at least 1")
+    if args.first_run < 0:
+        return _fail("--first-run: expected 0 or more")
     if args.workers < 1:
         return _fail("--workers: expected at least 1")
     if args.scheduler and args.executor != "dask":
@@ -273,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
                         connection,
                         experiment_metadata(env=env, system=system, config=config, seed=args.seed, args=args),
                     )
-                for run_id in range(args.runs):
+                for run_id in range(args.first_run, args.first_run + args.runs):
                     done = _committed_evaluations(connection, run_id) * config.learning.budget
                     progress.skip(done)
                     Run(
