@@ -652,6 +652,9 @@ def main(
     except WatchdogStop as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # stdout piped into `head`: nothing left to tell anyone
+        sys.stderr.close()
+        return 1
     except Exception as error:  # the servos are already neutral and off (finally in the loop)
         traceback.print_exc()
         print(f"error: {error.__class__.__name__}: {error} (servos neutral, then off)", file=sys.stderr)

@@ -130,7 +130,9 @@ def test_steering_thread_never_blocks_and_goes_stale(tmp_path: Path):
 
 
 class _StuckCamera:
-    """A camera whose next frame never comes."""
+    """A camera whose next frame never comes (until it is closed)."""
+
+    close_unblocks = True
 
     def __init__(self):
         self.release = threading.Event()
