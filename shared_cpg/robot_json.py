@@ -88,7 +88,9 @@ class _Reader:
         if allowed is not None:
             unknown = sorted(set(value) - allowed)
             if unknown:
-                raise self.fail(f"{field}.{unknown[0]}" if field else unknown[0], f"unknown field; expected one of {', '.join(sorted(allowed))}")
+                # A key is shown as is when it is a plain name, else quoted (a newline in it must not break the line).
+                key = unknown[0] if unknown[0].isidentifier() else json.dumps(unknown[0])
+                raise self.fail(f"{field}.{key}" if field else key, f"unknown field; expected one of {', '.join(sorted(allowed))}")
         for key in required:
             if key not in value:
                 raise self.fail(f"{field}.{key}" if field else key, "missing required field")

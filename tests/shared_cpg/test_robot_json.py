@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shared_cpg import (
     Robot,
@@ -26,7 +27,7 @@ from shared_cpg import (
     robot_to_dict,
     save_robot,
 )
-from tests.strategies import robots
+from tests.strategies import robot_documents, robots
 
 ROOT = Path(__file__).resolve().parents[2]
 CANONICAL_FILES = sorted((ROOT / "tests" / "vectors").glob("*.robot.json")) + sorted(
@@ -226,6 +227,7 @@ MALFORMED = {
     "wrong format": (_set(("format",), "urdf"), "format", "expected 'robot.json'"),
     "unknown top-level field": (_set(("colour",), "red"), "colour", "unknown field"),
     "unknown module field": (_set((*_M, 1, "color"), "red"), "body.modules[1].color", "unknown field"),
+    "unknown field with a newline in its name": (_set((*_M, 2, "x\ny"), 1), 'body.modules[2]."x\\ny"', "unknown field"),
     "unknown connection field": (_set((*_C, 0, "gain"), 1), "brain.connections[0].gain", "unknown field"),
     "missing brain": (_delete(("brain",)), "brain", "missing required field"),
     "missing face": (_delete((*_M, 3, "face")), "body.modules[3].face", "missing required field"),
@@ -367,3 +369,46 @@ def test_examples_have_a_description_and_a_brain_that_swings(path):
     for j in range(len(robot.body.hinges)):
         column = [row[j] for row in rows]
         assert max(column) - min(column) > 0.5  # every joint swings by more than 0.5 rad in 10 s
+
+
+_JSON_VALUES = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-3, 12)
+    | st.floats()
+    | st.text(max_size=6)
+    | st.sampled_from(["core", "brick", "hinge", "front", "left", 90]),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    max_leaves=6,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(robot_documents(), st.data())
+def test_any_corruption_gives_a_robot_or_one_line(document, data):
+    # Walk to a random node of a valid document and replace it, delete it, or add a sibling:
+    # the reader must return a robot or raise RobotFileError with one line, never anything else.
+    node = document
+    while isinstance(node, (dict, list)) and node and data.draw(st.booleans()):
+        key = data.draw(st.sampled_from(sorted(node) if isinstance(node, dict) else range(len(node))))
+        if not isinstance(node[key], (dict, list)):
+            break
+        node = node[key]
+    if isinstance(node, dict) and node:
+        key = data.draw(st.sampled_from(sorted(node)))
+        action = data.draw(st.sampled_from(["replace", "delete", "add"]))
+        if action == "replace":
+            node[key] = data.draw(_JSON_VALUES)
+        elif action == "delete":
+            del node[key]
+        else:
+            node[data.draw(st.text(max_size=6))] = data.draw(_JSON_VALUES)
+    elif isinstance(node, list) and node:
+        node[data.draw(st.integers(0, len(node) - 1))] = data.draw(_JSON_VALUES)
+    text = json.dumps(document)  # NaN / Infinity from st.floats() are written as JSON literals
+    try:
+        robot = loads_robot(text, source="fuzz.json")
+    except RobotFileError as error:
+        assert "\n" not in str(error) and str(error).startswith("fuzz.json: ")
+    else:
+        assert loads_robot(dumps_robot(robot)) == robot
