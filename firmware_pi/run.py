@@ -446,7 +446,11 @@ def _parser() -> argparse.ArgumentParser:
         metavar="S",
         help="run length in seconds (default: %(default)s, the physical protocol)",
     )
-    p.add_argument("--log", metavar="PATH.mcap", help="write an MCAP log that opens in Foxglove (default: no log)")
+    p.add_argument(
+        "--log",
+        metavar="PATH.mcap|DIR",
+        help="write an MCAP log that opens in Foxglove; a directory gets ROBOT-YYYYmmddTHHMMSSZ.mcap (default: no log)",
+    )
     p.add_argument(
         "--wait-start", action="store_true", help="wait for the start button (the status LED blinks) before moving"
     )
@@ -557,6 +561,9 @@ def main(
                 print(line)
             print("dry run: both files are valid; nothing was written to the servos")
             return 0
+        if args.log is not None and Path(args.log).is_dir():  # one file per run: 10 runs per robot and terrain
+            stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+            args.log = str(Path(args.log) / f"{robot.id}-{stamp}.mcap")
         for option, value in (("--log", args.log), ("--bus-log", args.bus_log), ("--plot", args.plot)):
             if value is not None and not Path(value).resolve().parent.is_dir():
                 raise InputError(f"{option}: expected a path in an existing directory, got {value}")

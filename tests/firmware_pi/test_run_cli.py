@@ -313,3 +313,17 @@ def test_help_names_the_plants_and_exit_codes(capsys):
     out = capsys.readouterr().out
     assert info.value.code == 0
     assert "--plant {hardware,fake,sim}" in out and "exit codes" in out and "--dry-run" in out
+
+
+def test_log_directory_gets_one_file_per_run(files, capsys, tmp_path):
+    robot_path, hw_path = files
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    argv = [robot_path, "--hardware", hw_path, "--plant", "fake", "--duration", "0.2", "--neutral-hold", "0", "-q"]
+    rc, out, err, _ = _main([*argv, "--log", runs], capsys)
+    assert rc == 0, err
+    (log,) = runs.iterdir()
+    assert re.fullmatch(r"spider-\d{8}T\d{6}Z\.mcap", log.name) and f"log {log}" in out
+    assert read_metadata(log)["summary"]["ended_by"] == "completed"
+    rc, _, err, _ = _main([*argv, "--log", tmp_path / "missing" / "run.mcap"], capsys)
+    assert rc == 2 and "--log: expected a path in an existing directory" in err
