@@ -238,7 +238,8 @@ def test_wait_start_needs_a_button_pin(files, capsys):
     assert all(chip.log == [] for chip in buses.chips)
 
 
-def test_sigterm_mid_run_leaves_neutral_then_off_and_a_readable_log(files, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_mid_run_leaves_neutral_then_off_and_a_readable_log(files, tmp_path, signum):
     robot_path, hw_path = files
     log = tmp_path / "run.mcap"
     bus_log = tmp_path / "bus.json"
@@ -271,9 +272,9 @@ def test_sigterm_mid_run_leaves_neutral_then_off_and_a_readable_log(files, tmp_p
         if line.startswith("t ") and float(line.split()[1]) >= 1.0:
             break
     assert proc.poll() is None, "".join(lines)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)  # systemctl stop / Ctrl-C
     out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert proc.returncode == 128 + signum, err
     assert "(stopped)" in out.splitlines()[-1]
     hw = hardware_from_dict(json.loads(hw_path.read_text()))
     state = json.loads(bus_log.read_text())
