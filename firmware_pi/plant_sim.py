@@ -153,14 +153,11 @@ class SimPlant:
 
         from sim.render import NoGLBackend, choose_gl_backend
 
-        choose_gl_backend()  # before mujoco is imported for the first time
-        import mujoco
-
+        choose_gl_backend()  # before mujoco is imported for the first time (sim.evaluator does)
         from sim.evaluator import PHYSICAL_PROTOCOL, Simulation
         from sim.render import open_renderer
         from sim.terrain import Terrain
 
-        self._mujoco = mujoco
         self.robot = robot
         self.hardware = hardware
         self.duration_s = duration_s
@@ -215,6 +212,9 @@ class SimPlant:
         cam = self.hardware.camera
         hfov = math.radians(cam.hfov_deg)
         fovy_deg = math.degrees(2.0 * math.atan(math.tan(hfov / 2.0) * cam.height_px / cam.width_px))
+        # the offscreen buffer must hold a whole frame (MuJoCo's default is 640 x 480)
+        spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, cam.width_px)
+        spec.visual.global_.offheight = max(spec.visual.global_.offheight, cam.height_px)
         # MuJoCo cameras look along their -z with +y up: x -> body -y (image right), y -> body +z.
         spec.body("core").add_camera(
             name=CAMERA_NAME, pos=list(CAMERA_POS_M), xyaxes=[0, -1, 0, 0, 0, 1], fovy=fovy_deg
@@ -265,7 +265,10 @@ class SimPlant:
         self.renderer.update_scene(self.sim.data, camera=CAMERA_NAME)
         rgb = self.renderer.render()
         self.frames_rendered += 1
-        self.frame_source.push(np.ascontiguousarray(rgb[:, :, ::-1]))
+        if not self.frame_source.push(np.ascontiguousarray(rgb[:, :, ::-1])):
+            self.camera_note = "the camera thread took no frames: camera steering off"
+            self.say(self.camera_note)
+            self.frame_source = None
 
     def advance_to(self, t_s: float) -> None:
         """Step the physics to ``t_s``, sampling the trajectory and rendering frames on the way."""
