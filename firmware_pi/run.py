@@ -581,17 +581,22 @@ def main(
         if args.plant == "sim":
             from .plant_sim import SimPlant  # the only path that imports MuJoCo and sim/
 
-            plant = SimPlant(
-                robot,
-                hardware,
-                duration_s=args.duration,
-                terrain=args.terrain,
-                seed=args.seed,
-                camera=camera_source != "none",
-                compare=not args.no_compare,
-                plot_path=args.plot,
-                progress=say,
-            )
+            try:
+                plant = SimPlant(
+                    robot,
+                    hardware,
+                    duration_s=args.duration,
+                    terrain=args.terrain,
+                    seed=args.seed,
+                    camera=camera_source != "none",
+                    compare=not args.no_compare,
+                    plot_path=args.plot,
+                    progress=say,
+                )
+            except ImportError as error:  # a Pi installed with [pi] only
+                raise InputError(f"--plant sim: expected the simulator (pip install '.[sim]'): {error}") from None
+            except RuntimeError as error:  # mujoco refuses a bad MUJOCO_GL at import
+                raise InputError(f"--plant sim: MuJoCo could not start ({error})") from None
             bus, clock, frame_source = plant.bus, plant.clock, plant.frame_source
         elif args.plant == "fake":
             from .fake_bus import fake_servo_hat

@@ -146,3 +146,39 @@ def test_sil_cli_scores_and_compares(tmp_path: Path):
         assert abs(detections[0]["theta_rad"]) < math.radians(3)
     else:
         assert "without camera steering" in line
+
+
+def test_without_gl_the_sim_plant_runs_unsteered_and_says_so(tmp_path: Path):
+    import os
+
+    robot, _ = vector_robot("snake")
+    hw = write_json(tmp_path / "hw.json", hardware_dict(hinge_ids(robot)))
+    proc = _subprocess(
+        [str(ROOT / "firmware_pi" / "run.py"), str(VECTORS / "snake.robot.json"), "--hardware", str(hw)]
+        + ["--plant", "sim", "--duration", "1", "--no-compare", "-q", "--neutral-hold", "0"],
+        env={**os.environ, "MUJOCO_GL": "glfw"},  # a headless machine: no offscreen backend
+    )
+    assert proc.returncode == 0, proc.stderr
+    line = proc.stdout.strip().splitlines()[-1]
+    assert line.startswith("robot snake: 20/20 ticks") and "target seen 0% of ticks" in line
+    assert "no offscreen GL backend" in line and "runs without camera steering" in line
+
+
+def test_a_broken_simulator_setup_is_one_line(tmp_path: Path):
+    import os
+
+    robot, _ = vector_robot("snake")
+    hw = write_json(tmp_path / "hw.json", hardware_dict(hinge_ids(robot)))
+    proc = _subprocess(
+        [
+            str(ROOT / "firmware_pi" / "run.py"),
+            str(VECTORS / "snake.robot.json"),
+            "--hardware",
+            str(hw),
+            "--plant",
+            "sim",
+        ],
+        env={**os.environ, "MUJOCO_GL": "none-here"},
+    )
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert "--plant sim: MuJoCo could not start (invalid value for environment variable MUJOCO_GL" in proc.stderr
