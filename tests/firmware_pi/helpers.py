@@ -56,8 +56,3 @@ def vector_robot(name: str):
 
 def hinge_ids(robot) -> list[int]:
     return [h.id for h in robot.body.hinges]
-
-
-def tick_writes(chip, channel: int) -> list:
-    """The chip's write log for one channel."""
-    return chip.history(channel)
