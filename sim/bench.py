@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import resource
 import sys
@@ -32,12 +33,23 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from shared_cpg import BRICK, FACES, HINGE, BrainParameters, Connection, ModuleSpec, Robot, build_body, neighbour_pairs
+from shared_cpg import (
+    BRICK,
+    FACES,
+    HINGE,
+    BrainParameters,
+    Connection,
+    ModuleSpec,
+    Robot,
+    build_body,
+    neighbour_pairs,
+    robot_to_dict,
+)
 from shared_cpg.body import child_frame, core_module
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
 from .model import PhysicsSettings
-from .parallel import Job, evaluate_brains, evaluate_jobs, process_pool
+from .parallel import evaluate_brains, evaluate_payload, process_pool
 from .terrain import Terrain
 
 REFERENCE = PhysicsSettings(timestep_s=0.0005, integrator="rk4")
@@ -47,6 +59,7 @@ CANDIDATES: tuple[tuple[str, float], ...] = tuple(
     for timestep_s in (0.001, 0.002, 0.0025, 0.005)
 )
 TOLERANCE = 0.05
+PERTURBATION = 1e-9
 
 
 def random_robot(seed: int, *, n_modules: int | None = None, hinge_probability: float = 0.6, weight_scale: float = 1.5) -> Robot:
@@ -109,12 +122,20 @@ def worker_peak_rss_mb() -> float:
 
 
 def _best_of(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+    """Smallest wall time of ``repeats`` calls."""
+    return min(_timed(fn)[0] for _ in range(repeats))
+
+
+def _timed(fn) -> tuple[float, float]:
+    """(wall, CPU) seconds of one call; CPU time is what a busy shared machine cannot inflate."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def _best_of_both(fn, repeats: int) -> tuple[float, float]:
+    runs = [_timed(fn) for _ in range(repeats)]
+    return min(r[0] for r in runs), min(r[1] for r in runs)
 
 
 def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
@@ -126,7 +147,7 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
     controls: list[np.ndarray] = []
     result = evaluator.evaluate(robot.brain, on_tick=lambda k, theta, ctrl: controls.append(ctrl.copy()))
     recorded = np.asarray(controls)
-    full_s = _best_of(lambda: evaluator.evaluate(robot.brain), repeats)
+    full_s, full_cpu = _best_of_both(lambda: evaluator.evaluate(robot.brain), repeats)
     model, data = evaluator.model, evaluator.data
     nstep = round(0.05 / model.opt.timestep)
 
@@ -136,8 +157,11 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
             data.ctrl[:] = u
             mujoco.mj_step(model, data, nstep)
 
-    bare_s = _best_of(bare, repeats)
-    return f"| {terrain.kind} | {compile_ms:.1f} | {full_s:.3f} | {bare_s:.3f} | {full_s / bare_s:.3f} | {result.unstable} |"
+    bare_s, bare_cpu = _best_of_both(bare, repeats)
+    return (
+        f"| {terrain.kind} | {compile_ms:.1f} | {full_s:.3f} | {full_cpu:.3f} | {bare_s:.3f} | {bare_cpu:.3f} | "
+        f"{full_cpu / bare_cpu:.3f} | {result.unstable} |"
+    )
 
 
 def _throughput_rows(robot: Robot, terrain: Terrain, brains: list[BrainParameters], workers: int, peaks: list[float]) -> list[str]:
@@ -167,8 +191,8 @@ def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30) -> None:
     print(f"robot: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges; protocol 60 s at 20 Hz control")
     print(f"physics: {PhysicsSettings()}")
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start; best of {repeats} runs\n")
-    print("| terrain | compile (ms) | evaluation (s) | bare mj_step loop (s) | ratio full / bare | unstable |")
-    print("|---|---|---|---|---|---|")
+    print("| terrain | compile (ms) | evaluation wall (s) | evaluation CPU (s) | bare mj_step loop wall (s) | bare CPU (s) | ratio full / bare (CPU) | unstable |")
+    print("|---|---|---|---|---|---|---|---|")
     for terrain in (Terrain("flat"), Terrain("rugged")):
         print(_evaluation_row(robot, terrain, repeats), flush=True)
     print(f"\nlearning throughput: one RevDE iteration, {candidates} candidates on one body, 60 s each")
@@ -183,7 +207,23 @@ def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30) -> None:
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
-def convergence(*, robots: int = 20, workers: int = 2, duration_s: float = 60.0, seed: int = 0) -> None:
+def _cpu_timed_payload(robot_document: dict, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings):
+    """One evaluation in a worker, with the CPU seconds it took there (immune to a busy machine)."""
+    start = time.process_time()
+    result = evaluate_payload(robot_document, terrain, protocol, physics)
+    return result, time.process_time() - start
+
+
+def _perturbed(robot: Robot, delta: float) -> Robot:
+    brain = robot.brain
+    weights = (brain.hinge_weights[0] + delta, *brain.hinge_weights[1:])
+    return dataclasses.replace(robot, brain=BrainParameters(weights, brain.connections))
+
+
+def convergence(
+    *, robots: int = 20, workers: int = 2, duration_s: float = 60.0, seed: int = 0, save: str | None = None
+) -> None:
+    """The physics convergence study (module docstring); ``save`` writes the raw fitnesses as JSON."""
     protocol = Protocol(duration_s, SIM_PROTOCOL.targets)
     population = [random_robot(seed + i, n_modules=None) for i in range(robots)]
     # Robots without hinges cannot move: every setting scores them alike, so they say nothing.
@@ -193,45 +233,60 @@ def convergence(*, robots: int = 20, workers: int = 2, duration_s: float = 60.0,
             robot = random_robot(k)
             k += 1
         population[i] = robot
-    settings = [REFERENCE] + [dataclasses.replace(PhysicsSettings(), integrator=i, timestep_s=t) for i, t in CANDIDATES]
+    # (label, physics, perturbation of one CPG weight): the perturbed rows measure how much a
+    # robot's fitness moves for a 1e-9 change of its brain: the chaos floor no setting can beat.
+    rows: list[tuple[str, PhysicsSettings, float]] = [("rk4 (reference)", REFERENCE, 0.0), ("rk4 (reference), perturbed", REFERENCE, PERTURBATION)]
+    rows += [(i, dataclasses.replace(PhysicsSettings(), integrator=i, timestep_s=t), 0.0) for i, t in CANDIDATES]
+    rows.append(("implicitfast, perturbed", PhysicsSettings(), PERTURBATION))
     terrains = (Terrain("flat"), Terrain("rugged"))
     print(f"{robots} random robots (seeds from {seed}), {duration_s:g} s, reference {REFERENCE.integrator} {REFERENCE.timestep_s * 1e3:g} ms")
     fitness: dict[tuple[int, str], list[float]] = {}
-    wall: dict[tuple[int, str], float] = {}
+    cpu: dict[tuple[int, str], float] = {}
     with process_pool(workers) as pool:
-        for s, physics in enumerate(settings):
+        for r, (label, physics, delta) in enumerate(rows):
             for terrain in terrains:
-                start = time.perf_counter()
-                jobs = [Job(robot, terrain, protocol, physics) for robot in population]
-                results = evaluate_jobs(jobs, executor=pool)
-                wall[(s, terrain.kind)] = (time.perf_counter() - start) * workers / robots
-                fitness[(s, terrain.kind)] = [r.fitness for r in results]
-                unstable = sum(r.unstable for r in results)
-                print(f"  {physics.integrator:>12} {physics.timestep_s * 1e3:4g} ms {terrain.kind:>6}: "
-                      f"{wall[(s, terrain.kind)]:.2f} s/evaluation, {unstable} unstable", file=sys.stderr, flush=True)  # fmt: skip
+                documents = [robot_to_dict(_perturbed(robot, delta)) for robot in population]
+                futures = [pool.submit(_cpu_timed_payload, d, terrain, protocol, physics) for d in documents]
+                done = [f.result() for f in futures]
+                fitness[(r, terrain.kind)] = [result.fitness for result, _ in done]
+                cpu[(r, terrain.kind)] = float(np.median([c for _, c in done]))
+                unstable = sum(result.unstable for result, _ in done)
+                print(f"  {label:>26} {physics.timestep_s * 1e3:4g} ms {terrain.kind:>6}: "
+                      f"{cpu[(r, terrain.kind)]:.2f} CPU s/evaluation, {unstable} unstable", file=sys.stderr, flush=True)  # fmt: skip
+    if save:
+        document = {
+            "robots": [robot_to_dict(robot) for robot in population],
+            "rows": [{"label": label, "physics": dataclasses.asdict(physics), "perturbation": delta,
+                      "fitness": {t.kind: fitness[(r, t.kind)] for t in terrains},
+                      "cpu_s": {t.kind: cpu[(r, t.kind)] for t in terrains}} for r, (label, physics, delta) in enumerate(rows)],
+        }  # fmt: skip
+        with open(save + ".tmp", "w", encoding="utf-8") as f:
+            json.dump(document, f)
+        os.replace(save + ".tmp", save)
 
-    def error(s: int, kind: str) -> tuple[float, float]:
+    def error(r: int, kind: str) -> tuple[float, float, float]:
         ref = np.asarray(fitness[(0, kind)])
-        got = np.asarray(fitness[(s, kind)])
+        got = np.asarray(fitness[(r, kind)])
         absolute = np.abs(got - ref)
-        relative = absolute / np.maximum(np.abs(ref), 1e-9)
-        return float(np.median(relative)), float(np.median(absolute))
+        relative = absolute / np.maximum(np.abs(ref), 1e-12)
+        return float(np.median(relative)), float(np.median(absolute)), float(np.mean(relative <= TOLERANCE))
 
-    print("\n| integrator | timestep (ms) | flat: median rel. error | flat: median abs. error | rugged: median rel. error | rugged: median abs. error | s / evaluation flat | s / evaluation rugged | within 5 % |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("\nmedian |F_ref| (m): " + ", ".join(f"{t.kind} {np.median(np.abs(fitness[(0, t.kind)])):.4f}" for t in terrains))
+    print("\n| setting | timestep (ms) | flat: median rel. error | flat: median abs. error | flat: robots within 5 % | "
+          "rugged: median rel. error | rugged: median abs. error | rugged: robots within 5 % | CPU s / evaluation flat | rugged | within 5 % |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     chosen = None
-    for s, physics in enumerate(settings):
-        flat_rel, flat_abs = error(s, "flat")
-        rugged_rel, rugged_abs = error(s, "rugged")
-        ok = flat_rel <= TOLERANCE and rugged_rel <= TOLERANCE
-        cost = wall[(s, "flat")] + wall[(s, "rugged")]
-        if s > 0 and ok and (chosen is None or cost < chosen[1]):
+    for r, (label, physics, delta) in enumerate(rows):
+        flat = error(r, "flat")
+        rugged = error(r, "rugged")
+        ok = flat[0] <= TOLERANCE and rugged[0] <= TOLERANCE
+        cost = cpu[(r, "flat")] + cpu[(r, "rugged")]
+        if r > 0 and not delta and ok and (chosen is None or cost < chosen[1]):
             chosen = (physics, cost)
-        name = "rk4 (reference)" if s == 0 else physics.integrator
-        print(f"| {name} | {physics.timestep_s * 1e3:g} | {flat_rel:.3f} | {flat_abs:.4f} | {rugged_rel:.3f} | {rugged_abs:.4f} | "
-              f"{wall[(s, 'flat')]:.2f} | {wall[(s, 'rugged')]:.2f} | {'yes' if ok else 'no'} |")  # fmt: skip
+        print(f"| {label} | {physics.timestep_s * 1e3:g} | {flat[0]:.3f} | {flat[1]:.4f} | {flat[2]:.0%} | {rugged[0]:.3f} | {rugged[1]:.4f} | "
+              f"{rugged[2]:.0%} | {cpu[(r, 'flat')]:.2f} | {cpu[(r, 'rugged')]:.2f} | {'yes' if ok else 'no'} |")  # fmt: skip
     if chosen is None:
-        print("\nno candidate is within 5 % of the reference on both terrains")
+        print(f"\nno candidate is within {TOLERANCE:.0%} of the reference on both terrains")
     else:
         print(f"\nfastest setting within {TOLERANCE:.0%} on both terrains: {chosen[0].integrator}, {chosen[0].timestep_s * 1e3:g} ms")
 
@@ -243,9 +298,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--robots", type=int, default=20, help="robots in the convergence study (default: 20)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)")
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best taken (default: 3)")
+    parser.add_argument("--save", metavar="FILE.json", help="convergence: also write the raw fitnesses to this file")
     args = parser.parse_args(argv)
     if args.convergence:
-        convergence(robots=args.robots, workers=args.workers, duration_s=args.duration)
+        convergence(robots=args.robots, workers=args.workers, duration_s=args.duration, save=args.save)
     else:
         speed(repeats=args.repeats, workers=args.workers)
     return 0
