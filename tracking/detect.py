@@ -26,6 +26,10 @@ import pupil_apriltags
 _PUPIL_TO_TLTRBRBL = [1, 0, 3, 2]
 #: pupil-apriltags' pixel-centre offset.
 PUPIL_OFFSET_PX = 0.5
+#: Smallest search window. pupil-apriltags 1.0.4 (libapriltag 3.1) writes past a heap buffer
+#: in ``do_gradient_clusters`` on very small images (valgrind: 24 x 24 px crops; crashes seen
+#: with 60 x 60), which later aborts the process; windows of 160 px showed no invalid write.
+MIN_WINDOW_PX = 160
 
 
 @dataclass(frozen=True)
@@ -47,9 +51,25 @@ class TagDetection:
         return float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
 
 
+class _Detector(pupil_apriltags.Detector):
+    """pupil-apriltags' detector, destroyed in the right order.
+
+    pupil-apriltags 1.0.4 frees the tag family before the detector, and destroying the detector
+    then writes into the freed family (``quick_decode_uninit``; valgrind shows the invalid
+    write on every destruction), which can abort the process later. Detaching the families
+    first, while they are alive, makes the detector's own clean-up a no-op.
+    """
+
+    def __del__(self) -> None:
+        if getattr(self, "tag_detector_ptr", None) is not None:
+            self.libc.apriltag_detector_clear_families.restype = None
+            self.libc.apriltag_detector_clear_families(self.tag_detector_ptr)
+        super().__del__()
+
+
 def make_detector(*, decimate: float = 1.0, threads: int = 2) -> pupil_apriltags.Detector:
     """A tag36h11 detector; ``decimate`` > 1 is faster on big frames but loses small tags."""
-    return pupil_apriltags.Detector(
+    return _Detector(
         families="tag36h11", nthreads=threads, quad_decimate=decimate, refine_edges=True, decode_sharpening=0.25
     )
 
@@ -114,11 +134,25 @@ class RegionTracker:
         if self.last is None:
             return None
         cx, cy = self.last.centre_px
-        half = self.window_tag_sizes * max(self.last.size_px, 8.0)
+        half = max(self.window_tag_sizes * self.last.size_px, MIN_WINDOW_PX / 2)
         h, w = shape[:2]
         x0, y0 = max(int(cx - half), 0), max(int(cy - half), 0)
         x1, y1 = min(int(cx + half) + 1, w), min(int(cy + half) + 1, h)
-        return (x0, y0, x1, y1) if x1 - x0 > 8 and y1 - y0 > 8 else None
+        return (x0, y0, x1, y1) if x1 - x0 >= MIN_WINDOW_PX / 2 and y1 - y0 >= MIN_WINDOW_PX / 2 else None
+
+    @staticmethod
+    def _well_inside(hit: TagDetection, region: tuple[int, int, int, int], shape: tuple[int, ...]) -> bool:
+        margin = 0.5 * hit.size_px
+        x0, y0, x1, y1 = region
+        h, w = shape[:2]
+        lo = hit.corners_px.min(axis=0)
+        hi = hit.corners_px.max(axis=0)
+        return bool(
+            (lo[0] - x0 >= margin or x0 == 0)
+            and (lo[1] - y0 >= margin or y0 == 0)
+            and (x1 - hi[0] >= margin or x1 == w)
+            and (y1 - hi[1] >= margin or y1 == h)
+        )
 
     def update(self, gray: np.ndarray, *, search_full: bool = True) -> TagDetection | None:
         """The tag in this frame, or None. ``search_full=False`` skips whole-frame searches."""
@@ -127,6 +161,12 @@ class RegionTracker:
         if region is not None:
             self.region_searches += 1
             hit = self._pick(detect_tags(gray, self.near, region=region))
+            if hit is not None and not self._well_inside(hit, region, gray.shape):
+                # Found at the window's edge: its white border may be cut off, which biases the
+                # edge fit. Look again in a window centred on it.
+                self.last = hit
+                self.region_searches += 1
+                hit = self._pick(detect_tags(gray, self.near, region=self.region(gray.shape)))
         if hit is None and search_full:
             for detector in self.full:
                 self.full_searches += 1

@@ -141,7 +141,7 @@ def _check_sizes(camera: CameraCalibration, floor: FloorCalibration, frame: np.n
     h, w = frame.shape[:2]
     for what, size in (("camera calibration", camera.image_size), ("floor calibration", floor.image_size)):
         if (w, h) != tuple(size):
-            raise TrackingError(f"{source}: frames are {w}x{h} but the {what} is for {size[0]}x{size[1]}")
+            raise TrackingError(f"frames: expected {size[0]}x{size[1]} frames (the {what}'s size), got {w}x{h}")
 
 
 def _jpeg(frame: np.ndarray, detection: TagDetection | None) -> bytes:
@@ -247,6 +247,14 @@ def score_run(
             raise TrackingError(f"start: expected the robot to move ({settings.motion_threshold_m * 1000:.0f} mm, --start motion), it never did")
         t0 = found
     start = interpolate_pose(smoothed, t0)
+    if settings.start == "motion":  # it stood still until t0: where it stood is its start pose
+        standing = [o for o in smoothed if t0 - 0.5 <= o.t_s <= t0]
+        if len(standing) >= 3:
+            start = (
+                float(np.median([o.x_m for o in standing])),
+                float(np.median([o.y_m for o in standing])),
+                float(np.angle(np.mean(np.exp(1j * np.array([o.heading_rad for o in standing]))))),
+            )
     resampled = resample(smoothed, gaps, t0_s=t0, duration_s=settings.duration_s, rate_hz=SAMPLE_HZ)
     samples = to_start_frame(resampled, start)
     score = point_navigation_fitness([(s.x_m, s.y_m) for s in samples], settings.targets)
@@ -413,7 +421,7 @@ def track_source(
         key_time: list[float] = []
         if settings.start == "key":
             if not frames.live:
-                raise TrackingError(f"{source}: start: --start key needs a live camera; use motion or now for a video")
+                raise TrackingError("start: --start key needs a live camera; use motion or now for a video")
             event = threading.Event()
             t_start = time.monotonic()
 

@@ -96,9 +96,13 @@ def reject_outliers(
             kept.append(o)
             continue
         centre = np.median(xy[lo:hi], axis=0)
-        mean_dir = np.angle(np.mean(np.exp(1j * heading[lo:hi])))
         far = np.hypot(*(xy[i] - centre)) > tolerance_m
-        turned = abs(_wrap(np.array(heading[i] - mean_dir))) > tolerance_rad
+        # Heading: a window centred on the pose (a one-sided one lags a turning robot).
+        k = min(i - lo, hi - 1 - i)
+        turned = False
+        if k >= 2:
+            mean_dir = np.angle(np.mean(np.exp(1j * heading[i - k : i + k + 1])))
+            turned = abs(_wrap(np.array(heading[i] - mean_dir))) > tolerance_rad
         (rejected if far or turned else kept).append(o)
     return kept, rejected
 
@@ -203,18 +207,24 @@ def to_start_frame(resampled: Sequence[tuple[float, float, float, float, bool]],
     return samples
 
 
-def motion_start(observations: Sequence[Observation], *, threshold_m: float = 0.01, settle: int = 5) -> float | None:
-    """When the robot starts moving: the last pose within ``threshold_m / 4`` of where it stood
-    before it first goes ``threshold_m`` away. Where it stood is the median of the first
+def motion_start(
+    observations: Sequence[Observation], *, threshold_m: float = 0.01, threshold_rad: float = math.radians(5), settle: int = 5
+) -> float | None:
+    """When the robot starts moving: the last pose still within a quarter of the thresholds of
+    where it stood, before it first goes ``threshold_m`` away or turns by ``threshold_rad``
+    (many gaits turn the core before they move it). Where it stood is the median of the first
     ``settle`` poses. None if it never moves."""
     if len(observations) < settle + 1:
         return None
     xy = np.array([(o.x_m, o.y_m) for o in observations])
+    heading = np.array([o.heading_rad for o in observations])
     rest = np.median(xy[:settle], axis=0)
+    rest_heading = np.angle(np.mean(np.exp(1j * heading[:settle])))
     distance = np.hypot(*(xy - rest).T)
-    moved = np.nonzero(distance > threshold_m)[0]
+    turn = np.abs(_wrap(heading - rest_heading))
+    moved = np.nonzero((distance > threshold_m) | (turn > threshold_rad))[0]
     if len(moved) == 0:
         return None
     first = moved[0]
-    still = np.nonzero(distance[:first] <= threshold_m / 4)[0]
+    still = np.nonzero((distance[:first] <= threshold_m / 4) & (turn[:first] <= threshold_rad / 4))[0]
     return observations[still[-1] if len(still) else 0].t_s

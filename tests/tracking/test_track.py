@@ -1,0 +1,176 @@
+"""The tracker on rendered twin videos: accuracy, gaps, the start frame, the CLI's files and errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from firmware_pi.mcap_log import read_messages, read_schemas
+from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
+from tracking import track
+from tracking.bench import MAX_ERROR_MM, MAX_HEADING_ERROR_DEG, MAX_MEDIAN_ERROR_MM, accuracy
+from tracking.track import TrackSettings, score_run, track_frames, track_source
+from tracking.twin import Pose
+
+from .conftest import FPS, HIDDEN, LEAD_IN_S, MOTION_S
+
+DURATION_S = MOTION_S - 0.5
+
+
+@pytest.fixture(scope="module")
+def tracked(twin_run):
+    return track_source(str(twin_run.video), twin_run.camera, twin_run.floor, TrackSettings(duration_s=DURATION_S))
+
+
+def test_position_and_heading_errors_within_limits(twin_run, tracked):
+    acc = accuracy(tracked, twin_run.truth)
+    assert acc.frames_compared >= len(twin_run.truth) - len(HIDDEN) - 5
+    assert acc.median_error_mm <= MAX_MEDIAN_ERROR_MM
+    assert acc.max_error_mm <= MAX_ERROR_MM
+    assert acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG
+
+
+def test_hidden_robot_is_a_marked_gap_not_a_jump(twin_run, tracked):
+    acc = accuracy(tracked, twin_run.truth)
+    assert acc.hidden_frames == len(HIDDEN)
+    assert acc.hidden_frames_in_gaps == len(HIDDEN)
+    assert len(tracked.gaps) == 1
+    assert acc.max_step_mm < 10.0  # at 30 fps the core moves a few mm per frame
+    hidden_times = [k / FPS for k in HIDDEN]
+    gap = tracked.gaps[0]
+    assert gap.after_s < min(hidden_times) and gap.before_s > max(hidden_times)
+    marked = [s for s in tracked.samples if s.gap]
+    assert marked, "5 Hz samples inside the hidden interval are marked"
+    for s in marked:  # inside the gap: on the straight line between the poses either side
+        assert tracked.t0_s + s.t_s == pytest.approx(np.clip(tracked.t0_s + s.t_s, gap.after_s, gap.before_s))
+
+
+def test_run_starts_at_first_motion_in_the_robots_start_frame(twin_run, tracked):
+    # the robot stands still for the lead-in, then the simulation starts
+    assert tracked.t0_s == pytest.approx(LEAD_IN_S, abs=0.25)
+    truth = {round(p.t_s * FPS): p for p, _ in twin_run.truth}
+    start = truth[round(LEAD_IN_S * FPS)]
+    assert math.hypot(tracked.start[0] - start.x_m, tracked.start[1] - start.y_m) < 0.01
+    assert abs(math.remainder(tracked.start[2] - start.heading_rad, 2 * math.pi)) < math.radians(3)
+    assert len(tracked.samples) == round(DURATION_S * 5) + 1
+    first = tracked.samples[0]  # at t0 the robot is where it stood, the origin of its start frame
+    assert math.hypot(first.x_m, first.y_m) < 0.005 and abs(first.heading_rad) < math.radians(3)
+    # the start frame: +x along the start heading, +y to its left; compare with the truth moved there
+    c, s = math.cos(tracked.start[2]), math.sin(tracked.start[2])
+    errors = []
+    for sample in tracked.samples:
+        if sample.gap:
+            continue
+        p = truth[round((sample.t_s + tracked.t0_s) * FPS)]
+        dx, dy = p.x_m - tracked.start[0], p.y_m - tracked.start[1]
+        errors.append(math.hypot(sample.x_m - (c * dx + s * dy), sample.y_m - (-s * dx + c * dy)))
+    assert np.median(errors) < 0.005
+
+
+def test_tracked_fitness_is_the_scorer_on_the_true_path(twin_run, tracked):
+    t0 = tracked.t0_s
+    truth = {round(p.t_s * FPS): p for p, _ in twin_run.truth}
+    start = truth[round(t0 * FPS)]
+    c, s = math.cos(start.heading_rad), math.sin(start.heading_rad)
+    true_path = []
+    for k in range(round(DURATION_S * 5) + 1):
+        p = truth[round((t0 + k / 5) * FPS)]
+        dx, dy = p.x_m - start.x_m, p.y_m - start.y_m
+        true_path.append((c * dx + s * dy, -s * dx + c * dy))
+    expected = point_navigation_fitness(true_path, PHYSICAL_TARGETS)
+    assert tracked.fitness == pytest.approx(expected.fitness, abs=0.03)
+    assert tracked.path_length_m == pytest.approx(expected.path_length, rel=0.1)
+
+
+def test_heading_follows_the_tag_in_every_direction(renderer):
+    # the robot spins on the spot once (9 degrees a frame) while drifting across the floor
+    poses = [Pose(k / FPS, -0.5 + 0.004 * k, 0.3 - 0.002 * k, k * 2 * math.pi / 40 - math.pi) for k in range(40)]
+    frames = [(p.t_s, renderer.render(p)) for p in poses]
+    from calibration.floor import fit_floor, observe_floor_tags
+
+    arena = renderer.arena
+    floor = fit_floor(arena.camera, arena.layout, observe_floor_tags([renderer.render(None)], arena.layout), image_size=arena.camera.image_size)
+    records, _, _ = track_frames(frames, arena.camera, floor, TrackSettings(start="now", tag_height_m=arena.robot_tag_height_m))
+    assert all(r.observation is not None for r in records)
+    for r, p in zip(records, poses, strict=True):
+        assert abs(math.remainder(r.observation.heading_rad - p.heading_rad, 2 * math.pi)) < math.radians(1)
+        assert math.hypot(r.observation.x_m - p.x_m, r.observation.y_m - p.y_m) < 0.002
+    run = score_run(records, TrackSettings(start="now", duration_s=1.0))
+    assert run.t0_s == 0.0 and not run.rejected and not run.gaps
+
+
+def _run_cli(twin_run, out, *extra, camera=None, floor=None, source=None):
+    return track.main(
+        [
+            "--source", str(source or twin_run.video),
+            "--camera", str(camera or twin_run.camera_path),
+            "--floor", str(floor or twin_run.floor_path),
+            "--out", str(out),
+            "--duration", str(DURATION_S),
+            *extra,
+        ]
+    )  # fmt: skip
+
+
+def test_cli_writes_trajectory_fitness_mcap_and_plot(twin_run, tmp_path, capsys):
+    out = tmp_path / "runs" / "snake" / "flat" / "run01"
+    assert _run_cli(twin_run, out, "--robot-id", "snake", "--terrain", "flat") == 0
+    assert "fitness" in capsys.readouterr().out
+    doc = json.loads((out / "fitness.json").read_text())
+    assert doc["format"] == "tracked-run" and doc["robot_id"] == "snake" and doc["terrain"] == "flat"
+    with open(out / "trajectory.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == round(DURATION_S * 5) + 1
+    assert [float(r["t_s"]) for r in rows[:3]] == [0.0, 0.2, 0.4]
+    rescored = point_navigation_fitness([(float(r["x_m"]), float(r["y_m"])) for r in rows], doc["targets"])
+    assert doc["fitness"] == pytest.approx(rescored.fitness, abs=1e-4)
+    assert doc["gap_samples"] == sum(r["gap"] == "1" for r in rows) > 0
+    assert len(doc["gaps"]) == 1
+    schemas = read_schemas(out / "track.mcap")
+    assert schemas["/tracking/floor_pose"] == "foxglove.PoseInFrame"
+    assert schemas["/camera/overhead"] == "foxglove.CompressedImage"
+    poses = [m for topic, _, m in read_messages(out / "track.mcap", topics=["/tracking/start_frame_pose"])]
+    assert len(poses) == len(rows)
+    assert (out / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob("*.tmp")) and not list(out.glob(".*"))
+
+
+def _assert_one_line_and_nothing_written(capsys, out, *needles):
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_unreadable_video_is_one_line_exit_2(twin_run, tmp_path, capsys):
+    bad = tmp_path / "broken.mp4"
+    bad.write_bytes(b"this is not a video" * 100)
+    out = tmp_path / "out"
+    assert _run_cli(twin_run, out, source=bad) == 2
+    _assert_one_line_and_nothing_written(capsys, out, "broken.mp4", "video")
+
+
+def test_calibration_file_of_the_wrong_kind_is_one_line_exit_2(twin_run, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _run_cli(twin_run, out, camera=twin_run.floor_path) == 2
+    _assert_one_line_and_nothing_written(capsys, out, "floor.json", "format", "camera-calibration", "--floor")
+
+
+def test_tag_never_seen_is_one_line_exit_2(twin_run, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _run_cli(twin_run, out, "--tag-id", "42") == 2
+    _assert_one_line_and_nothing_written(capsys, out, "tag 42", "never seen")
+
+
+def test_bad_option_values_are_one_line_exit_2(twin_run, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _run_cli(twin_run, out, "--targets", "0.4;0") == 2
+    _assert_one_line_and_nothing_written(capsys, out, "--targets")
+    assert _run_cli(twin_run, out, "--start", "key") == 2
+    _assert_one_line_and_nothing_written(capsys, out, "live camera")
