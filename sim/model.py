@@ -56,6 +56,8 @@ SERVO_VOLTAGE_V = 6.0
 TARGET_SIZE_M = 0.1
 TARGET_RGBA = (0.9, 0.05, 0.05, 1.0)
 ARENA_SIZE_M = 10.0
+#: Depth of the plane below a height field's zero level (rugged terrain).
+PLANE_BELOW_FIELD_M = 0.005
 
 _INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -298,14 +300,17 @@ def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float]) ->
     )
     material = spec.add_material(name="floor", texrepeat=[ARENA_SIZE_M * 2, ARENA_SIZE_M * 2], texuniform=False)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture.name
+    field = heights(terrain)
+    # Under a height field the plane sits a little lower, so the two never touch the robot at
+    # once in the grooves (height 0) and do not z-fight in pictures.
     spec.worldbody.add_geom(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[ARENA_SIZE_M / 2, ARENA_SIZE_M / 2, 0.05],
+        pos=[0.0, 0.0, 0.0 if field is None else -PLANE_BELOW_FIELD_M],
         friction=friction,
         material="floor",
     )
-    field = heights(terrain)
     if field is None:
         return
     half = FIELD_SIZE_M / 2
@@ -316,12 +321,13 @@ def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float]) ->
         ncol=FIELD_SAMPLES,
         userdata=(field / MAX_HEIGHT_M).ravel().tolist(),
     )
+    spec.add_material(name="terrain", rgba=[0.55, 0.5, 0.42, 1.0], specular=0.0, shininess=0.0, reflectance=0.0)
     spec.worldbody.add_geom(
         name="terrain",
         type=mujoco.mjtGeom.mjGEOM_HFIELD,
         hfieldname="terrain",
         friction=friction,
-        rgba=[0.55, 0.5, 0.42, 1.0],
+        material="terrain",
     )
 
 
