@@ -50,6 +50,8 @@ BLACK = 25.0
 WHITE = 230.0
 #: Grey level of the room's floor around the mat.
 SURROUND = 95.0
+#: The scorer's sampling rate (SPEC 5): targets count as reached at these instants.
+SAMPLE_HZ = 5.0
 
 
 @dataclass(frozen=True)
@@ -364,8 +366,9 @@ def simulated_poses(robot, *, duration_s: float, fps: float, terrain=None, targe
             if sim.time_s < next_control:
                 sim.advance(next_control - sim.time_s)
             x, y, heading = sim.core_pose()
-            while current < len(targets) and math.hypot(x - targets[current][0], y - targets[current][1]) <= REACH_RADIUS_M:
-                current += 1
+            on_sample = abs(next_control * SAMPLE_HZ - round(next_control * SAMPLE_HZ)) < 1e-6
+            if on_sample and current < len(targets) and math.hypot(x - targets[current][0], y - targets[current][1]) <= REACH_RADIUS_M:
+                current += 1  # like the evaluator and the scorer: reached at a 5 Hz sample
             theta = heading_error(x, y, heading, tuple(targets[min(current, len(targets) - 1)])) if targets else None
             sim.set_joint_targets(controller.tick(theta))
             next_control += control_dt

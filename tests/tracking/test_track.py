@@ -174,3 +174,18 @@ def test_bad_option_values_are_one_line_exit_2(twin_run, tmp_path, capsys):
     _assert_one_line_and_nothing_written(capsys, out, "--targets")
     assert _run_cli(twin_run, out, "--start", "key") == 2
     _assert_one_line_and_nothing_written(capsys, out, "live camera")
+
+
+def test_reality_gap_of_the_twin_is_close_to_zero(twin_run, tmp_path):
+    """The twin's video is the simulation itself: tracked and simulated fitness must agree."""
+    from sim import gap
+
+    from .conftest import ROBOT
+
+    runs = tmp_path / "runs"
+    assert _run_cli(twin_run, runs / "snake" / "flat" / "run01", "--robot-id", "snake", "--terrain", "flat") == 0
+    out = tmp_path / "gap"
+    assert gap.main(["--robot", str(ROBOT), "--real", str(runs), "--out", str(out)]) == 0
+    (entry,) = json.loads((out / "gap.json").read_text())["entries"]
+    assert entry["runs"] == 1 and not entry["sim_unstable"]
+    assert abs(entry["gap"]) < 0.03

@@ -1,0 +1,309 @@
+"""The reality gap (SPEC 9): tracked real runs against the same robot simulated.
+
+    python -m sim.gap --robot best_flat.robot.json --robot best_rugged.robot.json --real runs/ --out gap_report
+
+Real runs are the output folders of ``python -m tracking.track`` (``fitness.json`` +
+``trajectory.csv``), grouped by robot id and terrain::
+
+    runs/<robot id>/<terrain>/<run name>/fitness.json      (terrain: flat or rugged)
+
+For each robot and terrain, the robot is simulated once (MuJoCo is deterministic) under the
+physical protocol: the runs' duration and targets (24 s, (0.4, 0), (0, -0.4) by default), on
+``Terrain(terrain, seed)``. The gap is reported as the paper does: the difference
+``simulated - mean real`` and the relative loss ``(simulated - mean real) / |simulated|``.
+
+Written into ``--out``: ``gap.json`` (all figures), ``fitness_boxplot.png`` (real fitness per
+robot and terrain, the simulated value marked), ``trajectories.png`` (each robot and terrain:
+the simulated path over the real ones, in the robot's start frame) and ``report.html`` that
+shows them offline. A malformed run or robot file is one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import html
+import io
+import json
+import math
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from shared_cpg import Robot, RobotFileError, load_robot
+
+TERRAINS = ("flat", "rugged")
+
+
+class GapInputError(ValueError):
+    """A real-runs folder that cannot be used; the message is one line."""
+
+
+@dataclass(frozen=True)
+class RealRun:
+    """One tracked run: its fitness and 5 Hz path (t_s, x_m, y_m) in the robot's start frame."""
+
+    path: Path
+    fitness: float
+    targets_reached: int
+    duration_s: float
+    targets: tuple[tuple[float, float], ...]
+    trajectory: tuple[tuple[float, float, float], ...]
+
+
+@dataclass(frozen=True)
+class GapEntry:
+    """One robot on one terrain: its real runs and its simulated evaluation."""
+
+    robot_id: str
+    terrain: str
+    runs: tuple[RealRun, ...]
+    sim_fitness: float
+    sim_targets_reached: int
+    sim_trajectory: tuple[tuple[float, float, float], ...]
+    sim_unstable: bool
+
+    @property
+    def real_fitnesses(self) -> list[float]:
+        return [r.fitness for r in self.runs]
+
+    @property
+    def real_mean(self) -> float:
+        return statistics.fmean(self.real_fitnesses)
+
+    @property
+    def gap(self) -> float:
+        """Simulated minus mean real fitness (the paper's reality gap)."""
+        return self.sim_fitness - self.real_mean
+
+    @property
+    def relative_loss(self) -> float | None:
+        """The gap as a fraction of the simulated fitness (None when that is 0)."""
+        return self.gap / abs(self.sim_fitness) if self.sim_fitness != 0 else None
+
+    def to_dict(self) -> dict:
+        real = self.real_fitnesses
+        return {
+            "robot_id": self.robot_id,
+            "terrain": self.terrain,
+            "runs": len(real),
+            "real_fitness": real,
+            "real_mean": self.real_mean,
+            "real_median": statistics.median(real),
+            "real_std": statistics.stdev(real) if len(real) > 1 else 0.0,
+            "real_targets_reached": [r.targets_reached for r in self.runs],
+            "sim_fitness": self.sim_fitness,
+            "sim_targets_reached": self.sim_targets_reached,
+            "sim_unstable": self.sim_unstable,
+            "gap": self.gap,
+            "relative_loss": self.relative_loss,
+            "run_folders": [str(r.path) for r in self.runs],
+        }
+
+
+def _fail(path: Path, field: str, message: str) -> GapInputError:
+    return GapInputError(f"{path}: {field}: {message}")
+
+
+def load_real_run(folder: Path) -> RealRun:
+    """Read one ``tracking.track`` output folder."""
+    doc_path = folder / "fitness.json"
+    try:
+        doc = json.loads(doc_path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise _fail(doc_path, "file", f"expected a readable fitness.json ({error.strerror})") from None
+    except json.JSONDecodeError as error:
+        raise _fail(doc_path, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})") from None
+    if not isinstance(doc, dict) or doc.get("format") != "tracked-run":
+        got = doc.get("format") if isinstance(doc, dict) else None
+        raise _fail(doc_path, "format", f"expected 'tracked-run' (written by python -m tracking.track), got {got!r}")
+    for key in ("fitness", "duration_s"):
+        if isinstance(doc.get(key), bool) or not isinstance(doc.get(key), (int, float)) or not math.isfinite(doc[key]):
+            raise _fail(doc_path, key, f"expected a finite number, got {doc.get(key)!r}")
+    targets = doc.get("targets")
+    if not isinstance(targets, list) or not all(isinstance(t, list) and len(t) == 2 for t in targets):
+        raise _fail(doc_path, "targets", "expected a list of [x, y] targets")
+    traj_path = folder / "trajectory.csv"
+    try:
+        with open(traj_path, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+        trajectory = tuple((float(r["t_s"]), float(r["x_m"]), float(r["y_m"])) for r in rows)
+    except OSError as error:
+        raise _fail(traj_path, "file", f"expected a readable trajectory.csv ({error.strerror})") from None
+    except (KeyError, TypeError, ValueError):
+        raise _fail(traj_path, "columns", "expected numeric t_s, x_m and y_m columns (written by python -m tracking.track)") from None
+    if not trajectory:
+        raise _fail(traj_path, "rows", "expected at least one sample")
+    return RealRun(
+        folder,
+        float(doc["fitness"]),
+        int(doc.get("targets_reached", 0)),
+        float(doc["duration_s"]),
+        tuple((float(t[0]), float(t[1])) for t in targets),
+        trajectory,
+    )
+
+
+def find_real_runs(root: Path, robot_id: str, terrains: tuple[str, ...] | None) -> dict[str, list[RealRun]]:
+    """Runs of one robot by terrain, from ``root/<robot id>/<terrain>/<run>/``."""
+    robot_dir = root / robot_id
+    if not robot_dir.is_dir():
+        raise GapInputError(f"{root}: {robot_id}: expected a folder {robot_dir} of tracked runs (runs/<robot id>/<terrain>/<run>/)")
+    wanted = terrains or tuple(t for t in TERRAINS if (robot_dir / t).is_dir())
+    found: dict[str, list[RealRun]] = {}
+    for terrain in wanted:
+        folders = sorted(p for p in (robot_dir / terrain).glob("*") if (p / "fitness.json").exists()) if (robot_dir / terrain).is_dir() else []
+        if not folders:
+            raise GapInputError(f"{robot_dir / terrain}: runs: expected tracked runs (folders with fitness.json), found none")
+        found[terrain] = [load_real_run(p) for p in folders]
+    if not found:
+        raise GapInputError(f"{robot_dir}: terrain: expected a flat/ or rugged/ folder of runs, found neither")
+    return found
+
+
+def compare(robot: Robot, terrain: str, runs: list[RealRun], *, seed: int = 0) -> GapEntry:
+    """Simulate ``robot`` under the runs' protocol on the terrain and pair it with the runs."""
+    from .evaluator import Protocol, evaluate
+    from .terrain import Terrain
+
+    protocols = {(r.duration_s, r.targets) for r in runs}
+    if len(protocols) != 1:
+        raise GapInputError(
+            f"{runs[0].path.parent}: protocol: expected all runs of {robot.id} on {terrain} to share one duration and "
+            f"target list, found {len(protocols)}"
+        )
+    duration_s, targets = protocols.pop()
+    result = evaluate(robot, terrain=Terrain(terrain, seed), protocol=Protocol(duration_s, targets))
+    return GapEntry(robot.id, terrain, tuple(runs), result.fitness, result.targets_reached, result.trajectory, result.unstable)
+
+
+# ------------------------------------------------------------------------------------------ report
+
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", bbox_inches="tight", dpi=110)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def boxplot_png(entries: list[GapEntry]) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(entries) + 1.5), 4.5))
+    data = [e.real_fitnesses for e in entries]
+    ax.boxplot(data, showmeans=True, meanprops={"marker": "o", "markerfacecolor": "tab:red", "markeredgecolor": "tab:red"})
+    xs = range(1, len(entries) + 1)
+    for x, e in zip(xs, entries, strict=True):
+        ax.scatter([x] * len(e.real_fitnesses), e.real_fitnesses, s=12, color="tab:blue", alpha=0.6, zorder=3)
+    ax.scatter(list(xs), [e.sim_fitness for e in entries], marker="D", s=60, color="tab:orange", zorder=4, label="simulated")
+    ax.set_xticks(list(xs), [f"{e.robot_id}\n{e.terrain}" for e in entries])
+    ax.set_ylabel("fitness (physical protocol)")
+    ax.set_title("Real fitness per robot and terrain (red dot: mean), simulated marked")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return _png(fig)
+
+
+def trajectories_png(entries: list[GapEntry]) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(len(entries), 3)
+    rows = math.ceil(len(entries) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    for ax, e in zip(axes.ravel(), entries, strict=False):
+        for k, run in enumerate(e.runs):
+            ax.plot([p[1] for p in run.trajectory], [p[2] for p in run.trajectory], color="tab:blue", alpha=0.45, lw=1, label="real" if k == 0 else None)
+        ax.plot([p[1] for p in e.sim_trajectory], [p[2] for p in e.sim_trajectory], color="tab:orange", lw=2.2, label="simulated")
+        ax.plot(0, 0, "o", color="grey", ms=8)
+        for tx, ty in e.runs[0].targets:
+            ax.add_patch(plt.Circle((tx, ty), 0.1, color="tab:red", alpha=0.2))
+            ax.plot(tx, ty, "s", color="tab:red", ms=6)
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{e.robot_id} on {e.terrain}: gap {e.gap:+.3f}", fontsize=10)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.legend(loc="best", fontsize=7)
+    for ax in axes.ravel()[len(entries) :]:
+        ax.axis("off")
+    return _png(fig)
+
+
+def report_html(entries: list[GapEntry]) -> str:
+    rows = []
+    for e in entries:
+        loss = "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
+        rows.append(
+            f"<tr><td>{html.escape(e.robot_id)}</td><td>{e.terrain}</td><td>{len(e.runs)}</td>"
+            f"<td>{e.real_mean:.3f}</td><td>{statistics.median(e.real_fitnesses):.3f}</td>"
+            f"<td>{e.sim_fitness:.3f}{' (unstable)' if e.sim_unstable else ''}</td><td>{e.gap:+.3f}</td><td>{loss}</td></tr>"
+        )
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>Reality gap</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1100px}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:4px 10px;text-align:right}}td:first-child,td:nth-child(2){{text-align:left}}</style></head>
+<body><h1>Reality gap</h1>
+<p>Real runs tracked by the overhead camera against the same robot simulated under the same protocol and terrain.
+Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|.</p>
+<table><tr><th>robot</th><th>terrain</th><th>runs</th><th>real mean</th><th>real median</th><th>simulated</th><th>gap</th><th>relative loss</th></tr>
+{''.join(rows)}
+</table>
+<h2>Real fitness per robot and terrain</h2><img src="fitness_boxplot.png" alt="box plots">
+<h2>Trajectories, simulated over real</h2><img src="trajectories.png" alt="trajectories">
+</body></html>
+"""
+
+
+def write_report(entries: list[GapEntry], out: Path) -> None:
+    """Write gap.json, the two PNGs and report.html into ``out`` (each file atomically)."""
+    from calibration.files import write_bytes_atomic, write_json_atomic
+
+    boxes, paths = boxplot_png(entries), trajectories_png(entries)
+    out.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(out / "fitness_boxplot.png", boxes)
+    write_bytes_atomic(out / "trajectories.png", paths)
+    write_json_atomic(out / "gap.json", {"format": "reality-gap", "version": 1, "entries": [e.to_dict() for e in entries]})
+    write_bytes_atomic(out / "report.html", report_html(entries).encode("utf-8"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sim.gap",
+        description="Compare tracked real runs with the same robots simulated under the physical protocol.",
+    )
+    parser.add_argument("--robot", action="append", required=True, help="robot.json (repeat for several robots)")
+    parser.add_argument("--real", required=True, help="folder of tracked runs: <real>/<robot id>/<terrain>/<run>/fitness.json")
+    parser.add_argument("--terrain", action="append", choices=TERRAINS, help="terrain(s) to compare (default: every one with runs)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rugged terrain (default 0)")
+    parser.add_argument("--out", default="gap_report", help="report folder (default gap_report)")
+    args = parser.parse_args(argv)
+    terrains = tuple(dict.fromkeys(args.terrain)) if args.terrain else None
+    entries: list[GapEntry] = []
+    try:
+        robots = [load_robot(p) for p in args.robot]
+        for robot in robots:
+            for terrain, runs in find_real_runs(Path(args.real), robot.id, terrains).items():
+                entries.append(compare(robot, terrain, runs, seed=args.seed))
+    except (RobotFileError, GapInputError) as error:
+        print(error, file=sys.stderr)
+        return 2
+    write_report(entries, Path(args.out))
+    for e in entries:
+        loss = "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
+        print(f"sim.gap: {e.robot_id} on {e.terrain}: {len(e.runs)} real runs, mean {e.real_mean:.3f}; simulated {e.sim_fitness:.3f}; gap {e.gap:+.3f} ({loss} loss)")
+    print(f"sim.gap: wrote {Path(args.out) / 'report.html'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""sim.gap: real runs (tracking.track's files) against the same robot simulated."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from shared_cpg import PHYSICAL_TARGETS, load_robot, point_navigation_fitness
+from sim import gap
+from sim.evaluator import PHYSICAL_PROTOCOL, evaluate
+from sim.terrain import Terrain
+
+ROOT = Path(__file__).resolve().parents[2]
+SNAKE = ROOT / "examples" / "snake.robot.json"
+
+
+def _write_run(folder: Path, path: list[tuple[float, float, float]], *, targets=PHYSICAL_TARGETS, duration_s=24.0) -> float:
+    """A run folder in tracking.track's format; returns its fitness."""
+    folder.mkdir(parents=True)
+    score = point_navigation_fitness([(x, y) for _, x, y in path], targets)
+    lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
+    lines += [f"{t},{x},{y},0,{x},{y},0,0" for t, x, y in path]
+    (folder / "trajectory.csv").write_text("\n".join(lines) + "\n")
+    doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness, "targets_reached": score.targets_reached,
+           "targets": [list(t) for t in targets], "duration_s": duration_s}  # fmt: skip
+    (folder / "fitness.json").write_text(json.dumps(doc))
+    return score.fitness
+
+
+def _real_runs(root: Path, robot_id: str, terrain: str, n: int, *, scale: float) -> list[float]:
+    # "real" paths: the simulated one shrunk (real robots go less far, as the paper reports)
+    sim = evaluate(load_robot(SNAKE), terrain=Terrain(terrain), protocol=PHYSICAL_PROTOCOL)
+    fitnesses = []
+    for k in range(n):
+        f = scale * (1 - 0.05 * k)
+        fitnesses.append(_write_run(root / robot_id / terrain / f"run{k:02d}", [(t, f * x, f * y) for t, x, y in sim.trajectory]))
+    return fitnesses
+
+
+def test_gap_report_compares_real_runs_with_the_simulated_robot(tmp_path, capsys):
+    robot = load_robot(SNAKE)
+    real = {t: _real_runs(tmp_path / "runs", robot.id, t, 4, scale=0.5) for t in ("flat", "rugged")}
+    out = tmp_path / "report"
+    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--out", str(out)]) == 0
+    assert "gap" in capsys.readouterr().out
+    doc = json.loads((out / "gap.json").read_text())
+    assert [(e["robot_id"], e["terrain"]) for e in doc["entries"]] == [(robot.id, "flat"), (robot.id, "rugged")]
+    for entry in doc["entries"]:
+        sim = evaluate(robot, terrain=Terrain(entry["terrain"]), protocol=PHYSICAL_PROTOCOL)
+        assert entry["sim_fitness"] == sim.fitness
+        assert entry["real_fitness"] == pytest.approx(real[entry["terrain"]])
+        mean = sum(real[entry["terrain"]]) / 4
+        assert entry["gap"] == pytest.approx(sim.fitness - mean)
+        assert entry["relative_loss"] == pytest.approx((sim.fitness - mean) / abs(sim.fitness))
+    for name in ("fitness_boxplot.png", "trajectories.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    page = (out / "report.html").read_text()
+    assert "fitness_boxplot.png" in page and "trajectories.png" in page and robot.id in page
+
+
+def test_terrain_option_selects_and_requires_runs(tmp_path, capsys):
+    robot = load_robot(SNAKE)
+    _real_runs(tmp_path / "runs", robot.id, "flat", 2, scale=0.8)
+    out = tmp_path / "report"
+    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--terrain", "rugged", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "rugged" in err and "found none" in err
+    assert not out.exists()
+    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--terrain", "flat", "--out", str(out)]) == 0
+    assert [e["terrain"] for e in json.loads((out / "gap.json").read_text())["entries"]] == ["flat"]
+
+
+def test_malformed_run_and_missing_robot_folder_are_one_line_exit_2(tmp_path, capsys):
+    robot = load_robot(SNAKE)
+    runs = tmp_path / "runs"
+    _real_runs(runs, robot.id, "flat", 1, scale=0.8)
+    (runs / robot.id / "flat" / "run00" / "fitness.json").write_text('{"format": "camera-calibration"}')
+    out = tmp_path / "report"
+    assert gap.main(["--robot", str(SNAKE), "--real", str(runs), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "fitness.json: format" in err and "tracked-run" in err
+    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "elsewhere"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and robot.id in err
+    assert not out.exists()
