@@ -17,7 +17,6 @@ squares has 9 x 6 inner corners.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from tracking.cli import OneLineParser
 from tracking.source import FrameSource, SourceError
 
 from .files import CameraCalibration, save_camera
@@ -144,7 +144,7 @@ def parse_squares(text: str) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m calibration.camera",
         description="Calibrate the overhead camera (intrinsics + distortion) from views of a board.",
     )

@@ -19,13 +19,13 @@ stored; a fit worse than ``--max-residual-mm`` is refused.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Iterable
 
 import cv2
 import numpy as np
 
+from tracking.cli import OneLineParser
 from tracking.detect import detect_tags, make_detector
 from tracking.source import FrameSource, SourceError
 
@@ -120,7 +120,7 @@ def calibrate_floor_from_source(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m calibration.floor",
         description="Find the floor tags and fit the camera's pose over the floor (pixel -> floor metres).",
     )

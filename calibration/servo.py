@@ -24,7 +24,6 @@ the register-level fake PCA9685 (to try the tool off the robot).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import math
@@ -46,6 +45,7 @@ from firmware_pi.hardware import (
     save_hardware,
 )
 from firmware_pi.servos import ServoBank, ServoBusError, open_servo_bank, pulse_for_angle
+from tracking.cli import OneLineParser
 
 HELP = __doc__.split("Commands (one per line, Enter to send):")[1].split("\n\n")[1]
 
@@ -157,10 +157,10 @@ def _pi_bus(hardware: Hardware) -> Any:
 
 def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[[str], str] = input) -> int:
     """Run the calibration. ``bus`` injects an I2C bus (tests); ``read_line`` reads a command."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m calibration.servo",
         description="Calibrate each servo's centre, direction and limits from the terminal; writes the hardware file.",
-        epilog="Commands: " + " ".join(HELP.split()),
+        epilog="Commands:\n" + HELP,
     )
     parser.add_argument("--hardware", required=True, help="hardware file to calibrate (created with --robot if missing)")
     parser.add_argument("--robot", help="robot.json: start a new hardware file for its hinges if --hardware does not exist")

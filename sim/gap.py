@@ -20,7 +20,6 @@ shows them offline. A malformed run or robot file is one line and exit code 2.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import html
 import io
@@ -32,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared_cpg import Robot, RobotFileError, load_robot
+from tracking.cli import OneLineParser
 
 TERRAINS = ("flat", "rugged")
 
@@ -277,7 +277,7 @@ def write_report(entries: list[GapEntry], out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m sim.gap",
         description="Compare tracked real runs with the same robots simulated under the physical protocol.",
     )

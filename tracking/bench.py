@@ -19,7 +19,6 @@ The thresholds the tests hold the tracker to are :data:`MAX_MEDIAN_ERROR_MM`,
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import tempfile
@@ -28,6 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from tracking.cli import OneLineParser
 
 MAX_MEDIAN_ERROR_MM = 5.0
 MAX_ERROR_MM = 20.0
@@ -145,7 +146,7 @@ def throughput(frames: list[np.ndarray], tag_id: int) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tracking.bench", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m tracking.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--robot", default="examples/snake.robot.json", help="robot.json to simulate (default examples/snake.robot.json)")
     parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion to render (default 8)")
     parser.add_argument("--keep", help="keep the rendered video and outputs in this folder")

@@ -24,7 +24,6 @@ line and exit with code 2.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import threading
@@ -48,6 +47,7 @@ from calibration.files import (
 from calibration.geometry import plane_homography, rays_to_plane, undistort_normalized
 from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
 
+from .cli import OneLineParser
 from .detect import RegionTracker, TagDetection
 from .source import FrameSource, SourceError
 from .trajectory import (
@@ -441,7 +441,7 @@ def track_source(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m tracking.track",
         description="Track the robot's AprilTag from the overhead camera, score the run and write its files.",
     )

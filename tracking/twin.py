@@ -22,7 +22,6 @@ the tracker: ground truth is the pose that drew the frame.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
@@ -41,6 +40,7 @@ from calibration.files import (
     save_layout,
     write_bytes_atomic,
 )
+from tracking.cli import OneLineParser
 
 TAG_DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-11)
@@ -516,7 +516,7 @@ def render_board_views(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m tracking.twin",
         description="Render an overhead video of a simulated robot in the tracking arena, with ground truth.",
     )

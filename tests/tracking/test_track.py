@@ -189,3 +189,11 @@ def test_reality_gap_of_the_twin_is_close_to_zero(twin_run, tmp_path):
     (entry,) = json.loads((out / "gap.json").read_text())["entries"]
     assert entry["runs"] == 1 and not entry["sim_unstable"]
     assert abs(entry["gap"]) < 0.03
+
+
+def test_unknown_option_is_one_line_exit_2(twin_run, tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        _run_cli(twin_run, tmp_path / "out", "--colour", "red")
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--colour" in err
