@@ -1,0 +1,13 @@
+"""Overhead tracking of the physical robot (SPEC 9; guide: ``docs/tracking.md``).
+
+* :mod:`tracking.track` - ``python -m tracking.track``: tag -> floor pose per frame, outliers,
+  gaps, 5 Hz trajectory in the robot's start frame, fitness, MCAP log, plot;
+* :mod:`tracking.detect` - pupil-apriltags detection (pixel and corner conventions) and the
+  search-window tracker;
+* :mod:`tracking.trajectory` - outlier rejection, gaps, smoothing, resampling, start frame;
+* :mod:`tracking.source` - camera index / video / image frame sources;
+* :mod:`tracking.twin` - the digital twin: rendered overhead videos with ground truth;
+* :mod:`tracking.bench` - ``python -m tracking.bench``: accuracy and throughput on the twin.
+
+Needs the ``[tracking]`` extra.
+"""
