@@ -4,8 +4,9 @@ paper-scale run costs. Numbers, not tests.
 It grows ``--offspring`` random bodies the way generation 0 does (seeded CPPNs), and learns
 them all in lock-step through :func:`sim.evolution.learn_all`, exactly as a generation does:
 
-1. reference: the same learners, in this process, one evaluation after the other;
-2. a generation on a process pool of ``--workers`` (the ``sim.evolve`` default);
+1. reference: those learners in this process, one evaluation after the other;
+2. the same learners as a generation on a process pool of ``--workers`` (the ``sim.evolve``
+   default), so both measure the same bodies and brains;
 
 and prints evaluations per second of each, the speed-up of the pool over the reference, the
 CPU seconds per evaluation, and the projection to one paper-scale run (SPEC 7-8: about 775
@@ -153,12 +154,11 @@ def storage_size(path: str, *, learners: int = 775, reevaluations: int = 125, se
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.evolve_bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--offspring", type=int, default=10, help="learners in the benchmark generation")
+    parser.add_argument("--offspring", type=int, default=6, help="learners in the benchmark generation")
     parser.add_argument("--iterations", type=int, default=2, help="RevDE iterations per learner (paper: 10)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per assessment (paper: 60)")
     parser.add_argument("--terrain", choices=("flat", "rugged"), default="flat")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--reference-learners", type=int, default=3, help="learners run serially for the reference")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--storage", metavar="PATH", help="only measure the database size of one paper-scale run at PATH"
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.offspring} learners x {per_learner} assessments of {args.duration:g} s on {args.terrain}, "
           f"{args.workers} workers")  # fmt: skip
 
-    reference = fresh(batch[: args.reference_learners])
+    reference = fresh(batch)
     t0, c0 = time.perf_counter(), time.process_time()
     learn_all(reference, terrain=terrain, config=config, executor=None)
     serial_s = time.perf_counter() - t0
