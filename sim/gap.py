@@ -34,6 +34,8 @@ from shared_cpg import Robot, RobotFileError, load_robot
 from tracking.cli import OneLineParser
 
 TERRAINS = ("flat", "rugged")
+#: Real runs per robot and terrain in the paper's validation (SPEC 9).
+RUNS_PER_ROBOT = 10
 
 
 class GapInputError(ValueError):
@@ -300,7 +302,11 @@ def main(argv: list[str] | None = None) -> int:
     write_report(entries, Path(args.out))
     for e in entries:
         loss = "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
-        print(f"sim.gap: {e.robot_id} on {e.terrain}: {len(e.runs)} real runs, mean {e.real_mean:.3f}; simulated {e.sim_fitness:.3f}; gap {e.gap:+.3f} ({loss} loss)")
+        note = "" if len(e.runs) == RUNS_PER_ROBOT else f" (SPEC 9 asks for {RUNS_PER_ROBOT} runs)"
+        print(
+            f"sim.gap: {e.robot_id} on {e.terrain}: {len(e.runs)} real runs{note}, mean {e.real_mean:.3f}; "
+            f"simulated {e.sim_fitness:.3f}; gap {e.gap:+.3f} ({loss} loss)"
+        )
     print(f"sim.gap: wrote {Path(args.out) / 'report.html'}")
     return 0
 

@@ -477,6 +477,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         camera = load_camera(args.camera)
         floor = load_floor(args.floor)
+        if settings.tag_id in floor.tags_used:
+            raise TrackingError(f"--tag-id: tag {settings.tag_id} is one of the floor tags of {args.floor}; expected the robot's own tag id")
         run = track_source(args.source, camera, floor, settings)
     except (CalibrationFileError, SourceError) as error:
         print(error, file=sys.stderr)

@@ -166,6 +166,8 @@ def test_tag_never_seen_is_one_line_exit_2(twin_run, tmp_path, capsys):
     out = tmp_path / "out"
     assert _run_cli(twin_run, out, "--tag-id", "42") == 2
     _assert_one_line_and_nothing_written(capsys, out, "tag 42", "never seen")
+    assert _run_cli(twin_run, out, "--tag-id", "3") == 2  # a floor tag is not the robot
+    _assert_one_line_and_nothing_written(capsys, out, "tag 3", "floor tags")
 
 
 def test_bad_option_values_are_one_line_exit_2(twin_run, tmp_path, capsys):
