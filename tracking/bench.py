@@ -23,12 +23,18 @@ import math
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tracking.cli import OneLineParser
+
+if TYPE_CHECKING:
+    from tracking.track import TrackedRun
+    from tracking.twin import Pose, TwinVideo
 
 MAX_MEDIAN_ERROR_MM = 5.0
 MAX_ERROR_MM = 20.0
@@ -50,7 +56,7 @@ class Accuracy:
     max_step_mm: float
 
 
-def accuracy(run, truth) -> Accuracy:
+def accuracy(run: TrackedRun, truth: Sequence[tuple[Pose, bool]]) -> Accuracy:
     """Compare a :class:`tracking.track.TrackedRun` with ``[(Pose, visible), ...]`` per frame.
 
     ``max_step_mm`` is the largest distance between consecutive smoothed poses that no marked
@@ -94,7 +100,8 @@ def make_twin_run(
     seed: int = 0,
     image_size: tuple[int, int] = (1280, 720),
     suffix: str = ".mp4",
-):
+    progress: Callable[[int, int], None] | None = None,
+) -> TwinVideo:
     """Render a twin video (simulated robot, or a scripted path when ``robot_path`` is None) and
     write ``camera.json`` / ``floor_layout.json`` beside it; returns the TwinVideo."""
     from calibration.files import save_camera, save_layout
@@ -119,7 +126,9 @@ def make_twin_run(
     poses = place_on_floor(local, start=Pose(0.0, *start))
     folder.mkdir(parents=True, exist_ok=True)
     renderer = TwinRenderer(arena, Imaging(seed=seed))
-    video = render_video(folder / f"video{suffix}", renderer, poses, fps=fps, hidden_frames=hidden, lead_in_frames=round(lead_in_s * fps))
+    video = render_video(
+        folder / f"video{suffix}", renderer, poses, fps=fps, hidden_frames=hidden, lead_in_frames=round(lead_in_s * fps), progress=progress
+    )
     save_camera(arena.camera, folder / "camera.json")
     save_layout(arena.layout, folder / "floor_layout.json")
     return video
@@ -160,7 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="tracking-bench-"))
     t = time.perf_counter()
     hidden = range(120, 130)
-    video = make_twin_run(folder, robot_path=args.robot, duration_s=args.duration, hidden=hidden)
+    from tracking.twin import print_progress
+
+    video = make_twin_run(folder, robot_path=args.robot, duration_s=args.duration, hidden=hidden, progress=print_progress)
     render_s = time.perf_counter() - t
     print(f"twin: {len(video.poses)} frames 1280x720 of {args.robot} rendered in {render_s:.1f} s -> {video.path}")
     camera = load_camera(folder / "camera.json")

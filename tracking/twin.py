@@ -25,12 +25,17 @@ from __future__ import annotations
 import csv
 import math
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from shared_cpg import Robot
+    from sim.terrain import Terrain
 
 from calibration.files import (
     CameraCalibration,
@@ -339,7 +344,9 @@ def scripted_poses(duration_s: float, fps: float, *, speed_mps: float = 0.05, tu
     return poses
 
 
-def simulated_poses(robot, *, duration_s: float, fps: float, terrain=None, targets: Sequence[Sequence[float]] | None = None) -> list[Pose]:
+def simulated_poses(
+    robot: Robot, *, duration_s: float, fps: float, terrain: Terrain | None = None, targets: Sequence[Sequence[float]] | None = None
+) -> list[Pose]:
     """Core poses of ``robot`` simulated in MuJoCo, in its start frame, one per video frame.
 
     The brain runs closed loop as on the real robot: at every control tick theta is the heading
@@ -411,9 +418,11 @@ def render_video(
     fps: float,
     hidden_frames: Iterable[int] = (),
     lead_in_frames: int = 0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TwinVideo:
     """Render ``poses`` (floor frame, one per frame) to a video file, with ``lead_in_frames`` of the
-    robot standing at its first pose before it starts (for ``--start motion``)."""
+    robot standing at its first pose before it starts (for ``--start motion``). ``progress(k, n)``
+    is called after each frame."""
     path = Path(path)
     hidden = set(hidden_frames)
     all_poses = [Pose(k / fps, poses[0].x_m, poses[0].y_m, poses[0].heading_rad) for k in range(lead_in_frames)]
@@ -423,6 +432,8 @@ def render_video(
     try:
         for k, pose in enumerate(all_poses):
             writer.write(renderer.render(pose, occluded=k in hidden))
+            if progress is not None:
+                progress(k + 1, len(all_poses))
     finally:
         writer.release()
     tmp.replace(path)
@@ -515,6 +526,12 @@ def render_board_views(
 # ------------------------------------------------------------------------------------------ CLI
 
 
+def print_progress(k: int, n: int) -> None:
+    """A one-line progress counter on stderr, every 30 frames and at the end."""
+    if k % 30 == 0 or k == n:
+        print(f"\rtracking.twin: frame {k}/{n}", end="\n" if k == n else "", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(
         prog="python -m tracking.twin",
@@ -556,7 +573,15 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     renderer = TwinRenderer(arena, Imaging(seed=args.seed))
-    video = render_video(out / f"video.{args.format}", renderer, poses, fps=args.fps, hidden_frames=hidden, lead_in_frames=round(args.lead_in * args.fps))
+    video = render_video(
+        out / f"video.{args.format}",
+        renderer,
+        poses,
+        fps=args.fps,
+        hidden_frames=hidden,
+        lead_in_frames=round(args.lead_in * args.fps),
+        progress=print_progress,
+    )
     write_ground_truth(video, out / "ground_truth.csv")
     save_camera(arena.camera, out / "camera.json")
     save_layout(arena.layout, out / "floor_layout.json")

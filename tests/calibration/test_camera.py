@@ -86,3 +86,22 @@ def test_too_few_views_and_bad_sources_are_one_line_exit_2(tmp_path, true_camera
     assert camera_cli.main(["--source", str(images), "--squares", "ten", "--out", str(out)]) == 2
     assert "--squares" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_calibrates_from_a_video_taking_one_view_per_interval(tmp_path, true_camera, capsys):
+    from tracking.twin import video_writer
+
+    spec = BoardSpec("charuco", (7, 5), 0.04, 0.03)
+    views = render_board_views(true_camera, spec.charuco(), square_m=spec.square_m, views=6, rng=np.random.default_rng(8))
+    path = tmp_path / "board.avi"
+    writer = video_writer(path, 10.0, SIZE)
+    for image in views:
+        for _ in range(5):  # each pose held for half a second
+            writer.write(image)
+    writer.release()
+    out = tmp_path / "camera.json"
+    args = ["--source", str(path), "--board", "charuco", "--squares", "7x5", "--square", "0.04", "--marker", "0.03", "--every", "0.5"]
+    assert camera_cli.main([*args, "--out", str(out)]) == 0
+    found = load_camera(out)
+    assert found.views == 6
+    assert found.K[0, 0] == pytest.approx(true_camera.K[0, 0], rel=0.01)
