@@ -6,7 +6,8 @@ The twin renders what the overhead camera would see, with its own pinhole + dist
 * a 3 x 2 m floor (procedural texture, darker surround) with tag36h11 tags at known places;
 * the robot's core seen from above: a white label carrying the robot's tag, flat at a fixed
   height above the floor, following a trajectory of core poses (from the MuJoCo simulation of
-  the robot, :func:`simulated_poses`, or any scripted path);
+  the robot, :func:`simulated_poses`, or any scripted path); a simulated robot's other modules
+  are drawn as flat silhouettes of their boxes (servos black, printed parts light);
 * lens distortion, uneven light (vignetting and a gradient), optical blur and sensor noise, and
   an optional occluder that hides the robot for chosen frames.
 
@@ -26,7 +27,7 @@ import csv
 import math
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -61,12 +62,27 @@ SAMPLE_HZ = 5.0
 
 @dataclass(frozen=True)
 class Pose:
-    """The robot core's floor pose at time ``t_s``: centre (m) and heading of its +x (rad)."""
+    """The robot core's floor pose at time ``t_s``: centre (m) and heading of its +x (rad).
+
+    ``modules`` optionally carries the robot's other parts to draw: (grey level, 8 box corners
+    (x, y, z) in the same frame as the pose) per box.
+    """
 
     t_s: float
     x_m: float
     y_m: float
     heading_rad: float
+    modules: tuple[tuple[float, tuple[tuple[float, float, float], ...]], ...] = field(default=(), compare=False, repr=False)
+
+    def at(self, t_s: float) -> Pose:
+        """The same pose at another time."""
+        return replace(self, t_s=t_s)
+
+
+#: Grey levels of the drawn modules: black servos, light printed parts.
+SERVO_GREY = 45.0
+PRINTED_GREY = 185.0
+_BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -278,7 +294,15 @@ class TwinRenderer:
         px, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.array(self.arena.rvec), self.t, self.arena.camera.K, self.arena.camera.dist)
         return px.reshape(-1, 2)
 
+    def _draw_modules(self, frame: np.ndarray, pose: Pose) -> None:
+        """The robot's other boxes, drawn as flat silhouettes (lowest first; no shading)."""
+        for grey, corners in pose.modules:
+            px, _ = cv2.projectPoints(np.array(corners).reshape(-1, 1, 3), np.array(self.arena.rvec), self.t, self.arena.camera.K, self.arena.camera.dist)
+            hull = cv2.convexHull(np.round(px.reshape(-1, 2) * 16).astype(np.int32))
+            cv2.fillConvexPoly(frame, hull, grey, lineType=cv2.LINE_8, shift=4)
+
     def _paste_robot(self, frame: np.ndarray, pose: Pose) -> None:
+        self._draw_modules(frame, pose)
         corners = self.robot_corners_px(pose, self.arena.label_size_m * 1.5)
         h, w = frame.shape
         x0, y0 = np.floor(corners.min(axis=0)).astype(int) - 2
@@ -323,10 +347,32 @@ class TwinRenderer:
 def place_on_floor(poses: Iterable[Pose], *, start: Pose) -> list[Pose]:
     """Poses given in the robot's start frame (origin, facing +x) moved to start at ``start``."""
     c, s = math.cos(start.heading_rad), math.sin(start.heading_rad)
+
+    def move(x: float, y: float) -> tuple[float, float]:
+        return start.x_m + c * x - s * y, start.y_m + s * x + c * y
+
     return [
-        Pose(p.t_s, start.x_m + c * p.x_m - s * p.y_m, start.y_m + s * p.x_m + c * p.y_m, start.heading_rad + p.heading_rad)
+        Pose(
+            p.t_s,
+            *move(p.x_m, p.y_m),
+            start.heading_rad + p.heading_rad,
+            tuple((grey, tuple((*move(x, y), z) for x, y, z in corners)) for grey, corners in p.modules),
+        )
         for p in poses
     ]
+
+
+def _module_boxes(model, data) -> tuple[tuple[float, tuple[tuple[float, float, float], ...]], ...]:
+    """Corners of every box of the robot but the core (drawn as its label), lowest first."""
+    boxes = []
+    for g in range(model.ngeom):
+        name = model.geom(g).name
+        if model.geom_bodyid[g] == 0 or model.geom_type[g] != 6 or name.endswith("_core"):
+            continue
+        corners = data.geom_xpos[g] + (_BOX_SIGNS * model.geom_size[g]) @ data.geom_xmat[g].reshape(3, 3).T
+        grey = SERVO_GREY if name.endswith("_servo") else PRINTED_GREY
+        boxes.append((float(corners[:, 2].max()), grey, tuple(tuple(float(v) for v in c) for c in corners)))
+    return tuple((grey, corners) for _, grey, corners in sorted(boxes))
 
 
 def scripted_poses(duration_s: float, fps: float, *, speed_mps: float = 0.05, turn_rad_s: float = 0.35) -> list[Pose]:
@@ -382,7 +428,7 @@ def simulated_poses(
         if sim.time_s < t_frame:
             sim.advance(t_frame - sim.time_s)
         x, y, heading = sim.core_pose()
-        poses.append(Pose(t_frame, x, y, heading))
+        poses.append(Pose(t_frame, x, y, heading, _module_boxes(sim.model, sim.data)))
     return poses
 
 
@@ -425,8 +471,8 @@ def render_video(
     is called after each frame."""
     path = Path(path)
     hidden = set(hidden_frames)
-    all_poses = [Pose(k / fps, poses[0].x_m, poses[0].y_m, poses[0].heading_rad) for k in range(lead_in_frames)]
-    all_poses += [Pose(p.t_s + lead_in_frames / fps, p.x_m, p.y_m, p.heading_rad) for p in poses]
+    all_poses = [poses[0].at(k / fps) for k in range(lead_in_frames)]
+    all_poses += [p.at(p.t_s + lead_in_frames / fps) for p in poses]
     tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
     writer = video_writer(tmp, fps, renderer.arena.camera.image_size)
     try:
