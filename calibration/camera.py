@@ -79,7 +79,9 @@ class BoardFinder:
             obj, img = self.board.matchImagePoints(corners, ids)
             return obj.reshape(-1, 3).astype(np.float32), img.reshape(-1, 2).astype(np.float32)
         pattern = (self.spec.squares[0] - 1, self.spec.squares[1] - 1)
-        found, corners = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_ACCURACY + cv2.CALIB_CB_NORMALIZE_IMAGE)
+        found, corners = cv2.findChessboardCornersSB(
+            gray, pattern, flags=cv2.CALIB_CB_ACCURACY + cv2.CALIB_CB_NORMALIZE_IMAGE
+        )
         if not found:
             return None
         return self.object_points, corners.reshape(-1, 2).astype(np.float32)
@@ -108,7 +110,9 @@ def calibrate_views(
     )
 
 
-def collect_views(source: str, spec: BoardSpec, *, max_views: int = 40, every_s: float = 0.5) -> tuple[list, tuple[int, int]]:
+def collect_views(
+    source: str, spec: BoardSpec, *, max_views: int = 40, every_s: float = 0.5
+) -> tuple[list, tuple[int, int]]:
     """Board views from a source (at most one per ``every_s`` of its time) and the frame size."""
     finder = BoardFinder(spec)
     views = []
@@ -150,22 +154,34 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--source", required=True, help="camera index (0), a video file, or a folder of images")
     parser.add_argument("--board", choices=BOARDS, default="chessboard", help="board kind (default chessboard)")
-    parser.add_argument("--squares", default="10x7", help="squares per row x per column (default 10x7, i.e. 9x6 inner corners)")
+    parser.add_argument(
+        "--squares", default="10x7", help="squares per row x per column (default 10x7, i.e. 9x6 inner corners)"
+    )
     parser.add_argument("--square", type=float, default=0.025, help="edge of one square, m (default 0.025)")
     parser.add_argument("--marker", type=float, default=0.018, help="ChArUco marker edge, m (default 0.018)")
     parser.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco marker dictionary (default DICT_5X5_100)")
     parser.add_argument("--out", default="camera.json", help="calibration file to write (default camera.json)")
-    parser.add_argument("--max-rms", type=float, default=1.0, help="refuse a calibration worse than this RMS, px (default 1)")
+    parser.add_argument(
+        "--max-rms", type=float, default=1.0, help="refuse a calibration worse than this RMS, px (default 1)"
+    )
     parser.add_argument("--max-views", type=int, default=40, help="views to use at most (default 40)")
-    parser.add_argument("--every", type=float, default=0.5, help="seconds between views taken from a video or camera (default 0.5)")
+    parser.add_argument(
+        "--every", type=float, default=0.5, help="seconds between views taken from a video or camera (default 0.5)"
+    )
     args = parser.parse_args(argv)
     try:
         squares = parse_squares(args.squares)
     except ValueError:
-        print(f"--squares: expected COLSxROWS of at least 3x3 squares, such as 10x7, got {args.squares!r}", file=sys.stderr)
+        print(
+            f"--squares: expected COLSxROWS of at least 3x3 squares, such as 10x7, got {args.squares!r}",
+            file=sys.stderr,
+        )
         return 2
     if args.board == "charuco" and not hasattr(cv2.aruco, args.dictionary):
-        print(f"--dictionary: expected an OpenCV ArUco dictionary name such as DICT_5X5_100, got {args.dictionary!r}", file=sys.stderr)
+        print(
+            f"--dictionary: expected an OpenCV ArUco dictionary name such as DICT_5X5_100, got {args.dictionary!r}",
+            file=sys.stderr,
+        )
         return 2
     spec = BoardSpec(args.board, squares, args.square, args.marker, args.dictionary)
     try:

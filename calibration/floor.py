@@ -99,7 +99,13 @@ def fit_floor(
     )
     residual = 1000 * np.linalg.norm(pixels_to_floor(camera, draft, image_points) - object_points[:, :2], axis=1)
     return FloorCalibration(
-        draft.image_size, draft.rvec, draft.tvec, draft.homography, float(np.median(residual)), float(residual.max()), draft.tags_used
+        draft.image_size,
+        draft.rvec,
+        draft.tvec,
+        draft.homography,
+        float(np.median(residual)),
+        float(residual.max()),
+        draft.tags_used,
     )
 
 
@@ -129,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layout", required=True, help="floor-layout JSON: the tags' ids, places and size")
     parser.add_argument("--out", default="floor.json", help="floor calibration to write (default floor.json)")
     parser.add_argument("--frames", type=int, default=10, help="frames to average the tag corners over (default 10)")
-    parser.add_argument("--max-residual-mm", type=float, default=10.0, help="refuse a fit worse than this (default 10 mm)")
+    parser.add_argument(
+        "--max-residual-mm", type=float, default=10.0, help="refuse a fit worse than this (default 10 mm)"
+    )
     args = parser.parse_args(argv)
     try:
         camera = load_camera(args.camera)
@@ -147,8 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         f"corner residual median {floor.residual_mm_median:.2f} mm, max {floor.residual_mm_max:.2f} mm"
     )
     if floor.residual_mm_max > args.max_residual_mm:
-        print(f"{args.source}: floor: residual {floor.residual_mm_max:.1f} mm exceeds --max-residual-mm {args.max_residual_mm}; "
-              f"check the layout file's tag places and size ({summary})", file=sys.stderr)
+        print(
+            f"{args.source}: floor: residual {floor.residual_mm_max:.1f} mm exceeds --max-residual-mm {args.max_residual_mm}; "
+            f"check the layout file's tag places and size ({summary})",
+            file=sys.stderr,
+        )
         return 2
     save_floor(floor, args.out)
     print(f"calibration.floor: {summary}; wrote {args.out}")

@@ -162,11 +162,17 @@ def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[
         description="Calibrate each servo's centre, direction and limits from the terminal; writes the hardware file.",
         epilog="Commands:\n" + HELP,
     )
-    parser.add_argument("--hardware", required=True, help="hardware file to calibrate (created with --robot if missing)")
-    parser.add_argument("--robot", help="robot.json: start a new hardware file for its hinges if --hardware does not exist")
+    parser.add_argument(
+        "--hardware", required=True, help="hardware file to calibrate (created with --robot if missing)"
+    )
+    parser.add_argument(
+        "--robot", help="robot.json: start a new hardware file for its hinges if --hardware does not exist"
+    )
     parser.add_argument("--out", help="where to write the result (default: the --hardware file)")
     parser.add_argument("--step", type=float, default=10.0, help="default trim/jog step in microseconds (default 10)")
-    parser.add_argument("--fake-bus", action="store_true", help="drive the register-level fake PCA9685 instead of the Pi's I2C bus")
+    parser.add_argument(
+        "--fake-bus", action="store_true", help="drive the register-level fake PCA9685 instead of the Pi's I2C bus"
+    )
     args = parser.parse_args(argv)
     path = Path(args.hardware)
     out = Path(args.out or args.hardware)
@@ -195,7 +201,9 @@ def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[
     session = _Session(hardware, bank, step_us=args.step, say=print)
     outcome = "quit"
     try:
-        print(f"calibration.servo: {len(hardware.servos)} servos on the PCA9685 at 0x{hardware.i2c.address:02x}; ? for help")
+        print(
+            f"calibration.servo: {len(hardware.servos)} servos on the PCA9685 at 0x{hardware.i2c.address:02x}; ? for help"
+        )
         session.select(0)
         print(session.status())
         while True:

@@ -116,7 +116,9 @@ def load_real_run(folder: Path) -> RealRun:
     except OSError as error:
         raise _fail(doc_path, "file", f"expected a readable fitness.json ({error.strerror})") from None
     except json.JSONDecodeError as error:
-        raise _fail(doc_path, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})") from None
+        raise _fail(
+            doc_path, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})"
+        ) from None
     if not isinstance(doc, dict) or doc.get("format") != "tracked-run":
         got = doc.get("format") if isinstance(doc, dict) else None
         raise _fail(doc_path, "format", f"expected 'tracked-run' (written by python -m tracking.track), got {got!r}")
@@ -134,7 +136,9 @@ def load_real_run(folder: Path) -> RealRun:
     except OSError as error:
         raise _fail(traj_path, "file", f"expected a readable trajectory.csv ({error.strerror})") from None
     except (KeyError, TypeError, ValueError):
-        raise _fail(traj_path, "columns", "expected numeric t_s, x_m and y_m columns (written by python -m tracking.track)") from None
+        raise _fail(
+            traj_path, "columns", "expected numeric t_s, x_m and y_m columns (written by python -m tracking.track)"
+        ) from None
     if not trajectory:
         raise _fail(traj_path, "rows", "expected at least one sample")
     return RealRun(
@@ -151,13 +155,21 @@ def find_real_runs(root: Path, robot_id: str, terrains: tuple[str, ...] | None) 
     """Runs of one robot by terrain, from ``root/<robot id>/<terrain>/<run>/``."""
     robot_dir = root / robot_id
     if not robot_dir.is_dir():
-        raise GapInputError(f"{root}: {robot_id}: expected a folder {robot_dir} of tracked runs (runs/<robot id>/<terrain>/<run>/)")
+        raise GapInputError(
+            f"{root}: {robot_id}: expected a folder {robot_dir} of tracked runs (runs/<robot id>/<terrain>/<run>/)"
+        )
     wanted = terrains or tuple(t for t in TERRAINS if (robot_dir / t).is_dir())
     found: dict[str, list[RealRun]] = {}
     for terrain in wanted:
-        folders = sorted(p for p in (robot_dir / terrain).glob("*") if (p / "fitness.json").exists()) if (robot_dir / terrain).is_dir() else []
+        folders = (
+            sorted(p for p in (robot_dir / terrain).glob("*") if (p / "fitness.json").exists())
+            if (robot_dir / terrain).is_dir()
+            else []
+        )
         if not folders:
-            raise GapInputError(f"{robot_dir / terrain}: runs: expected tracked runs (folders with fitness.json), found none")
+            raise GapInputError(
+                f"{robot_dir / terrain}: runs: expected tracked runs (folders with fitness.json), found none"
+            )
         found[terrain] = [load_real_run(p) for p in folders]
     if not found:
         raise GapInputError(f"{robot_dir}: terrain: expected a flat/ or rugged/ folder of runs, found neither")
@@ -177,7 +189,9 @@ def compare(robot: Robot, terrain: str, runs: list[RealRun], *, seed: int = 0) -
         )
     duration_s, targets = protocols.pop()
     result = evaluate(robot, terrain=Terrain(terrain, seed), protocol=Protocol(duration_s, targets))
-    return GapEntry(robot.id, terrain, tuple(runs), result.fitness, result.targets_reached, result.trajectory, result.unstable)
+    return GapEntry(
+        robot.id, terrain, tuple(runs), result.fitness, result.targets_reached, result.trajectory, result.unstable
+    )
 
 
 # ------------------------------------------------------------------------------------------ report
@@ -200,11 +214,15 @@ def boxplot_png(entries: list[GapEntry]) -> bytes:
 
     fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(entries) + 1.5), 4.5))
     data = [e.real_fitnesses for e in entries]
-    ax.boxplot(data, showmeans=True, meanprops={"marker": "o", "markerfacecolor": "tab:red", "markeredgecolor": "tab:red"})
+    ax.boxplot(
+        data, showmeans=True, meanprops={"marker": "o", "markerfacecolor": "tab:red", "markeredgecolor": "tab:red"}
+    )
     xs = range(1, len(entries) + 1)
     for x, e in zip(xs, entries, strict=True):
         ax.scatter([x] * len(e.real_fitnesses), e.real_fitnesses, s=12, color="tab:blue", alpha=0.6, zorder=3)
-    ax.scatter(list(xs), [e.sim_fitness for e in entries], marker="D", s=60, color="tab:orange", zorder=4, label="simulated")
+    ax.scatter(
+        list(xs), [e.sim_fitness for e in entries], marker="D", s=60, color="tab:orange", zorder=4, label="simulated"
+    )
     ax.set_xticks(list(xs), [f"{e.robot_id}\n{e.terrain}" for e in entries])
     ax.set_ylabel("fitness (physical protocol)")
     ax.set_title("Real fitness per robot and terrain (red dot: mean), simulated marked")
@@ -224,8 +242,21 @@ def trajectories_png(entries: list[GapEntry]) -> bytes:
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
     for ax, e in zip(axes.ravel(), entries, strict=False):
         for k, run in enumerate(e.runs):
-            ax.plot([p[1] for p in run.trajectory], [p[2] for p in run.trajectory], color="tab:blue", alpha=0.45, lw=1, label="real" if k == 0 else None)
-        ax.plot([p[1] for p in e.sim_trajectory], [p[2] for p in e.sim_trajectory], color="tab:orange", lw=2.2, label="simulated")
+            ax.plot(
+                [p[1] for p in run.trajectory],
+                [p[2] for p in run.trajectory],
+                color="tab:blue",
+                alpha=0.45,
+                lw=1,
+                label="real" if k == 0 else None,
+            )
+        ax.plot(
+            [p[1] for p in e.sim_trajectory],
+            [p[2] for p in e.sim_trajectory],
+            color="tab:orange",
+            lw=2.2,
+            label="simulated",
+        )
         ax.plot(0, 0, "o", color="grey", ms=8)
         for tx, ty in e.runs[0].targets:
             ax.add_patch(plt.Circle((tx, ty), 0.1, color="tab:red", alpha=0.2))
@@ -258,7 +289,7 @@ td,th{{border:1px solid #ccc;padding:4px 10px;text-align:right}}td:first-child,t
 <p>Real runs tracked by the overhead camera against the same robot simulated under the same protocol and terrain.
 Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|.</p>
 <table><tr><th>robot</th><th>terrain</th><th>runs</th><th>real mean</th><th>real median</th><th>simulated</th><th>gap</th><th>relative loss</th></tr>
-{''.join(rows)}
+{"".join(rows)}
 </table>
 <h2>Real fitness per robot and terrain</h2><img src="fitness_boxplot.png" alt="box plots">
 <h2>Trajectories, simulated over real</h2><img src="trajectories.png" alt="trajectories">
@@ -274,7 +305,9 @@ def write_report(entries: list[GapEntry], out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(out / "fitness_boxplot.png", boxes)
     write_bytes_atomic(out / "trajectories.png", paths)
-    write_json_atomic(out / "gap.json", {"format": "reality-gap", "version": 1, "entries": [e.to_dict() for e in entries]})
+    write_json_atomic(
+        out / "gap.json", {"format": "reality-gap", "version": 1, "entries": [e.to_dict() for e in entries]}
+    )
     write_bytes_atomic(out / "report.html", report_html(entries).encode("utf-8"))
 
 
@@ -284,8 +317,12 @@ def main(argv: list[str] | None = None) -> int:
         description="Compare tracked real runs with the same robots simulated under the physical protocol.",
     )
     parser.add_argument("--robot", action="append", required=True, help="robot.json (repeat for several robots)")
-    parser.add_argument("--real", required=True, help="folder of tracked runs: <real>/<robot id>/<terrain>/<run>/fitness.json")
-    parser.add_argument("--terrain", action="append", choices=TERRAINS, help="terrain(s) to compare (default: every one with runs)")
+    parser.add_argument(
+        "--real", required=True, help="folder of tracked runs: <real>/<robot id>/<terrain>/<run>/fitness.json"
+    )
+    parser.add_argument(
+        "--terrain", action="append", choices=TERRAINS, help="terrain(s) to compare (default: every one with runs)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rugged terrain (default 0)")
     parser.add_argument("--out", default="gap_report", help="report folder (default gap_report)")
     args = parser.parse_args(argv)

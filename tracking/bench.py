@@ -127,7 +127,13 @@ def make_twin_run(
     folder.mkdir(parents=True, exist_ok=True)
     renderer = TwinRenderer(arena, Imaging(seed=seed))
     video = render_video(
-        folder / f"video{suffix}", renderer, poses, fps=fps, hidden_frames=hidden, lead_in_frames=round(lead_in_s * fps), progress=progress
+        folder / f"video{suffix}",
+        renderer,
+        poses,
+        fps=fps,
+        hidden_frames=hidden,
+        lead_in_frames=round(lead_in_s * fps),
+        progress=progress,
     )
     save_camera(arena.camera, folder / "camera.json")
     save_layout(arena.layout, folder / "floor_layout.json")
@@ -156,7 +162,11 @@ def throughput(frames: list[np.ndarray], tag_id: int) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m tracking.bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--robot", default="examples/snake.robot.json", help="robot.json to simulate (default examples/snake.robot.json)")
+    parser.add_argument(
+        "--robot",
+        default="examples/snake.robot.json",
+        help="robot.json to simulate (default examples/snake.robot.json)",
+    )
     parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion to render (default 8)")
     parser.add_argument("--keep", help="keep the rendered video and outputs in this folder")
     args = parser.parse_args(argv)
@@ -171,24 +181,38 @@ def main(argv: list[str] | None = None) -> int:
     hidden = range(120, 130)
     from tracking.twin import print_progress
 
-    video = make_twin_run(folder, robot_path=args.robot, duration_s=args.duration, hidden=hidden, progress=print_progress)
+    video = make_twin_run(
+        folder, robot_path=args.robot, duration_s=args.duration, hidden=hidden, progress=print_progress
+    )
     render_s = time.perf_counter() - t
     print(f"twin: {len(video.poses)} frames 1280x720 of {args.robot} rendered in {render_s:.1f} s -> {video.path}")
     camera = load_camera(folder / "camera.json")
     from calibration.files import load_layout
 
     floor = calibrate_floor_from_source(str(video.path), camera, load_layout(folder / "floor_layout.json"))
-    print(f"floor calibration: {len(floor.tags_used)} tags, corner residual median {floor.residual_mm_median:.2f} mm, max {floor.residual_mm_max:.2f} mm")
+    print(
+        f"floor calibration: {len(floor.tags_used)} tags, corner residual median {floor.residual_mm_median:.2f} mm, max {floor.residual_mm_max:.2f} mm"
+    )
     settings = TrackSettings(duration_s=args.duration - 0.5)
     run = track_source(str(video.path), camera, floor, settings)
     acc = accuracy(run, list(zip(video.poses, video.visible, strict=True)))
     ok = lambda good: "ok" if good else "FAIL"  # noqa: E731
-    print(f"accuracy over {acc.frames_compared} tracked frames (tag {settings.tag_height_m * 1000:.1f} mm above the floor):")
-    print(f"  position error  median {acc.median_error_mm:6.2f} mm (limit {MAX_MEDIAN_ERROR_MM:g}) {ok(acc.median_error_mm <= MAX_MEDIAN_ERROR_MM)}"
-          f"   max {acc.max_error_mm:6.2f} mm (limit {MAX_ERROR_MM:g}) {ok(acc.max_error_mm <= MAX_ERROR_MM)}")
-    print(f"  heading error   median {acc.median_heading_error_deg:6.2f} deg             max {acc.max_heading_error_deg:6.2f} deg (limit {MAX_HEADING_ERROR_DEG:g}) {ok(acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG)}")
-    print(f"  hidden frames   {acc.hidden_frames} hidden, {acc.hidden_frames_in_gaps} inside a marked gap; largest step between consecutive tracked frames outside gaps {acc.max_step_mm:.1f} mm")
-    print(f"  run: fitness {run.fitness:.4f}, {run.targets_reached} targets, path {run.path_length_m:.3f} m, {len(run.gaps)} gap(s), {len(run.rejected)} outliers")
+    print(
+        f"accuracy over {acc.frames_compared} tracked frames (tag {settings.tag_height_m * 1000:.1f} mm above the floor):"
+    )
+    print(
+        f"  position error  median {acc.median_error_mm:6.2f} mm (limit {MAX_MEDIAN_ERROR_MM:g}) {ok(acc.median_error_mm <= MAX_MEDIAN_ERROR_MM)}"
+        f"   max {acc.max_error_mm:6.2f} mm (limit {MAX_ERROR_MM:g}) {ok(acc.max_error_mm <= MAX_ERROR_MM)}"
+    )
+    print(
+        f"  heading error   median {acc.median_heading_error_deg:6.2f} deg             max {acc.max_heading_error_deg:6.2f} deg (limit {MAX_HEADING_ERROR_DEG:g}) {ok(acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG)}"
+    )
+    print(
+        f"  hidden frames   {acc.hidden_frames} hidden, {acc.hidden_frames_in_gaps} inside a marked gap; largest step between consecutive tracked frames outside gaps {acc.max_step_mm:.1f} mm"
+    )
+    print(
+        f"  run: fitness {run.fitness:.4f}, {run.targets_reached} targets, path {run.path_length_m:.3f} m, {len(run.gaps)} gap(s), {len(run.rejected)} outliers"
+    )
 
     frames = []
     t = time.perf_counter()
@@ -201,12 +225,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"throughput on this machine ({len(frames)} frames 1280x720; a live feed is {FEED_FPS:g} fps):")
     print(f"  {'video decoding (mp4v)':36s} {decode_fps:7.1f} frames/s  {decode_fps / FEED_FPS:5.1f} x real time")
     for name, fps in rates.items():
-        print(f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time  ({window / fps:4.1f}x slower than window tracking)" if fps != window else
-              f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time")
+        print(
+            f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time  ({window / fps:4.1f}x slower than window tracking)"
+            if fps != window
+            else f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time"
+        )
     both = 1.0 / (1.0 / decode_fps + 1.0 / window)
     print(f"  {'decode + window tracking':36s} {both:7.1f} frames/s  {both / FEED_FPS:5.1f} x real time")
     print(f"outputs: {folder}")
-    good = acc.median_error_mm <= MAX_MEDIAN_ERROR_MM and acc.max_error_mm <= MAX_ERROR_MM and acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG
+    good = (
+        acc.median_error_mm <= MAX_MEDIAN_ERROR_MM
+        and acc.max_error_mm <= MAX_ERROR_MM
+        and acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG
+    )
     return 0 if good else 1
 
 

@@ -43,7 +43,9 @@ class FrameSource:
         elif path.is_dir():
             self._images = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
             if not self._images:
-                raise SourceError(f"{spec}: source: expected a folder of images ({', '.join(IMAGE_SUFFIXES)}), found none")
+                raise SourceError(
+                    f"{spec}: source: expected a folder of images ({', '.join(IMAGE_SUFFIXES)}), found none"
+                )
             self.fps = 1.0
         elif path.suffix.lower() in IMAGE_SUFFIXES:
             if not path.is_file():
@@ -52,7 +54,9 @@ class FrameSource:
             self.fps = 1.0
         else:
             if not path.is_file():
-                raise SourceError(f"{spec}: source: expected a video file, a folder of images or a camera index; no such file")
+                raise SourceError(
+                    f"{spec}: source: expected a video file, a folder of images or a camera index; no such file"
+                )
             self._capture = cv2.VideoCapture(str(path))
             ok = self._capture.isOpened()
             if ok:

@@ -209,7 +209,10 @@ def track_frames(
                     rest.append((observation.x_m, observation.y_m))
                 else:
                     centre = np.median(np.array(rest), axis=0)
-                    far = math.hypot(observation.x_m - centre[0], observation.y_m - centre[1]) > settings.motion_threshold_m
+                    far = (
+                        math.hypot(observation.x_m - centre[0], observation.y_m - centre[1])
+                        > settings.motion_threshold_m
+                    )
                     beyond = beyond + 1 if far else 0
                     if beyond >= 3:
                         stop_at = t + settings.duration_s
@@ -221,9 +224,7 @@ def track_frames(
     return records, images, fps
 
 
-def score_run(
-    records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_s: float | None = None
-) -> TrackedRun:
+def score_run(records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_s: float | None = None) -> TrackedRun:
     """Outlier rejection, gaps, smoothing, start, 5 Hz resampling and the SPEC 5 score.
 
     Raises:
@@ -231,7 +232,9 @@ def score_run(
     """
     observations = [r.observation for r in records if r.observation is not None]
     if not observations:
-        raise TrackingError(f"tag {settings.tag_id}: expected the robot's tag36h11 tag in view, it was never seen in {len(records)} frames")
+        raise TrackingError(
+            f"tag {settings.tag_id}: expected the robot's tag36h11 tag in view, it was never seen in {len(records)} frames"
+        )
     kept, rejected = reject_outliers(observations)
     gaps = find_gaps(kept, max_interval_s=settings.max_interval_s)
     smoothed = smooth(kept, gaps)
@@ -244,7 +247,9 @@ def score_run(
     else:
         found = motion_start(smoothed, threshold_m=settings.motion_threshold_m)
         if found is None:
-            raise TrackingError(f"start: expected the robot to move ({settings.motion_threshold_m * 1000:.0f} mm, --start motion), it never did")
+            raise TrackingError(
+                f"start: expected the robot to move ({settings.motion_threshold_m * 1000:.0f} mm, --start motion), it never did"
+            )
         t0 = found
     start = interpolate_pose(smoothed, t0)
     if settings.start == "motion":  # it stood still until t0: where it stood is its start pose
@@ -296,7 +301,9 @@ def frames_csv(run: TrackedRun) -> str:
         o, s = r.observation, smoothed.get(r.frame)
         raw = f"{o.x_m:.5f},{o.y_m:.5f},{o.heading_rad:.5f}" if o else ",,"
         smooth_txt = f"{s.x_m:.5f},{s.y_m:.5f},{s.heading_rad:.5f}" if s else ",,"
-        lines.append(f"{r.frame},{r.t_s:.4f},{int(o is not None)},{int(r.frame in rejected)},{raw},{smooth_txt},{r.detect_ms:.2f}")
+        lines.append(
+            f"{r.frame},{r.t_s:.4f},{int(o is not None)},{int(r.frame in rejected)},{raw},{smooth_txt},{r.detect_ms:.2f}"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -373,16 +380,40 @@ def write_mcap(run: TrackedRun, path: Path, *, metadata: dict) -> None:
             ns = int(round(r.t_s * 1e9))
             if r.observation is not None:
                 o = r.observation
-                log.pose("/tracking/floor_pose", time_ns=ns, x=o.x_m, y=o.y_m, z=run.settings.tag_height_m, yaw_rad=o.heading_rad, frame_id="floor")
-            log.log("/tracking/detection", {"frame": r.frame, "detected": r.observation is not None, "detect_ms": r.detect_ms}, time_ns=ns)
+                log.pose(
+                    "/tracking/floor_pose",
+                    time_ns=ns,
+                    x=o.x_m,
+                    y=o.y_m,
+                    z=run.settings.tag_height_m,
+                    yaw_rad=o.heading_rad,
+                    frame_id="floor",
+                )
+            log.log(
+                "/tracking/detection",
+                {"frame": r.frame, "detected": r.observation is not None, "detect_ms": r.detect_ms},
+                time_ns=ns,
+            )
         for s in run.samples:
             ns = int(round((s.t_s + run.t0_s) * 1e9))
-            log.pose("/tracking/start_frame_pose", time_ns=ns, x=s.x_m, y=s.y_m, yaw_rad=s.heading_rad, frame_id="start")
+            log.pose(
+                "/tracking/start_frame_pose", time_ns=ns, x=s.x_m, y=s.y_m, yaw_rad=s.heading_rad, frame_id="start"
+            )
             log.log("/tracking/sample", {"t_s": s.t_s, "x_m": s.x_m, "y_m": s.y_m, "gap": s.gap}, time_ns=ns)
         for t, data in run.images:
             if data:
-                log.image("/camera/overhead", time_ns=int(round(t * 1e9)), data=data, format="jpeg", frame_id="overhead_camera")
-        log.text(f"fitness {run.fitness:.4f}, {run.targets_reached} targets reached", time_ns=int(round(run.frames[-1].t_s * 1e9)), name="tracking")
+                log.image(
+                    "/camera/overhead",
+                    time_ns=int(round(t * 1e9)),
+                    data=data,
+                    format="jpeg",
+                    frame_id="overhead_camera",
+                )
+        log.text(
+            f"fitness {run.fitness:.4f}, {run.targets_reached} targets reached",
+            time_ns=int(round(run.frames[-1].t_s * 1e9)),
+            name="tracking",
+        )
 
 
 def write_outputs(run: TrackedRun, out_dir: str | Path, *, provenance: dict) -> list[Path]:
@@ -431,7 +462,9 @@ def track_source(
                 event.set()
 
             threading.Thread(target=wait_key, daemon=True).start()
-        records, images, fps = track_frames(frames, camera, floor, settings, source=source, start_event=event, key_time=key_time)
+        records, images, fps = track_frames(
+            frames, camera, floor, settings, source=source, start_event=event, key_time=key_time
+        )
     if not records:
         raise SourceError(f"{source}: source: expected frames, got none")
     run = score_run(records, settings, key_t_s=key_time[0] if key_time else None)
@@ -450,11 +483,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--floor", required=True, help="floor calibration JSON (python -m calibration.floor)")
     parser.add_argument("--out", required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png")
     parser.add_argument("--tag-id", type=int, default=0, help="id of the robot's tag36h11 tag (default 0)")
-    parser.add_argument("--tag-height", type=float, default=0.0603, help="height of the tag's face above the floor, m (default 0.0603, the core's top)")
-    parser.add_argument("--tag-yaw", type=float, default=0.0, help="robot heading minus tag heading, degrees (default 0: tag x along robot x)")
+    parser.add_argument(
+        "--tag-height",
+        type=float,
+        default=0.0603,
+        help="height of the tag's face above the floor, m (default 0.0603, the core's top)",
+    )
+    parser.add_argument(
+        "--tag-yaw",
+        type=float,
+        default=0.0,
+        help="robot heading minus tag heading, degrees (default 0: tag x along robot x)",
+    )
     parser.add_argument("--duration", type=float, default=24.0, help="run length in seconds (default 24, SPEC 9)")
-    parser.add_argument("--targets", nargs="+", default=["0.4,0", "0,-0.4"], metavar="X,Y", help="targets in the start frame, m (default 0.4,0 0,-0.4)")
-    parser.add_argument("--start", choices=START_MODES, default="motion", help="when the run starts: first motion (default), Enter key, or now")
+    parser.add_argument(
+        "--targets",
+        nargs="+",
+        default=["0.4,0", "0,-0.4"],
+        metavar="X,Y",
+        help="targets in the start frame, m (default 0.4,0 0,-0.4)",
+    )
+    parser.add_argument(
+        "--start",
+        choices=START_MODES,
+        default="motion",
+        help="when the run starts: first motion (default), Enter key, or now",
+    )
     parser.add_argument("--robot-id", help="robot id recorded in fitness.json (for sim.gap)")
     parser.add_argument("--terrain", choices=("flat", "rugged"), help="terrain recorded in fitness.json (for sim.gap)")
     args = parser.parse_args(argv)
@@ -478,7 +532,9 @@ def main(argv: list[str] | None = None) -> int:
         camera = load_camera(args.camera)
         floor = load_floor(args.floor)
         if settings.tag_id in floor.tags_used:
-            raise TrackingError(f"--tag-id: tag {settings.tag_id} is one of the floor tags of {args.floor}; expected the robot's own tag id")
+            raise TrackingError(
+                f"--tag-id: tag {settings.tag_id} is one of the floor tags of {args.floor}; expected the robot's own tag id"
+            )
         run = track_source(args.source, camera, floor, settings)
     except (CalibrationFileError, SourceError) as error:
         print(error, file=sys.stderr)

@@ -110,7 +110,9 @@ def reject_outliers(
 def find_gaps(observations: Sequence[Observation], *, max_interval_s: float) -> list[Gap]:
     """Intervals longer than ``max_interval_s`` without a pose."""
     return [
-        Gap(a.t_s, b.t_s) for a, b in zip(observations, observations[1:], strict=False) if b.t_s - a.t_s > max_interval_s
+        Gap(a.t_s, b.t_s)
+        for a, b in zip(observations, observations[1:], strict=False)
+        if b.t_s - a.t_s > max_interval_s
     ]
 
 
@@ -144,7 +146,9 @@ def savgol(y: np.ndarray, window: int, order: int) -> np.ndarray:
     return out
 
 
-def smooth(observations: Sequence[Observation], gaps: Sequence[Gap], *, median: int = 3, window: int = 9) -> list[Observation]:
+def smooth(
+    observations: Sequence[Observation], gaps: Sequence[Gap], *, median: int = 3, window: int = 9
+) -> list[Observation]:
     """Median then Savitzky-Golay filter each continuous segment (segments end at gaps)."""
     result: list[Observation] = []
     cuts = {g.after_s for g in gaps}
@@ -163,7 +167,9 @@ def _smooth_segment(segment: Sequence[Observation], median: int, window: int) ->
     x = savgol(_median_filter(np.array([o.x_m for o in segment]), median), window, 2)
     y = savgol(_median_filter(np.array([o.y_m for o in segment]), median), window, 2)
     h = savgol(_median_filter(np.unwrap([o.heading_rad for o in segment]), median), window, 2)
-    return [Observation(o.frame, o.t_s, float(a), float(b), float(c)) for o, a, b, c in zip(segment, x, y, h, strict=True)]
+    return [
+        Observation(o.frame, o.t_s, float(a), float(b), float(c)) for o, a, b, c in zip(segment, x, y, h, strict=True)
+    ]
 
 
 def resample(
@@ -195,7 +201,9 @@ def interpolate_pose(observations: Sequence[Observation], t_s: float) -> tuple[f
     )
 
 
-def to_start_frame(resampled: Sequence[tuple[float, float, float, float, bool]], start: tuple[float, float, float]) -> list[Sample]:
+def to_start_frame(
+    resampled: Sequence[tuple[float, float, float, float, bool]], start: tuple[float, float, float]
+) -> list[Sample]:
     """Express floor samples in the robot's start frame (origin S, +x along h0, +y to its left)."""
     sx, sy, h0 = start
     c, s = math.cos(h0), math.sin(h0)
@@ -208,7 +216,11 @@ def to_start_frame(resampled: Sequence[tuple[float, float, float, float, bool]],
 
 
 def motion_start(
-    observations: Sequence[Observation], *, threshold_m: float = 0.01, threshold_rad: float = math.radians(5), settle: int = 5
+    observations: Sequence[Observation],
+    *,
+    threshold_m: float = 0.01,
+    threshold_rad: float = math.radians(5),
+    settle: int = 5,
 ) -> float | None:
     """When the robot starts moving: the last pose still within a quarter of the thresholds of
     where it stood, before it first goes ``threshold_m`` away or turns by ``threshold_rad``

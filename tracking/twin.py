@@ -72,7 +72,9 @@ class Pose:
     x_m: float
     y_m: float
     heading_rad: float
-    modules: tuple[tuple[float, tuple[tuple[float, float, float], ...]], ...] = field(default=(), compare=False, repr=False)
+    modules: tuple[tuple[float, tuple[tuple[float, float, float], ...]], ...] = field(
+        default=(), compare=False, repr=False
+    )
 
     def at(self, t_s: float) -> Pose:
         """The same pose at another time."""
@@ -124,7 +126,16 @@ class Imaging:
 
 def default_layout() -> FloorLayout:
     """Eight 0.12 m tags around the edge of the 3 x 2 m floor (ids 1-8), one turned by 90 deg."""
-    places = [(-1.35, 0.85), (0.0, 0.85), (1.35, 0.85), (1.35, 0.0), (1.35, -0.85), (0.0, -0.85), (-1.35, -0.85), (-1.35, 0.0)]
+    places = [
+        (-1.35, 0.85),
+        (0.0, 0.85),
+        (1.35, 0.85),
+        (1.35, 0.0),
+        (1.35, -0.85),
+        (0.0, -0.85),
+        (-1.35, -0.85),
+        (-1.35, 0.0),
+    ]
     tags = tuple(FloorTag(i + 1, x, y, math.pi / 2 if i == 3 else 0.0) for i, (x, y) in enumerate(places))
     return FloorLayout(tags, 0.12)
 
@@ -181,7 +192,12 @@ def _cut_plane(rays: np.ndarray, R: np.ndarray, t: np.ndarray, height_m: float) 
 
 def _sample(texture: np.ndarray, col: np.ndarray, row: np.ndarray, *, border: float = 0.0) -> np.ndarray:
     return cv2.remap(
-        texture, col.astype(np.float32), row.astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=border
+        texture,
+        col.astype(np.float32),
+        row.astype(np.float32),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=border,
     )
 
 
@@ -220,7 +236,9 @@ def floor_texture(arena: Arena, *, res_m: float = 0.001, seed: int = 0) -> _Floo
     for _ in range(6):  # a low-frequency mottle, like a worn mat
         k = rng.uniform(1.0, 6.0, size=2) * rng.choice([-1, 1], size=2)
         mottle += rng.uniform(2.0, 5.0) * np.sin(k[0] * X + k[1] * Y + rng.uniform(0, 2 * np.pi))
-    image = cv2.resize(mottle.astype(np.float32), (X.shape[1] * coarse, X.shape[0] * coarse), interpolation=cv2.INTER_LINEAR)[:h, :w]
+    image = cv2.resize(
+        mottle.astype(np.float32), (X.shape[1] * coarse, X.shape[0] * coarse), interpolation=cv2.INTER_LINEAR
+    )[:h, :w]
     fx_px, fy_px = round(fx / res_m), round(fy / res_m)
     outside = np.full((h, w), True)
     c0, r0 = round(margin / res_m), round(margin / res_m)
@@ -228,11 +246,15 @@ def floor_texture(arena: Arena, *, res_m: float = 0.001, seed: int = 0) -> _Floo
     image = np.where(outside, np.float32(SURROUND), image)
     cells = round(arena.layout.tag_size_m / 8 / res_m)
     if abs(cells * 8 * res_m - arena.layout.tag_size_m) > 1e-9:
-        raise ValueError(f"floor tag size {arena.layout.tag_size_m} m is not a whole number of {res_m} m texels per cell")
+        raise ValueError(
+            f"floor tag size {arena.layout.tag_size_m} m is not a whole number of {res_m} m texels per cell"
+        )
     for tag in arena.layout.tags:
         quarter_turns = round(tag.yaw_rad / (math.pi / 2))
         if abs(quarter_turns * math.pi / 2 - tag.yaw_rad) > 1e-9:
-            raise ValueError(f"the twin draws floor tags at multiples of 90 degrees, tag {tag.id} has yaw {tag.yaw_rad}")
+            raise ValueError(
+                f"the twin draws floor tags at multiples of 90 degrees, tag {tag.id} has yaw {tag.yaw_rad}"
+            )
         patch = np.full((10 * cells, 10 * cells), WHITE, dtype=np.float32)  # one white cell all round
         patch[cells:-cells, cells:-cells] = tag_image(tag.id, cell_px=cells)
         patch = np.rot90(patch, quarter_turns)  # counter-clockwise on screen = counter-clockwise on the floor
@@ -247,7 +269,9 @@ def label_texture(arena: Arena, *, res_m: float = 0.0005) -> np.ndarray:
     n = round(arena.label_size_m / res_m)
     cells = round(arena.robot_tag_size_m / 8 / res_m)
     if abs(cells * 8 * res_m - arena.robot_tag_size_m) > 1e-9:
-        raise ValueError(f"robot tag size {arena.robot_tag_size_m} m is not a whole number of {res_m} m texels per cell")
+        raise ValueError(
+            f"robot tag size {arena.robot_tag_size_m} m is not a whole number of {res_m} m texels per cell"
+        )
     image = np.full((n, n), WHITE, dtype=np.float32)
     off = (n - 8 * cells) // 2
     if (n - 8 * cells) % 2:
@@ -291,13 +315,21 @@ class TwinRenderer:
         from calibration.files import tag_corners_m
 
         pts = tag_corners_m((pose.x_m, pose.y_m), pose.heading_rad, size_m, height_m=self.arena.robot_tag_height_m)
-        px, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.array(self.arena.rvec), self.t, self.arena.camera.K, self.arena.camera.dist)
+        px, _ = cv2.projectPoints(
+            pts.reshape(-1, 1, 3), np.array(self.arena.rvec), self.t, self.arena.camera.K, self.arena.camera.dist
+        )
         return px.reshape(-1, 2)
 
     def _draw_modules(self, frame: np.ndarray, pose: Pose) -> None:
         """The robot's other boxes, drawn as flat silhouettes (lowest first; no shading)."""
         for grey, corners in pose.modules:
-            px, _ = cv2.projectPoints(np.array(corners).reshape(-1, 1, 3), np.array(self.arena.rvec), self.t, self.arena.camera.K, self.arena.camera.dist)
+            px, _ = cv2.projectPoints(
+                np.array(corners).reshape(-1, 1, 3),
+                np.array(self.arena.rvec),
+                self.t,
+                self.arena.camera.K,
+                self.arena.camera.dist,
+            )
             hull = cv2.convexHull(np.round(px.reshape(-1, 2) * 16).astype(np.int32))
             cv2.fillConvexPoly(frame, hull, grey, lineType=cv2.LINE_8, shift=4)
 
@@ -391,7 +423,12 @@ def scripted_poses(duration_s: float, fps: float, *, speed_mps: float = 0.05, tu
 
 
 def simulated_poses(
-    robot: Robot, *, duration_s: float, fps: float, terrain: Terrain | None = None, targets: Sequence[Sequence[float]] | None = None
+    robot: Robot,
+    *,
+    duration_s: float,
+    fps: float,
+    terrain: Terrain | None = None,
+    targets: Sequence[Sequence[float]] | None = None,
 ) -> list[Pose]:
     """Core poses of ``robot`` simulated in MuJoCo, in its start frame, one per video frame.
 
@@ -420,7 +457,11 @@ def simulated_poses(
                 sim.advance(next_control - sim.time_s)
             x, y, heading = sim.core_pose()
             on_sample = abs(next_control * SAMPLE_HZ - round(next_control * SAMPLE_HZ)) < 1e-6
-            if on_sample and current < len(targets) and math.hypot(x - targets[current][0], y - targets[current][1]) <= REACH_RADIUS_M:
+            if (
+                on_sample
+                and current < len(targets)
+                and math.hypot(x - targets[current][0], y - targets[current][1]) <= REACH_RADIUS_M
+            ):
                 current += 1  # like the evaluator and the scorer: reached at a 5 Hz sample
             theta = heading_error(x, y, heading, tuple(targets[min(current, len(targets) - 1)])) if targets else None
             sim.set_joint_targets(controller.tick(theta))
@@ -490,7 +531,10 @@ def render_video(
 def write_ground_truth(video: TwinVideo, path: str | Path) -> None:
     """``frame, t_s, x_m, y_m, heading_rad, visible`` per frame, floor frame."""
     lines = ["frame,t_s,x_m,y_m,heading_rad,visible"]
-    lines += [f"{k},{p.t_s:.6f},{p.x_m:.6f},{p.y_m:.6f},{p.heading_rad:.6f},{int(v)}" for k, (p, v) in enumerate(zip(video.poses, video.visible, strict=True))]
+    lines += [
+        f"{k},{p.t_s:.6f},{p.x_m:.6f},{p.y_m:.6f},{p.heading_rad:.6f},{int(v)}"
+        for k, (p, v) in enumerate(zip(video.poses, video.visible, strict=True))
+    ]
     write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
 
 
@@ -505,7 +549,9 @@ def read_ground_truth(path: str | Path) -> list[tuple[Pose, bool]]:
 # -------------------------------------------------------------------------------- board views
 
 
-def board_texture(board: cv2.aruco.CharucoBoard | tuple[int, int], *, square_m: float, res_m: float) -> tuple[np.ndarray, float]:
+def board_texture(
+    board: cv2.aruco.CharucoBoard | tuple[int, int], *, square_m: float, res_m: float
+) -> tuple[np.ndarray, float]:
     """A calibration board as float texels with one white square of margin, and the board-frame
     coordinate (m) of the texture's top-left edge.
 
@@ -521,7 +567,9 @@ def board_texture(board: cv2.aruco.CharucoBoard | tuple[int, int], *, square_m: 
         origin = -square_m
     else:
         cols, rows = board.getChessboardSize()
-        image = np.where(board.generateImage((cols * px, rows * px), marginSize=0) > 127, WHITE, BLACK).astype(np.float32)
+        image = np.where(board.generateImage((cols * px, rows * px), marginSize=0) > 127, WHITE, BLACK).astype(
+            np.float32
+        )
         origin = 0.0
     padded = np.full((image.shape[0] + 2 * px, image.shape[1] + 2 * px), WHITE, dtype=np.float32)
     padded[px:-px, px:-px] = image
@@ -555,13 +603,24 @@ def render_board_views(
         centre_cam = np.array([rng.uniform(-0.25, 0.25) * size_m[0], rng.uniform(-0.2, 0.2) * size_m[1], distance])
         board_centre = np.array([origin + size_m[0] / 2, origin + size_m[1] / 2, 0.0])
         t = centre_cam - R @ board_centre
-        outline = np.array([[origin, origin, 0], [origin + size_m[0], origin, 0], [origin + size_m[0], origin + size_m[1], 0], [origin, origin + size_m[1], 0]])
+        outline = np.array(
+            [
+                [origin, origin, 0],
+                [origin + size_m[0], origin, 0],
+                [origin + size_m[0], origin + size_m[1], 0],
+                [origin, origin + size_m[1], 0],
+            ]
+        )
         px, _ = cv2.projectPoints(outline.reshape(-1, 1, 3), rvec, t, camera.K, camera.dist)
         px = px.reshape(-1, 2)
         if px.min() < 10 or (px[:, 0] > w - 10).any() or (px[:, 1] > h - 10).any():
             continue
         xy = _cut_plane(rays, R, t, 0.0)
-        sampled = _sample(np.dstack([texture, np.ones_like(texture)]), (xy[..., 0] - origin) / res_m - 0.5, (xy[..., 1] - origin) / res_m - 0.5)
+        sampled = _sample(
+            np.dstack([texture, np.ones_like(texture)]),
+            (xy[..., 0] - origin) / res_m - 0.5,
+            (xy[..., 1] - origin) / res_m - 0.5,
+        )
         image = _box_down(sampled[..., 0] + (1.0 - sampled[..., 1]) * 80.0, supersample) * gain
         image = cv2.GaussianBlur(image, (0, 0), imaging.blur_sigma_px) if imaging.blur_sigma_px > 0 else image
         image = image + imaging.noise_sigma * rng.standard_normal(image.shape).astype(np.float32)
@@ -588,8 +647,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion (default 8)")
     parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     parser.add_argument("--size", default="1280x720", help="image size WxH (default 1280x720)")
-    parser.add_argument("--terrain", choices=("flat", "rugged"), default="flat", help="simulated terrain (default flat)")
-    parser.add_argument("--start", default="-0.3,0.2,0.4", help="start pose x,y,heading_rad on the floor (default -0.3,0.2,0.4)")
+    parser.add_argument(
+        "--terrain", choices=("flat", "rugged"), default="flat", help="simulated terrain (default flat)"
+    )
+    parser.add_argument(
+        "--start", default="-0.3,0.2,0.4", help="start pose x,y,heading_rad on the floor (default -0.3,0.2,0.4)"
+    )
     parser.add_argument("--lead-in", type=float, default=1.0, help="seconds standing still before moving (default 1)")
     parser.add_argument("--hide", default="", help="frames during which the robot is hidden, e.g. 60-70")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise and floor texture (default 0)")
@@ -631,7 +694,9 @@ def main(argv: list[str] | None = None) -> int:
     write_ground_truth(video, out / "ground_truth.csv")
     save_camera(arena.camera, out / "camera.json")
     save_layout(arena.layout, out / "floor_layout.json")
-    print(f"tracking.twin: wrote {video.path} ({len(video.poses)} frames), ground_truth.csv, camera.json, floor_layout.json in {out}")
+    print(
+        f"tracking.twin: wrote {video.path} ({len(video.poses)} frames), ground_truth.csv, camera.json, floor_layout.json in {out}"
+    )
     return 0
 
 

@@ -20,7 +20,9 @@ SIZE = (640, 360)
 def _write_views(folder: Path, cam: CameraCalibration, spec: BoardSpec, *, views: int, seed: int) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     board = spec.squares if spec.kind == "chessboard" else spec.charuco()
-    for k, image in enumerate(render_board_views(cam, board, square_m=spec.square_m, views=views, rng=np.random.default_rng(seed))):
+    for k, image in enumerate(
+        render_board_views(cam, board, square_m=spec.square_m, views=views, rng=np.random.default_rng(seed))
+    ):
         cv2.imwrite(str(folder / f"{seed:02d}_{k:02d}.png"), image)
     return folder
 
@@ -34,7 +36,10 @@ def true_camera() -> CameraCalibration:
     ("spec", "args"),
     [
         (BoardSpec("chessboard", (10, 7), 0.025), ["--board", "chessboard", "--squares", "10x7", "--square", "0.025"]),
-        (BoardSpec("charuco", (7, 5), 0.04, 0.03), ["--board", "charuco", "--squares", "7x5", "--square", "0.04", "--marker", "0.03"]),
+        (
+            BoardSpec("charuco", (7, 5), 0.04, 0.03),
+            ["--board", "charuco", "--squares", "7x5", "--square", "0.04", "--marker", "0.03"],
+        ),
     ],
     ids=["chessboard", "charuco"],
 )
@@ -54,7 +59,9 @@ def test_recovers_known_intrinsics_from_rendered_boards(tmp_path, true_camera, s
     assert K[1, 2] == pytest.approx(K_true[1, 2], abs=3.0)
     # the lens model undistorts like the true one where the boards were seen (the central 70 %)
     w, h = SIZE
-    grid = np.stack(np.meshgrid(np.linspace(0.15 * w, 0.85 * w, 9), np.linspace(0.15 * h, 0.85 * h, 5)), -1).reshape(-1, 1, 2)
+    grid = np.stack(np.meshgrid(np.linspace(0.15 * w, 0.85 * w, 9), np.linspace(0.15 * h, 0.85 * h, 5)), -1).reshape(
+        -1, 1, 2
+    )
     a = cv2.undistortPoints(grid, K, found.dist, P=K_true)
     b = cv2.undistortPoints(grid, K_true, true_camera.dist, P=K_true)
     assert np.abs(a - b).max() < 2.0  # rays within 2 px (k1 off by 0.1 would be about 15 px out)
@@ -64,11 +71,15 @@ def test_recovers_known_intrinsics_from_rendered_boards(tmp_path, true_camera, s
 def test_refuses_a_calibration_worse_than_one_pixel(tmp_path, true_camera, capsys):
     # views from two different cameras in one folder: no single camera explains them
     spec = BoardSpec("chessboard", (10, 7), 0.025)
-    other = CameraCalibration(SIZE, ((480.0, 0.0, 290.0), (0.0, 470.0, 200.0), (0.0, 0.0, 1.0)), (0.35, 0.1, 0.0, 0.0, 0.0))
+    other = CameraCalibration(
+        SIZE, ((480.0, 0.0, 290.0), (0.0, 470.0, 200.0), (0.0, 0.0, 1.0)), (0.35, 0.1, 0.0, 0.0, 0.0)
+    )
     images = _write_views(tmp_path / "views", true_camera, spec, views=5, seed=4)
     _write_views(images, other, spec, views=5, seed=5)
     out = tmp_path / "camera.json"
-    assert camera_cli.main(["--source", str(images), "--board", "chessboard", "--squares", "10x7", "--out", str(out)]) == 2
+    assert (
+        camera_cli.main(["--source", str(images), "--board", "chessboard", "--squares", "10x7", "--out", str(out)]) == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "RMS" in err and "exceeds --max-rms 1" in err
     assert not out.exists()
@@ -92,7 +103,9 @@ def test_calibrates_from_a_video_taking_one_view_per_interval(tmp_path, true_cam
     from tracking.twin import video_writer
 
     spec = BoardSpec("charuco", (7, 5), 0.04, 0.03)
-    views = render_board_views(true_camera, spec.charuco(), square_m=spec.square_m, views=6, rng=np.random.default_rng(8))
+    views = render_board_views(
+        true_camera, spec.charuco(), square_m=spec.square_m, views=6, rng=np.random.default_rng(8)
+    )
     path = tmp_path / "board.avi"
     writer = video_writer(path, 10.0, SIZE)
     for image in views:
@@ -100,7 +113,20 @@ def test_calibrates_from_a_video_taking_one_view_per_interval(tmp_path, true_cam
             writer.write(image)
     writer.release()
     out = tmp_path / "camera.json"
-    args = ["--source", str(path), "--board", "charuco", "--squares", "7x5", "--square", "0.04", "--marker", "0.03", "--every", "0.5"]
+    args = [
+        "--source",
+        str(path),
+        "--board",
+        "charuco",
+        "--squares",
+        "7x5",
+        "--square",
+        "0.04",
+        "--marker",
+        "0.03",
+        "--every",
+        "0.5",
+    ]
     assert camera_cli.main([*args, "--out", str(out)]) == 0
     found = load_camera(out)
     assert found.views == 6

@@ -74,7 +74,14 @@ def test_tag_above_the_floor_is_placed_by_its_ray_not_the_floor_homography(scene
 def test_cli_writes_floor_json(scene, tmp_path, capsys):
     _, _, folder = scene
     out = tmp_path / "floor.json"
-    args = ["--source", str(folder / "floor.png"), "--camera", str(folder / "camera.json"), "--layout", str(folder / "floor_layout.json")]
+    args = [
+        "--source",
+        str(folder / "floor.png"),
+        "--camera",
+        str(folder / "camera.json"),
+        "--layout",
+        str(folder / "floor_layout.json"),
+    ]
     assert floor_cli.main([*args, "--out", str(out)]) == 0
     assert "8 tags" in capsys.readouterr().out
     assert load_floor(out).residual_mm_max < 2.0
@@ -90,7 +97,16 @@ def test_too_few_tags_wrong_files_and_sizes_are_one_line_exit_2(scene, tmp_path,
     assert floor_cli.main(["--source", str(tmp_path / "covered.png"), *base]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "at least 3 of the floor tags" in err
-    wrong = ["--source", str(folder / "floor.png"), "--camera", str(folder / "floor_layout.json"), "--layout", str(folder / "floor_layout.json"), "--out", str(out)]
+    wrong = [
+        "--source",
+        str(folder / "floor.png"),
+        "--camera",
+        str(folder / "floor_layout.json"),
+        "--layout",
+        str(folder / "floor_layout.json"),
+        "--out",
+        str(out),
+    ]
     assert floor_cli.main(wrong) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "format" in err and "floor tag layout" in err
@@ -105,8 +121,14 @@ def test_too_few_tags_wrong_files_and_sizes_are_one_line_exit_2(scene, tmp_path,
     [
         ("{", "line 1"),
         ('{"format": "camera-calibration", "version": 2}', "version"),
-        ('{"format": "camera-calibration", "version": 1, "image_size": [640, 360], "camera_matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "distortion": [0, 0, 0], "rms_px": 0, "views": 0, "board": {}}', "distortion"),
-        ('{"format": "camera-calibration", "version": 1, "image_size": [640, 360], "camera_matrix": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]], "distortion": [0, 0, 0, 0, 0], "rms_px": 0, "views": 0, "board": {}}', "camera_matrix"),
+        (
+            '{"format": "camera-calibration", "version": 1, "image_size": [640, 360], "camera_matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "distortion": [0, 0, 0], "rms_px": 0, "views": 0, "board": {}}',
+            "distortion",
+        ),
+        (
+            '{"format": "camera-calibration", "version": 1, "image_size": [640, 360], "camera_matrix": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]], "distortion": [0, 0, 0, 0, 0], "rms_px": 0, "views": 0, "board": {}}',
+            "camera_matrix",
+        ),
         ('{"format": "camera-calibration", "version": 1, "image_size": [640, 360]}', "board"),
         ('{"format": "camera-calibration", "version": 1, "extra": 1}', "extra"),
     ],
@@ -122,10 +144,19 @@ def test_malformed_camera_files_name_the_field(tmp_path, text, field):
 
 def test_layout_needs_four_unique_tags(tmp_path):
     path = tmp_path / "layout.json"
-    tags = [{"id": 1, "x_m": 0, "y_m": 0}, {"id": 1, "x_m": 1, "y_m": 0}, {"id": 2, "x_m": 0, "y_m": 1}, {"id": 3, "x_m": 1, "y_m": 1}]
-    path.write_text(json.dumps({"format": "floor-layout", "version": 1, "family": "tag36h11", "tag_size_m": 0.1, "tags": tags}))
+    tags = [
+        {"id": 1, "x_m": 0, "y_m": 0},
+        {"id": 1, "x_m": 1, "y_m": 0},
+        {"id": 2, "x_m": 0, "y_m": 1},
+        {"id": 3, "x_m": 1, "y_m": 1},
+    ]
+    path.write_text(
+        json.dumps({"format": "floor-layout", "version": 1, "family": "tag36h11", "tag_size_m": 0.1, "tags": tags})
+    )
     with pytest.raises(CalibrationFileError, match=r"tags\[1\]\.id: expected unique tag ids"):
         load_layout(path)
-    path.write_text(json.dumps({"format": "floor-layout", "version": 1, "family": "tag36h11", "tag_size_m": 0.1, "tags": tags[:3]}))
+    path.write_text(
+        json.dumps({"format": "floor-layout", "version": 1, "family": "tag36h11", "tag_size_m": 0.1, "tags": tags[:3]})
+    )
     with pytest.raises(CalibrationFileError, match="at least 4 tags"):
         load_layout(path)

@@ -16,7 +16,9 @@ ROOT = Path(__file__).resolve().parents[2]
 SNAKE = ROOT / "examples" / "snake.robot.json"
 
 
-def _write_run(folder: Path, path: list[tuple[float, float, float]], *, targets=PHYSICAL_TARGETS, duration_s=24.0) -> float:
+def _write_run(
+    folder: Path, path: list[tuple[float, float, float]], *, targets=PHYSICAL_TARGETS, duration_s=24.0
+) -> float:
     """A run folder in tracking.track's format; returns its fitness."""
     folder.mkdir(parents=True)
     score = point_navigation_fitness([(x, y) for _, x, y in path], targets)
@@ -35,7 +37,9 @@ def _real_runs(root: Path, robot_id: str, terrain: str, n: int, *, scale: float)
     fitnesses = []
     for k in range(n):
         f = scale * (1 - 0.05 * k)
-        fitnesses.append(_write_run(root / robot_id / terrain / f"run{k:02d}", [(t, f * x, f * y) for t, x, y in sim.trajectory]))
+        fitnesses.append(
+            _write_run(root / robot_id / terrain / f"run{k:02d}", [(t, f * x, f * y) for t, x, y in sim.trajectory])
+        )
     return fitnesses
 
 
@@ -64,11 +68,16 @@ def test_terrain_option_selects_and_requires_runs(tmp_path, capsys):
     robot = load_robot(SNAKE)
     _real_runs(tmp_path / "runs", robot.id, "flat", 2, scale=0.8)
     out = tmp_path / "report"
-    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--terrain", "rugged", "--out", str(out)]) == 2
+    assert (
+        gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--terrain", "rugged", "--out", str(out)])
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "rugged" in err and "found none" in err
     assert not out.exists()
-    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--terrain", "flat", "--out", str(out)]) == 0
+    assert (
+        gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--terrain", "flat", "--out", str(out)]) == 0
+    )
     assert [e["terrain"] for e in json.loads((out / "gap.json").read_text())["entries"]] == ["flat"]
 
 

@@ -62,7 +62,15 @@ def twin_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
         fcntl.flock(lock, fcntl.LOCK_EX)
         done = folder / "done.json"
         if not done.exists():
-            video = make_twin_run(folder, robot_path=str(ROBOT), duration_s=MOTION_S, fps=FPS, hidden=HIDDEN, start=START, lead_in_s=LEAD_IN_S)
+            video = make_twin_run(
+                folder,
+                robot_path=str(ROBOT),
+                duration_s=MOTION_S,
+                fps=FPS,
+                hidden=HIDDEN,
+                start=START,
+                lead_in_s=LEAD_IN_S,
+            )
             write_ground_truth(video, folder / "ground_truth.csv")
             camera = load_camera(folder / "camera.json")
             floor = calibrate_floor_from_source(str(video.path), camera, load_layout(folder / "floor_layout.json"))

@@ -93,8 +93,15 @@ def test_heading_follows_the_tag_in_every_direction(renderer):
     from calibration.floor import fit_floor, observe_floor_tags
 
     arena = renderer.arena
-    floor = fit_floor(arena.camera, arena.layout, observe_floor_tags([renderer.render(None)], arena.layout), image_size=arena.camera.image_size)
-    records, _, _ = track_frames(frames, arena.camera, floor, TrackSettings(start="now", tag_height_m=arena.robot_tag_height_m))
+    floor = fit_floor(
+        arena.camera,
+        arena.layout,
+        observe_floor_tags([renderer.render(None)], arena.layout),
+        image_size=arena.camera.image_size,
+    )
+    records, _, _ = track_frames(
+        frames, arena.camera, floor, TrackSettings(start="now", tag_height_m=arena.robot_tag_height_m)
+    )
     assert all(r.observation is not None for r in records)
     for r, p in zip(records, poses, strict=True):
         assert abs(math.remainder(r.observation.heading_rad - p.heading_rad, 2 * math.pi)) < math.radians(1)

@@ -26,7 +26,11 @@ def _track(n=240, fps=30.0, *, seed=0, jitter_m=0.002):
     for k in range(n):
         t = k / fps
         x, y = 0.05 * t, 0.02 * math.sin(t)
-        obs.append(Observation(k, t, x + rng.normal(0, jitter_m), y + rng.normal(0, jitter_m), 0.3 + 0.1 * t + rng.normal(0, 0.01)))
+        obs.append(
+            Observation(
+                k, t, x + rng.normal(0, jitter_m), y + rng.normal(0, jitter_m), 0.3 + 0.1 * t + rng.normal(0, 0.01)
+            )
+        )
     return obs
 
 
@@ -39,7 +43,14 @@ def test_savgol_matches_scipy():
 def test_outliers_are_rejected_and_true_poses_kept():
     obs = _track()
     spikes = {40: (0.15, 0.0, 0.0), 41: (0.0, -0.2, 0.0), 120: (0.0, 0.0, 2.5)}
-    bad = [Observation(o.frame, o.t_s, o.x_m + spikes[o.frame][0], o.y_m + spikes[o.frame][1], o.heading_rad + spikes[o.frame][2]) if o.frame in spikes else o for o in obs]
+    bad = [
+        Observation(
+            o.frame, o.t_s, o.x_m + spikes[o.frame][0], o.y_m + spikes[o.frame][1], o.heading_rad + spikes[o.frame][2]
+        )
+        if o.frame in spikes
+        else o
+        for o in obs
+    ]
     kept, rejected = reject_outliers(bad)
     assert sorted(o.frame for o in rejected) == sorted(spikes)
     assert len(kept) == len(obs) - len(spikes)
