@@ -8,6 +8,9 @@ that cannot be opened or read raises :class:`SourceError` with one line naming i
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,6 +23,25 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 class SourceError(ValueError):
     """A frame source that cannot be used; the message is one line."""
+
+
+@contextlib.contextmanager
+def _quiet_native_stderr() -> Iterator[None]:
+    """Silence what OpenCV and FFmpeg print on file descriptor 2 while a source is opened
+    (``moov atom not found``, camera probing warnings): the user gets our one line instead."""
+    try:
+        saved = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as devnull:
+            sys.stderr.flush()
+            os.dup2(devnull.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def _grey(frame: np.ndarray) -> np.ndarray:
@@ -36,7 +58,8 @@ class FrameSource:
         self._capture: cv2.VideoCapture | None = None
         path = Path(spec)
         if self.live:
-            self._capture = cv2.VideoCapture(int(spec))
+            with _quiet_native_stderr():
+                self._capture = cv2.VideoCapture(int(spec))
             if not self._capture.isOpened():
                 raise SourceError(f"{spec}: source: expected a working camera with this index, none could be opened")
             self.fps = float(self._capture.get(cv2.CAP_PROP_FPS) or 0.0)
@@ -57,11 +80,12 @@ class FrameSource:
                 raise SourceError(
                     f"{spec}: source: expected a video file, a folder of images or a camera index; no such file"
                 )
-            self._capture = cv2.VideoCapture(str(path))
-            ok = self._capture.isOpened()
-            if ok:
-                ok, first = self._capture.read()
-                self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            with _quiet_native_stderr():
+                self._capture = cv2.VideoCapture(str(path))
+                ok = self._capture.isOpened()
+                if ok:
+                    ok, _ = self._capture.read()
+                    self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
             if not ok:
                 raise SourceError(f"{spec}: source: expected a readable video file, OpenCV could not decode a frame")
             self.fps = float(self._capture.get(cv2.CAP_PROP_FPS) or 0.0)

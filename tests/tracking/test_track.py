@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ from tracking.bench import MAX_ERROR_MM, MAX_HEADING_ERROR_DEG, MAX_MEDIAN_ERROR
 from tracking.track import TrackSettings, score_run, track_frames, track_source
 from tracking.twin import Pose
 
-from .conftest import FPS, HIDDEN, LEAD_IN_S, MOTION_S
+from .conftest import FPS, HIDDEN, LEAD_IN_S, MOTION_S, ROOT
 
 DURATION_S = MOTION_S - 0.5
 
@@ -155,12 +157,26 @@ def _assert_one_line_and_nothing_written(capsys, out, *needles):
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_unreadable_video_is_one_line_exit_2(twin_run, tmp_path, capsys):
+def test_unreadable_video_is_one_line_exit_2(twin_run, tmp_path):
+    # a real process, so that what OpenCV and FFmpeg print on the native stderr counts too
     bad = tmp_path / "broken.mp4"
     bad.write_bytes(b"this is not a video" * 100)
     out = tmp_path / "out"
-    assert _run_cli(twin_run, out, source=bad) == 2
-    _assert_one_line_and_nothing_written(capsys, out, "broken.mp4", "video")
+    args = [
+        "--source",
+        str(bad),
+        "--camera",
+        str(twin_run.camera_path),
+        "--floor",
+        str(twin_run.floor_path),
+        "--out",
+        str(out),
+    ]
+    done = subprocess.run([sys.executable, "-m", "tracking.track", *args], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 2
+    err = done.stderr.strip()
+    assert len(err.splitlines()) == 1 and "broken.mp4" in err and "video" in err, err
+    assert not out.exists()
 
 
 def test_calibration_file_of_the_wrong_kind_is_one_line_exit_2(twin_run, tmp_path, capsys):
