@@ -98,6 +98,8 @@ def make_twin_run(
     start: tuple[float, float, float] = (-0.3, 0.2, 0.4),
     lead_in_s: float = 1.0,
     seed: int = 0,
+    noise_sigma: float = 2.5,
+    blur_sigma_px: float = 0.7,
     image_size: tuple[int, int] = (1280, 720),
     suffix: str = ".mp4",
     progress: Callable[[int, int], None] | None = None,
@@ -125,7 +127,7 @@ def make_twin_run(
         local = scripted_poses(duration_s, fps)
     poses = place_on_floor(local, start=Pose(0.0, *start))
     folder.mkdir(parents=True, exist_ok=True)
-    renderer = TwinRenderer(arena, Imaging(seed=seed))
+    renderer = TwinRenderer(arena, Imaging(noise_sigma=noise_sigma, blur_sigma_px=blur_sigma_px, seed=seed))
     video = render_video(
         folder / f"video{suffix}",
         renderer,
@@ -169,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion to render (default 8)")
     parser.add_argument("--keep", help="keep the rendered video and outputs in this folder")
+    parser.add_argument("--noise", type=float, default=2.5, help="sensor noise, grey levels (default 2.5)")
+    parser.add_argument("--blur", type=float, default=0.7, help="optical blur sigma, pixels (default 0.7)")
     args = parser.parse_args(argv)
 
     from calibration.files import load_camera
@@ -182,10 +186,19 @@ def main(argv: list[str] | None = None) -> int:
     from tracking.twin import print_progress
 
     video = make_twin_run(
-        folder, robot_path=args.robot, duration_s=args.duration, hidden=hidden, progress=print_progress
+        folder,
+        robot_path=args.robot,
+        duration_s=args.duration,
+        hidden=hidden,
+        noise_sigma=args.noise,
+        blur_sigma_px=args.blur,
+        progress=print_progress,
     )
     render_s = time.perf_counter() - t
-    print(f"twin: {len(video.poses)} frames 1280x720 of {args.robot} rendered in {render_s:.1f} s -> {video.path}")
+    print(
+        f"twin: {len(video.poses)} frames 1280x720 of {args.robot} (noise {args.noise:g} grey levels, blur {args.blur:g} px) "
+        f"rendered in {render_s:.1f} s -> {video.path}"
+    )
     camera = load_camera(folder / "camera.json")
     from calibration.files import load_layout
 
