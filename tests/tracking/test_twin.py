@@ -40,9 +40,10 @@ def test_hidden_frames_hide_the_robot_and_the_noise_is_seeded(renderer):
     pose = Pose(0.0, 0.0, 0.0, 0.0)
     hidden = renderer.render(pose, occluded=True)
     assert 0 not in {d.tag_id for d in detect_tags(hidden, make_detector())}
-    a = twin.TwinRenderer(renderer.arena, twin.Imaging(seed=5))
-    b = twin.TwinRenderer(renderer.arena, twin.Imaging(seed=5))
+    small = twin.default_arena(image_size=(320, 180))
+    a, b, c = (twin.TwinRenderer(small, twin.Imaging(seed=seed)) for seed in (5, 5, 6))
     assert np.array_equal(a.render(pose), b.render(pose))
+    assert not np.array_equal(a.render(pose), c.render(pose))
 
 
 def test_cli_writes_video_truth_and_calibration_files(tmp_path, capsys):
