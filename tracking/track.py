@@ -137,7 +137,7 @@ class TagLocator:
         return float(centre[0]), float(centre[1]), math.remainder(heading, 2 * math.pi)
 
 
-def _check_sizes(camera: CameraCalibration, floor: FloorCalibration, frame: np.ndarray, source: str) -> None:
+def _check_sizes(camera: CameraCalibration, floor: FloorCalibration, frame: np.ndarray) -> None:
     h, w = frame.shape[:2]
     for what, size in (("camera calibration", camera.image_size), ("floor calibration", floor.image_size)):
         if (w, h) != tuple(size):
@@ -159,10 +159,8 @@ def track_frames(
     floor: FloorCalibration,
     settings: TrackSettings,
     *,
-    source: str = "<frames>",
     start_event: threading.Event | None = None,
     key_time: list[float] | None = None,
-    full_search_every: int = 1,
 ) -> tuple[list[FrameRecord], list[tuple[float, bytes]], float]:
     """Detect and locate the tag in every frame until the run is over.
 
@@ -175,23 +173,18 @@ def track_frames(
     images: list[tuple[float, bytes]] = []
     next_image = 0.0
     stop_at = math.inf
-    rest: list[tuple[float, float]] = []
+    rest: list[Observation] = []
     beyond = 0
-    lost_frames = 0
     busy_s = 0.0
     for k, (t, frame) in enumerate(frames):
         if k == 0:
-            _check_sizes(camera, floor, frame, source)
+            _check_sizes(camera, floor, frame)
         started = time.perf_counter()
-        search_full = tracker.last is not None or lost_frames % max(full_search_every, 1) == 0
-        detection = tracker.update(frame, search_full=search_full)
+        detection = tracker.update(frame)
         observation = None
         if detection is not None:
             x, y, heading = locator.locate(detection)
             observation = Observation(k, t, x, y, heading)
-            lost_frames = 0
-        else:
-            lost_frames += 1
         elapsed = time.perf_counter() - started
         busy_s += elapsed
         records.append(FrameRecord(k, t, detection, observation, 1000 * elapsed))
@@ -205,17 +198,14 @@ def track_frames(
             elif settings.start == "key" and start_event is not None and start_event.is_set():
                 stop_at = (key_time[0] if key_time else t) + settings.duration_s
             elif settings.start == "motion" and observation is not None:
-                if len(rest) < 5:
-                    rest.append((observation.x_m, observation.y_m))
-                else:
-                    centre = np.median(np.array(rest), axis=0)
-                    far = (
-                        math.hypot(observation.x_m - centre[0], observation.y_m - centre[1])
-                        > settings.motion_threshold_m
-                    )
-                    beyond = beyond + 1 if far else 0
+                # the same test as motion_start, online: three poses in a row away or turned
+                rest.append(observation)
+                if len(rest) > 5:
+                    moved = motion_start(rest[:5] + [observation], threshold_m=settings.motion_threshold_m)
+                    beyond = beyond + 1 if moved is not None else 0
                     if beyond >= 3:
                         stop_at = t + settings.duration_s
+                    rest.pop()
             if stop_at == math.inf and t > settings.max_wait_s:
                 break
         if t > stop_at + 1.0:
@@ -462,9 +452,7 @@ def track_source(
                 event.set()
 
             threading.Thread(target=wait_key, daemon=True).start()
-        records, images, fps = track_frames(
-            frames, camera, floor, settings, source=source, start_event=event, key_time=key_time
-        )
+        records, images, fps = track_frames(frames, camera, floor, settings, start_event=event, key_time=key_time)
     if not records:
         raise SourceError(f"{source}: source: expected frames, got none")
     run = score_run(records, settings, key_t_s=key_time[0] if key_time else None)

@@ -654,7 +654,9 @@ def main(argv: list[str] | None = None) -> int:
         "--start", default="-0.3,0.2,0.4", help="start pose x,y,heading_rad on the floor (default -0.3,0.2,0.4)"
     )
     parser.add_argument("--lead-in", type=float, default=1.0, help="seconds standing still before moving (default 1)")
-    parser.add_argument("--hide", default="", help="frames during which the robot is hidden, first-last inclusive, e.g. 60-69")
+    parser.add_argument(
+        "--hide", default="", help="frames during which the robot is hidden, first-last inclusive, e.g. 60-69"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise and floor texture (default 0)")
     parser.add_argument("--format", choices=("mp4", "avi"), default="mp4", help="video container (default mp4)")
     args = parser.parse_args(argv)
