@@ -128,11 +128,11 @@ PRESETS: dict[str, EvolutionConfig] = {
     # Smoke scale: both systems on one dynamic environment in minutes on 2 cores. Not science.
     "quick": EvolutionConfig(
         preset="quick",
-        population_size=10,
-        offspring_size=5,
+        population_size=8,
+        offspring_size=4,
         generations=6,
-        learning=revde.RevDEParameters(population_size=6, iterations=4),
-        evaluation_duration_s=10.0,
+        learning=revde.RevDEParameters(population_size=5, iterations=4),
+        evaluation_duration_s=8.0,
     ),
     # Tests: seconds.
     "micro": EvolutionConfig(
