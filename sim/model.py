@@ -70,7 +70,8 @@ _INTEGRATORS = {
 @dataclass(frozen=True)
 class PhysicsSettings:
     """How MuJoCo integrates the world; the defaults come from the convergence study
-    (``python -m sim.bench --convergence``, docs/performance.md).
+    (``python -m sim.bench --convergence``, docs/physics.md): implicitfast at 1 ms is the fastest
+    setting within 5 % of the RK4 0.5 ms reference on flat and rugged ground.
 
     Attributes:
         timestep_s: physics step.
@@ -80,7 +81,7 @@ class PhysicsSettings:
         ls_iterations: line-search iterations of the solver.
     """
 
-    timestep_s: float = 0.002
+    timestep_s: float = 0.001
     integrator: str = "implicitfast"
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     iterations: int = 50
@@ -211,6 +212,9 @@ def build_spec(
     spec.option.ls_iterations = physics.ls_iterations
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
     spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    # The midphase (bounding-volume tree) only prunes collision pairs; for a 10-module robot it
+    # costs more than it saves (3-8 % of an evaluation) and results are identical without it.
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
     friction = list(physics.friction)
 
     _add_ground(spec, terrain, friction)

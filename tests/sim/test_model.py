@@ -85,7 +85,7 @@ def _held_core(spec: mujoco.MjSpec) -> None:
     spec.option.gravity = [0.0, 0.0, 0.0]
 
 
-def _step_response(sim: Simulation, *, steps: int = 400) -> tuple[float, float]:
+def _step_response(sim: Simulation, *, duration_s: float = 0.8) -> tuple[float, float]:
     """Hold every joint at -60 degrees, command +60, return the peak |torque| and |speed|."""
     n = sim.n_joints
     sim.set_joint_targets([-1.047] * n)
@@ -93,7 +93,7 @@ def _step_response(sim: Simulation, *, steps: int = 400) -> tuple[float, float]:
     np.testing.assert_allclose(sim.data.qpos[sim.model.jnt_qposadr], -1.047, atol=0.02)
     sim.set_joint_targets([1.047] * n)
     peak_force = peak_speed = 0.0
-    for _ in range(steps):  # 0.8 s at 2 ms
+    for _ in range(round(duration_s / sim.model.opt.timestep)):
         mujoco.mj_step(sim.model, sim.data)
         peak_force = max(peak_force, np.abs(sim.data.actuator_force).max())
         peak_speed = max(peak_speed, np.abs(sim.data.actuator_velocity).max())
@@ -114,7 +114,7 @@ def test_one_servo_step_from_minus_to_plus_60_degrees_saturates_at_its_limits(ro
         sim.advance(1.0)
         sim.set_joint_targets([1.047, 0.0])
         peak_force = peak_speed = 0.0
-        for _ in range(400):
+        for _ in range(round(0.8 / sim.model.opt.timestep)):
             mujoco.mj_step(sim.model, sim.data)
             peak_force = max(peak_force, abs(sim.data.actuator_force[0]))
             peak_speed = max(peak_speed, abs(sim.data.actuator_velocity[0]))
@@ -140,7 +140,7 @@ def test_servo_force_limit_holds_on_the_floor_with_gravity():
     sim.advance(0.5)
     sim.set_joint_targets([1.047] * sim.n_joints)
     peak_force = 0.0
-    for _ in range(250):
+    for _ in range(round(0.5 / sim.model.opt.timestep)):
         mujoco.mj_step(sim.model, sim.data)
         peak_force = max(peak_force, np.abs(sim.data.actuator_force).max())
     assert peak_force <= SERVO_EFFORT_NM + 1e-9
