@@ -37,9 +37,14 @@ def ensure_environment(extras: str) -> Path:
     stamp = VENV / f".installed-{extras}-{digest}"
     if not stamp.exists():
         print(f"dev.py: installing the toolkit with extras [{extras}] (first run only)", flush=True)
+        log = VENV / "install.log"
         pip = [str(python), "-m", "pip", "--disable-pip-version-check", "-q"]
-        subprocess.run(pip + ["install", "--upgrade", "pip"], check=True)
-        subprocess.run(pip + ["install", "-e", f"{ROOT}[{extras}]"], check=True)
+        with log.open("w") as out:
+            for step in (["install", "--upgrade", "pip"], ["install", "-e", f"{ROOT}[{extras}]"]):
+                if subprocess.run(pip + step, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
+                    tail = log.read_text(errors="replace").splitlines()[-20:]
+                    print("\n".join(tail), file=sys.stderr)
+                    sys.exit(f"dev.py: 'pip {' '.join(step)}' failed; the full log is {log}")
         stamp.touch()
     return python
 
