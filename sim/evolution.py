@@ -141,7 +141,7 @@ PRESETS: dict[str, EvolutionConfig] = {
         offspring_size=2,
         generations=4,
         learning=revde.RevDEParameters(population_size=3, iterations=2),
-        evaluation_duration_s=1.0,
+        evaluation_duration_s=0.6,
     ),
 }
 

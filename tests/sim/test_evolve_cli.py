@@ -71,8 +71,8 @@ def test_micro_run_end_to_end_with_a_process_pool(tmp_path):
 
 
 def test_kill_9_then_resume_gives_the_uninterrupted_database(tmp_path):
-    config = tmp_path / "six.json"
-    config.write_text(json.dumps({"generations": 6}))
+    config = tmp_path / "eight.json"
+    config.write_text(json.dumps({"generations": 8}))
     args = [*MICRO, "--system", "lamarckian", "--config", str(config), "--workers", "1", "--no-export"]
     assert main([*args, "--out", str(tmp_path / "whole")]) == 0
 
@@ -102,7 +102,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_database(tmp_path):
     assert process.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     partial = content(db_path)
     last = partial["runs"][0][6]
-    assert 1 <= last < 5
+    assert 1 <= last < 7
     # Whole generations only: mu population rows per committed generation.
     assert len(partial["population"]) == 4 * (last + 1)
 
