@@ -165,24 +165,38 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
 
 
 def _throughput_rows(robot: Robot, terrain: Terrain, brains: list[BrainParameters], workers: int, peaks: list[float]) -> list[str]:
-    def timed(executor=None) -> float:
-        return _best_of(lambda: evaluate_brains(robot.body, brains, terrain=terrain, executor=executor), 1)
+    """One row per way of running the candidates: wall time, evaluations/s, and the CPU share
+    (CPU seconds used / (wall x cores used)): below 1, other processes took the cores."""
+    documents = [robot_to_dict(Robot(id=f"candidate-{i}", body=robot.body, brain=b)) for i, b in enumerate(brains)]
 
-    rows: list[tuple[str, float]] = [("in-process, 1 core", timed())]
+    def pooled(pool) -> tuple[float, float]:
+        start = time.perf_counter()
+        futures = [pool.submit(_cpu_timed_payload, d, terrain, SIM_PROTOCOL, None) for d in documents]
+        cpu = sum(f.result()[1] for f in futures)
+        return time.perf_counter() - start, cpu
+
+    rows: list[tuple[str, float, float, int]] = []
+    wall, cpu = _timed(lambda: evaluate_brains(robot.body, brains, terrain=terrain))
+    rows.append(("in-process, 1 core", wall, cpu, 1))
     for n in (1, workers):
         with process_pool(n) as pool:
             evaluate_brains(robot.body, brains[:n], terrain=terrain, executor=pool)  # warm the caches
-            rows.append((f"process pool, {n} worker{'s' if n > 1 else ''}", timed(pool)))
+            rows.append((f"process pool, {n} worker{'s' if n > 1 else ''}", *pooled(pool), n))
             peaks.extend(pool.submit(worker_peak_rss_mb).result() for _ in range(n))
     with ThreadPoolExecutor(workers) as pool:
         evaluate_brains(robot.body, brains[:workers], terrain=terrain, executor=pool)
-        rows.append((f"threads, {workers}", timed(pool)))
+        wall, cpu = _timed(lambda: evaluate_brains(robot.body, brains, terrain=terrain, executor=pool))
+        rows.append((f"threads, {workers}", wall, cpu, workers))
     evaluator = BodyEvaluator(robot.body, terrain=terrain)
-    rows.append((f"mujoco.batch, {workers} threads", _best_of(lambda: evaluator.evaluate_many(brains, nthread=workers), 1)))
+    wall, cpu = _timed(lambda: evaluator.evaluate_many(brains, nthread=workers))
+    rows.append((f"mujoco.batch, {workers} threads", wall, cpu, workers))
     serial_s = rows[0][1]
-    lines = [f"| {terrain.kind} | {name} | {wall:.2f} | {len(brains) / wall:.2f} | {serial_s / wall:.2f}x |" for name, wall in rows]
+    lines = [
+        f"| {terrain.kind} | {name} | {wall:.2f} | {len(brains) / wall:.2f} | {serial_s / wall:.2f}x | {cpu / (wall * n):.0%} |"
+        for name, wall, cpu, n in rows
+    ]
     one, many = rows[1][1], rows[2][1]
-    lines.append(f"| {terrain.kind} | **{workers} workers / 1 worker** | | | **{one / many:.2f}x** |")
+    lines.append(f"| {terrain.kind} | **{workers} workers / 1 worker** | | | **{one / many:.2f}x** | |")
     return lines
 
 
@@ -196,8 +210,8 @@ def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30) -> None:
     for terrain in (Terrain("flat"), Terrain("rugged")):
         print(_evaluation_row(robot, terrain, repeats), flush=True)
     print(f"\nlearning throughput: one RevDE iteration, {candidates} candidates on one body, 60 s each")
-    print("| terrain | executor | wall (s) | evaluations / s | vs in-process |")
-    print("|---|---|---|---|---|")
+    print("| terrain | executor | wall (s) | evaluations / s | vs in-process | CPU share |")
+    print("|---|---|---|---|---|---|")
     brains = candidate_brains(robot, candidates)
     peaks: list[float] = []
     for terrain in (Terrain("flat"), Terrain("rugged")):
