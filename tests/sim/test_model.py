@@ -131,7 +131,7 @@ def test_all_servos_stepping_together_keep_their_torque_limit(name):
     sim = Simulation(vector_robot(name), terrain=FLAT, spec_hook=_held_core)
     peak_force, peak_speed = _step_response(sim)
     assert 0.99 * SERVO_EFFORT_NM <= peak_force <= SERVO_EFFORT_NM + 1e-9
-    assert peak_speed <= 1.2 * SERVO_SPEED_RAD_S  # measured: 7.2 rad/s for the spider
+    assert peak_speed <= 1.2 * SERVO_SPEED_RAD_S  # measured: 7.2 rad/s for the snake
 
 
 def test_servo_force_limit_holds_on_the_floor_with_gravity():
