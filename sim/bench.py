@@ -192,30 +192,30 @@ def _throughput_rows(robot: Robot, terrain: Terrain, brains: list[BrainParameter
     rows.append((f"mujoco.batch, {workers} threads", wall, cpu, workers))
     serial_s = rows[0][1]
     lines = [
-        f"| {terrain.kind} | {name} | {wall:.2f} | {len(brains) / wall:.2f} | {serial_s / wall:.2f}x | {cpu / (wall * n):.0%} |"
+        f"| {terrain.kind} | {name} | {wall:.2f} | {len(brains) / wall:.2f} | {serial_s / wall:.2f}x | {cpu / (wall * n):.0%} | {cpu / len(brains):.3f} |"
         for name, wall, cpu, n in rows
     ]
     one, many = rows[1][1], rows[2][1]
-    lines.append(f"| {terrain.kind} | **{workers} workers / 1 worker** | | | **{one / many:.2f}x** | |")
+    lines.append(f"| {terrain.kind} | **{workers} workers / 1 worker** | | | **{one / many:.2f}x** | | |")
     return lines
 
 
-def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30) -> None:
+def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30, terrains: Sequence[str] = ("flat", "rugged")) -> None:
     robot = bench_robot()
     print(f"robot: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges; protocol 60 s at 20 Hz control")
     print(f"physics: {PhysicsSettings()}")
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start; best of {repeats} runs\n")
     print("| terrain | compile (ms) | evaluation wall (s) | evaluation CPU (s) | bare mj_step loop wall (s) | bare CPU (s) | ratio full / bare (CPU) | unstable |")
     print("|---|---|---|---|---|---|---|---|")
-    for terrain in (Terrain("flat"), Terrain("rugged")):
-        print(_evaluation_row(robot, terrain, repeats), flush=True)
+    for kind in terrains:
+        print(_evaluation_row(robot, Terrain(kind), repeats), flush=True)
     print(f"\nlearning throughput: one RevDE iteration, {candidates} candidates on one body, 60 s each")
-    print("| terrain | executor | wall (s) | evaluations / s | vs in-process | CPU share |")
-    print("|---|---|---|---|---|---|")
+    print("| terrain | executor | wall (s) | evaluations / s | vs in-process | CPU share | CPU s / evaluation |")
+    print("|---|---|---|---|---|---|---|")
     brains = candidate_brains(robot, candidates)
     peaks: list[float] = []
-    for terrain in (Terrain("flat"), Terrain("rugged")):
-        for line in _throughput_rows(robot, terrain, brains, workers, peaks):
+    for kind in terrains:
+        for line in _throughput_rows(robot, Terrain(kind), brains, workers, peaks):
             print(line, flush=True)
     print(f"\npeak resident memory per worker process: {max(peaks):.0f} MB (max over workers)")
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
@@ -312,12 +312,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--robots", type=int, default=20, help="robots in the convergence study (default: 20)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)")
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best taken (default: 3)")
+    parser.add_argument("--terrain", choices=("flat", "rugged"), action="append", help="speed: only this terrain (repeatable; default: both)")
     parser.add_argument("--save", metavar="FILE.json", help="convergence: also write the raw fitnesses to this file")
     args = parser.parse_args(argv)
     if args.convergence:
         convergence(robots=args.robots, workers=args.workers, duration_s=args.duration, save=args.save)
     else:
-        speed(repeats=args.repeats, workers=args.workers)
+        speed(repeats=args.repeats, workers=args.workers, terrains=args.terrain or ("flat", "rugged"))
     return 0
 
 
