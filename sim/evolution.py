@@ -131,7 +131,7 @@ PRESETS: dict[str, EvolutionConfig] = {
         population_size=8,
         offspring_size=4,
         generations=6,
-        learning=revde.RevDEParameters(population_size=5, iterations=4),
+        learning=revde.RevDEParameters(population_size=5, iterations=3),
         evaluation_duration_s=8.0,
     ),
     # Tests: seconds.
