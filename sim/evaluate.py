@@ -95,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     except RobotFileError as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return USAGE_ERROR
+    if args.video is not None and not args.video.resolve().parent.is_dir():
+        print(f"{prog}: --video {args.video}: expected a file in an existing folder", file=sys.stderr)
+        return USAGE_ERROR
     base = protocol_by_name(args.protocol)
     protocol = Protocol(
         args.duration if args.duration is not None else base.duration_s,
@@ -119,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
             except NoGLBackend as error:
                 print(f"{prog}: {error}; evaluating without a video", file=sys.stderr)
             except OSError as error:
-                print(f"{prog}: {args.video}: cannot write the video ({error})", file=sys.stderr)
+                print(f"{prog}: cannot write the video: {error}", file=sys.stderr)
                 return USAGE_ERROR
         if result is None:
             result = evaluate(robot, terrain=terrain, protocol=protocol, physics=physics)

@@ -74,6 +74,7 @@ class VideoWriter:
                  "-r", f"{fps:g}", "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-preset", "veryfast",
                  "-f", "mp4", str(self.tmp)],
                 stdin=subprocess.PIPE,
+                stderr=subprocess.PIPE,
             )  # fmt: skip
         else:
             import cv2
@@ -84,13 +85,24 @@ class VideoWriter:
 
     def write(self, rgb) -> None:
         if self._ffmpeg is not None:
-            self._ffmpeg.stdin.write(rgb.tobytes())
+            try:
+                self._ffmpeg.stdin.write(rgb.tobytes())
+            except BrokenPipeError:
+                raise OSError(f"{self.path}: ffmpeg stopped ({self._ffmpeg_error()})") from None
         else:
             self._cv.write(rgb[:, :, ::-1])
 
+    def _ffmpeg_error(self) -> str:
+        self._ffmpeg.wait()
+        lines = self._ffmpeg.stderr.read().decode(errors="replace").strip().splitlines()
+        return lines[-1] if lines else f"exit code {self._ffmpeg.returncode}"
+
     def close(self, *, keep: bool = True) -> None:
         if self._ffmpeg is not None:
-            self._ffmpeg.stdin.close()
+            try:
+                self._ffmpeg.stdin.close()
+            except BrokenPipeError:
+                pass
             ok = self._ffmpeg.wait() == 0
         else:
             self._cv.release()
@@ -100,7 +112,7 @@ class VideoWriter:
         else:
             self.tmp.unlink(missing_ok=True)
             if keep:
-                raise OSError(f"{self.path}: ffmpeg failed to encode the video")
+                raise OSError(f"{self.path}: ffmpeg failed to encode the video ({self._ffmpeg_error()})")
 
 
 def render_evaluation(

@@ -91,6 +91,7 @@ def test_malformed_robot_file_gives_one_line_and_exit_2(tmp_path, content, field
         (["{example}", "--duration", "-3"], "positive"),
         (["{example}", "--bogus"], "--bogus"),
         (["{example}", "--timestep", "0.003", "--duration", "1"], "physics steps per tick"),
+        (["{example}", "--video", "/nonexistent/folder/run.mp4"], "existing folder"),
     ],
 )
 def test_bad_options_give_one_line_and_exit_2(args, words):
