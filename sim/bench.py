@@ -62,7 +62,9 @@ TOLERANCE = 0.05
 PERTURBATION = 1e-9
 
 
-def random_robot(seed: int, *, n_modules: int | None = None, hinge_probability: float = 0.6, weight_scale: float = 1.5) -> Robot:
+def random_robot(
+    seed: int, *, n_modules: int | None = None, hinge_probability: float = 0.6, weight_scale: float = 1.5
+) -> Robot:
     """A random valid robot from a seed: grown breadth-agnostic from the core over random open
     faces (SPEC 1 rules), weights uniform in [-weight_scale, weight_scale]."""
     rng = np.random.default_rng(seed)
@@ -164,7 +166,9 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
     )
 
 
-def _throughput_rows(robot: Robot, terrain: Terrain, brains: list[BrainParameters], workers: int, peaks: list[float]) -> list[str]:
+def _throughput_rows(
+    robot: Robot, terrain: Terrain, brains: list[BrainParameters], workers: int, peaks: list[float]
+) -> list[str]:
     """One row per way of running the candidates: wall time, evaluations/s, and the CPU share
     (CPU seconds used / (wall x cores used)): below 1, other processes took the cores."""
     documents = [robot_to_dict(Robot(id=f"candidate-{i}", body=robot.body, brain=b)) for i, b in enumerate(brains)]
@@ -200,12 +204,16 @@ def _throughput_rows(robot: Robot, terrain: Terrain, brains: list[BrainParameter
     return lines
 
 
-def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30, terrains: Sequence[str] = ("flat", "rugged")) -> None:
+def speed(
+    *, repeats: int = 3, workers: int = 2, candidates: int = 30, terrains: Sequence[str] = ("flat", "rugged")
+) -> None:
     robot = bench_robot()
     print(f"robot: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges; protocol 60 s at 20 Hz control")
     print(f"physics: {PhysicsSettings()}")
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start; best of {repeats} runs\n")
-    print("| terrain | compile (ms) | evaluation wall (s) | evaluation CPU (s) | bare mj_step loop wall (s) | bare CPU (s) | ratio full / bare (CPU) | unstable |")
+    print(
+        "| terrain | compile (ms) | evaluation wall (s) | evaluation CPU (s) | bare mj_step loop wall (s) | bare CPU (s) | ratio full / bare (CPU) | unstable |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for kind in terrains:
         print(_evaluation_row(robot, Terrain(kind), repeats), flush=True)
@@ -249,11 +257,16 @@ def convergence(
         population[i] = robot
     # (label, physics, perturbation of one CPG weight): the perturbed rows measure how much a
     # robot's fitness moves for a 1e-9 change of its brain: the chaos floor no setting can beat.
-    rows: list[tuple[str, PhysicsSettings, float]] = [("rk4 (reference)", REFERENCE, 0.0), ("rk4 (reference), perturbed", REFERENCE, PERTURBATION)]
+    rows: list[tuple[str, PhysicsSettings, float]] = [
+        ("rk4 (reference)", REFERENCE, 0.0),
+        ("rk4 (reference), perturbed", REFERENCE, PERTURBATION),
+    ]
     rows += [(i, dataclasses.replace(PhysicsSettings(), integrator=i, timestep_s=t), 0.0) for i, t in CANDIDATES]
     rows.append(("implicitfast, perturbed", PhysicsSettings(), PERTURBATION))
     terrains = (Terrain("flat"), Terrain("rugged"))
-    print(f"{robots} random robots (seeds from {seed}), {duration_s:g} s, reference {REFERENCE.integrator} {REFERENCE.timestep_s * 1e3:g} ms")
+    print(
+        f"{robots} random robots (seeds from {seed}), {duration_s:g} s, reference {REFERENCE.integrator} {REFERENCE.timestep_s * 1e3:g} ms"
+    )
     fitness: dict[tuple[int, str], list[float]] = {}
     cpu: dict[tuple[int, str], float] = {}
     with process_pool(workers) as pool:
@@ -285,7 +298,10 @@ def convergence(
         relative = absolute / np.maximum(np.abs(ref), 1e-12)
         return float(np.median(relative)), float(np.median(absolute)), float(np.mean(relative <= TOLERANCE))
 
-    print("\nmedian |F_ref| (m): " + ", ".join(f"{t.kind} {np.median(np.abs(fitness[(0, t.kind)])):.4f}" for t in terrains))
+    print(
+        "\nmedian |F_ref| (m): "
+        + ", ".join(f"{t.kind} {np.median(np.abs(fitness[(0, t.kind)])):.4f}" for t in terrains)
+    )
     print("\n| setting | timestep (ms) | flat: median rel. error | flat: median abs. error | flat: robots within 5 % | "
           "rugged: median rel. error | rugged: median abs. error | rugged: robots within 5 % | CPU s / evaluation flat | rugged | within 5 % |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -302,17 +318,28 @@ def convergence(
     if chosen is None:
         print(f"\nno candidate is within {TOLERANCE:.0%} of the reference on both terrains")
     else:
-        print(f"\nfastest setting within {TOLERANCE:.0%} on both terrains: {chosen[0].integrator}, {chosen[0].timestep_s * 1e3:g} ms")
+        print(
+            f"\nfastest setting within {TOLERANCE:.0%} on both terrains: {chosen[0].integrator}, {chosen[0].timestep_s * 1e3:g} ms"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark")
+    parser.add_argument(
+        "--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark"
+    )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     parser.add_argument("--robots", type=int, default=20, help="robots in the convergence study (default: 20)")
-    parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)")
+    parser.add_argument(
+        "--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)"
+    )
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best taken (default: 3)")
-    parser.add_argument("--terrain", choices=("flat", "rugged"), action="append", help="speed: only this terrain (repeatable; default: both)")
+    parser.add_argument(
+        "--terrain",
+        choices=("flat", "rugged"),
+        action="append",
+        help="speed: only this terrain (repeatable; default: both)",
+    )
     parser.add_argument("--save", metavar="FILE.json", help="convergence: also write the raw fitnesses to this file")
     args = parser.parse_args(argv)
     if args.convergence:

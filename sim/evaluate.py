@@ -67,10 +67,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--targets", type=_target, nargs="+", metavar="X,Y", help="targets in order, metres (default: the protocol's)"
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
-    parser.add_argument("--video", type=Path, metavar="OUT.mp4", help="also render the run to a video (needs EGL or OSMesa)")
-    parser.add_argument("--timestep", type=_positive, metavar="S", help="physics timestep in seconds (default: the chosen setting)")
     parser.add_argument(
-        "--integrator", choices=("euler", "implicitfast", "implicit", "rk4"), help="MuJoCo integrator (default: the chosen setting)"
+        "--video", type=Path, metavar="OUT.mp4", help="also render the run to a video (needs EGL or OSMesa)"
+    )
+    parser.add_argument(
+        "--timestep", type=_positive, metavar="S", help="physics timestep in seconds (default: the chosen setting)"
+    )
+    parser.add_argument(
+        "--integrator",
+        choices=("euler", "implicitfast", "implicit", "rk4"),
+        help="MuJoCo integrator (default: the chosen setting)",
     )
     return parser
 
@@ -136,7 +142,12 @@ def main(argv: list[str] | None = None) -> int:
             "robot": robot.id,
             "file": str(args.robot),
             "terrain": terrain.name,
-            "protocol": {"name": args.protocol, "duration_s": protocol.duration_s, "targets": [list(t) for t in protocol.targets], "sample_hz": protocol.sample_hz},
+            "protocol": {
+                "name": args.protocol,
+                "duration_s": protocol.duration_s,
+                "targets": [list(t) for t in protocol.targets],
+                "sample_hz": protocol.sample_hz,
+            },
             "physics": dataclasses.asdict(physics),
             **result.to_dict(),
             "wall_s": wall_s,
@@ -147,7 +158,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     final = result.trajectory[-1] if result.trajectory else (0.0, float("nan"), float("nan"))
     targets = " ".join(f"({x:g}, {y:g})" for x, y in protocol.targets) or "none"
-    print(f"robot {robot.id}: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges, {robot.control_hz:g} Hz control")
+    print(
+        f"robot {robot.id}: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges, {robot.control_hz:g} Hz control"
+    )
     print(f"terrain {terrain.name}, protocol {args.protocol}: {protocol.duration_s:g} s, targets {targets}")
     if result.unstable:
         print(f"UNSTABLE simulation ({result.reason}) at t = {final[0]:.1f} s: fitness {result.fitness:g} (failed)")

@@ -2,7 +2,7 @@
 
 One evaluation runs ``protocol.duration_s`` of simulated time. At every control tick (1 /
 control_hz) the core's pose gives theta to the current target (``shared_cpg.heading_error``),
-the CPG outputs are steered (``shared_cpg.steer``) and become the servos' position targets;
+the CPG outputs are steered (``shared_cpg`` steering, SPEC 4) and become the servos' position targets;
 then MuJoCo advances one control period in a single ``mj_step(model, data, nstep)`` call, so
 the Python work per tick is a few microseconds. The core's (x, y) is sampled at
 ``protocol.sample_hz`` including t = 0 (301 samples for 60 s at 5 Hz); a target counts as
@@ -12,8 +12,8 @@ trajectory is scored by ``shared_cpg.point_navigation_fitness``, the scorer of t
 
 The CPG is linear and does not feel the physics, so its outputs for the whole run are computed
 up front: Phi = expm(W dt) of ``shared_cpg``'s W by ``shared_cpg``'s algorithm, in NumPy, and
-X_k = Phi^k X_0; steering is applied per tick with the shared steering functions. Joint targets equal ``shared_cpg.Controller``'s to rounding (tests compare
-them with tests/vectors).
+X_k = Phi^k X_0; steering is applied per tick with the shared steering functions. The joint
+targets equal ``shared_cpg.Controller``'s to rounding (tests compare them with tests/vectors).
 
 An evaluation is *unstable* when MuJoCo produces NaN/inf or warns of a bad acceleration (it
 then resets the state), when a constraint buffer overflows, or when the core leaves the
@@ -240,7 +240,9 @@ def _failure(data: mujoco.MjData, qpos: np.ndarray, expected_time_s: float) -> s
 class _Navigation:
     """The task side of one run: samples, target order, theta, steering, the score."""
 
-    def __init__(self, outputs: np.ndarray, sides: np.ndarray, protocol: Protocol, plan: _Schedule, start: tuple[float, float]):
+    def __init__(
+        self, outputs: np.ndarray, sides: np.ndarray, protocol: Protocol, plan: _Schedule, start: tuple[float, float]
+    ):
         self.outputs = outputs.tolist()  # plain floats: cheaper than NumPy for a handful of joints
         self.sides = [int(side) for side in sides]
         self.targets = protocol.targets
@@ -264,7 +266,10 @@ class _Navigation:
         theta = heading_error(x, y, heading, self.targets[min(self.reached, len(self.targets) - 1)])
         g = slowdown(theta)
         slowed = 1 if theta < 0 else -1
-        return [g * out * JOINT_RANGE_RAD if side == slowed else out * JOINT_RANGE_RAD for out, side in zip(outputs, self.sides, strict=True)], theta
+        return [
+            g * out * JOINT_RANGE_RAD if side == slowed else out * JOINT_RANGE_RAD
+            for out, side in zip(outputs, self.sides, strict=True)
+        ], theta
 
     def result(self) -> EvaluationResult:
         trajectory = tuple(self.samples)
@@ -342,7 +347,9 @@ def run_closed_loop_batch(
     qpos = sims.bind("qpos")
     ctrl = sims.bind("ctrl")
     time_s = sims.bind("time")
-    runs = [_Navigation(o, sides, protocol, plan, (float(qpos[i, 0]), float(qpos[i, 1]))) for i, o in enumerate(outputs)]
+    runs = [
+        _Navigation(o, sides, protocol, plan, (float(qpos[i, 0]), float(qpos[i, 1]))) for i, o in enumerate(outputs)
+    ]
     active = list(range(n))
     period = plan.control_period_s
 
@@ -412,7 +419,9 @@ class BodyEvaluator:
         self.data = mujoco.MjData(self.model)
         self.sides = _hinge_sides(body)
 
-    def evaluate(self, brain: BrainParameters, *, control_hz: float = 20.0, on_tick: TickHook | None = None) -> EvaluationResult:
+    def evaluate(
+        self, brain: BrainParameters, *, control_hz: float = 20.0, on_tick: TickHook | None = None
+    ) -> EvaluationResult:
         """Evaluate one brain from the spawn pose.
 
         Raises:
@@ -420,7 +429,9 @@ class BodyEvaluator:
                 control period and sampling do not divide into whole ticks and steps.
         """
         if len(brain.hinge_weights) != len(self.sides):
-            raise ValueError(f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}")
+            raise ValueError(
+                f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}"
+            )
         plan = schedule(self.protocol, control_hz=control_hz, timestep_s=self.physics.timestep_s)
         outputs = cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks)
         mujoco.mj_resetData(self.model, self.data)
@@ -428,18 +439,23 @@ class BodyEvaluator:
             self.model, self.data, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, on_tick=on_tick
         )
 
-
-    def evaluate_many(self, brains: Sequence[BrainParameters], *, control_hz: float = 20.0, nthread: int = 0) -> list[EvaluationResult]:
+    def evaluate_many(
+        self, brains: Sequence[BrainParameters], *, control_hz: float = 20.0, nthread: int = 0
+    ) -> list[EvaluationResult]:
         """Evaluate many brains at once on ``nthread`` threads (0: all cores) with
         ``mujoco.batch``; the same results as :meth:`evaluate` one by one, bit for bit."""
         for brain in brains:
             if len(brain.hinge_weights) != len(self.sides):
-                raise ValueError(f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}")
+                raise ValueError(
+                    f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}"
+                )
         plan = schedule(self.protocol, control_hz=control_hz, timestep_s=self.physics.timestep_s)
         outputs = [cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks) for brain in brains]
         if not outputs:
             return []
-        return run_closed_loop_batch(self.model, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, nthread=nthread)
+        return run_closed_loop_batch(
+            self.model, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, nthread=nthread
+        )
 
 
 def evaluate(

@@ -40,7 +40,11 @@ HINGE_SERVO_SIZE_M = (0.0583, 0.0512, 0.020)
 HINGE_SERVO_MASS_KG = 0.058
 HINGE_PLATE_SIZE_M = (0.002, 0.053, 0.053)
 HINGE_PLATE_MASS_KG = 0.020
-MODULE_MASS_KG = {CORE: CORE_MASS_KG, BRICK: BRICK_MASS_KG, HINGE: HINGE_FRAME_MASS_KG + HINGE_SERVO_MASS_KG + HINGE_PLATE_MASS_KG}
+MODULE_MASS_KG = {
+    CORE: CORE_MASS_KG,
+    BRICK: BRICK_MASS_KG,
+    HINGE: HINGE_FRAME_MASS_KG + HINGE_SERVO_MASS_KG + HINGE_PLATE_MASS_KG,
+}
 
 # --- SPEC 1 servo ---
 SERVO_KP = 5.0
@@ -249,7 +253,9 @@ def build_spec(
         relative = _relative_rotation(parent, module)
         name = f"m{module.id}"
         frame = _Placed(
-            carrier.spec_body.add_body(name=name if module.type != HINGE else f"{name}_frame", pos=face_at.tolist(), quat=_quat(relative)),
+            carrier.spec_body.add_body(
+                name=name if module.type != HINGE else f"{name}_frame", pos=face_at.tolist(), quat=_quat(relative)
+            ),
             carrier.rotation @ relative,
             carrier.position + carrier.rotation @ face_at,
         )

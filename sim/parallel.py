@@ -54,7 +54,9 @@ def _cache() -> OrderedDict:
     return cache
 
 
-def _body_evaluator(body_document: dict, body: Body, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings | None) -> BodyEvaluator:
+def _body_evaluator(
+    body_document: dict, body: Body, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings | None
+) -> BodyEvaluator:
     key = (json.dumps(body_document, sort_keys=True), terrain, protocol, physics or PhysicsSettings())
     cache = _cache()
     evaluator = cache.get(key)
@@ -122,7 +124,9 @@ def evaluate_brains(
         document = robot_to_dict(robot)["body"]
         evaluator = _body_evaluator(document, body, terrain, protocol, physics)
         return evaluator.evaluate_many(brains, control_hz=control_hz, nthread=threads)
-    robots = [Robot(id=f"candidate-{i}", body=body, brain=brain, control_hz=control_hz) for i, brain in enumerate(brains)]
+    robots = [
+        Robot(id=f"candidate-{i}", body=body, brain=brain, control_hz=control_hz) for i, brain in enumerate(brains)
+    ]
     return evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)
 
 

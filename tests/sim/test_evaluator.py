@@ -118,7 +118,11 @@ def test_result_is_the_shared_scorer_of_its_trajectory():
     robot, _ = vector("spider")
     result = evaluate(robot, terrain=FLAT, protocol=Protocol(12.0, PHYSICAL_TARGETS))
     score = point_navigation_fitness(result.trajectory, PHYSICAL_TARGETS)
-    assert (result.fitness, result.targets_reached, result.path_length) == (score.fitness, score.targets_reached, score.path_length)
+    assert (result.fitness, result.targets_reached, result.path_length) == (
+        score.fitness,
+        score.targets_reached,
+        score.path_length,
+    )
     assert len(result.trajectory) == 61 and result.trajectory[0][1:] == (0.0, 0.0)
     assert result.path_length > 0.05  # the spider walks
 
@@ -242,7 +246,9 @@ def test_simulation_driven_by_the_shared_controller_reproduces_the_evaluation():
 
 def test_simulation_spec_hook_clipping_and_failure_report():
     robot, _ = vector("snake")
-    sim = Simulation(robot, terrain=RUGGED, spec_hook=lambda spec: spec.body("core").add_camera(name="eye", pos=[0.05, 0, 0.03]))
+    sim = Simulation(
+        robot, terrain=RUGGED, spec_hook=lambda spec: spec.body("core").add_camera(name="eye", pos=[0.05, 0, 0.03])
+    )
     assert sim.model.camera("eye").id == 0
     sim.set_joint_targets([5.0, -5.0, 0.0, 0.0, 0.0])
     assert sim.data.ctrl[:2].tolist() == [1.047, -1.047]

@@ -40,19 +40,30 @@ def test_process_pool_gives_the_in_process_results_in_order():
     serial = [BodyEvaluator(spider.body, terrain=Terrain("flat"), protocol=SHORT).evaluate(b) for b in brains]
     with ProcessPoolExecutor(2) as pool:
         pooled = evaluate_brains(spider.body, brains, terrain=Terrain("flat"), protocol=SHORT, executor=pool)
-        mixed = evaluate_robots([robot(n) for n in ("snake", "plus", "stacked")], terrain=Terrain("rugged", 1), protocol=SHORT, executor=pool)
+        mixed = evaluate_robots(
+            [robot(n) for n in ("snake", "plus", "stacked")],
+            terrain=Terrain("rugged", 1),
+            protocol=SHORT,
+            executor=pool,
+        )
     assert pooled == serial
     assert len({r.fitness for r in pooled}) == 4
-    assert mixed == [evaluate(robot(n), terrain=Terrain("rugged", 1), protocol=SHORT) for n in ("snake", "plus", "stacked")]
+    assert mixed == [
+        evaluate(robot(n), terrain=Terrain("rugged", 1), protocol=SHORT) for n in ("snake", "plus", "stacked")
+    ]
 
 
 def test_dask_executor_gives_the_same_results():
     snake = robot("snake")
     brains = brains_for(snake, 3, seed=1)
     expected = evaluate_brains(snake.body, brains, terrain=Terrain("flat"), protocol=SHORT)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
         with distributed.Client(cluster) as client:
-            results = evaluate_brains(snake.body, brains, terrain=Terrain("flat"), protocol=SHORT, executor=client.get_executor())
+            results = evaluate_brains(
+                snake.body, brains, terrain=Terrain("flat"), protocol=SHORT, executor=client.get_executor()
+            )
     assert results == expected
 
 

@@ -74,7 +74,9 @@ def test_compiled_height_field_matches_the_heights_where_mujoco_casts_rays():
         x, y = -FIELD_SIZE_M / 2 + j * spacing, -FIELD_SIZE_M / 2 + i * spacing
         if abs(x) < 0.2 and abs(y) < 0.2:
             continue  # the robot stands there
-        distance = mujoco.mj_ray(model, data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), geomgroup, 1, -1, geomid)
+        distance = mujoco.mj_ray(
+            model, data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), geomgroup, 1, -1, geomid
+        )
         assert 1.0 - distance == pytest.approx(field[i, j], abs=1e-6)
 
 
