@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sqlite3
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ThreadPoolExecutor
@@ -319,52 +320,40 @@ def learn_all(
             bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz, executor=executor
         )
 
-    # Bodies without hinges: one evaluation stands for the whole budget.
-    pending = []
-    for i, s in enumerate(slots):
-        if s.size == 0:
-            pending.append((i, np.zeros((1, 0))))
-    _dispatch(
-        pending,
-        run_batch,
-        executor,
-        lambda i, v, results: _settle_static(i, results, best, histories, evaluations, budget),
-    )
-    if on_evaluations and pending:
-        on_evaluations(budget * len(pending))
-
+    # A body without hinges has nothing to learn: one evaluation (in the first round) stands
+    # for its whole budget.
+    static = [i for i, s in enumerate(slots) if s.size == 0]
     active = [i for i, s in enumerate(slots) if s.size > 0]
-    while active:
-        batches = []
+
+    def settle(i: int, vectors: np.ndarray, results: list[EvaluationResult]) -> None:
+        if slots[i].size == 0:
+            best[i] = (results[0].fitness, np.zeros(0), results[0])
+            histories[i] = (results[0].fitness,) * budget
+            evaluations[i] = 1
+            return
+        states[i] = revde.tell(states[i], np.array([r.fitness for r in results]))
+        evaluations[i] += len(results)
+        for v, r in zip(vectors, results, strict=True):
+            if best[i] is None or r.fitness > best[i][0]:
+                best[i] = (r.fitness, v.copy(), r)
+
+    first_round = True
+    while active or first_round:
+        batches = [(i, np.zeros((1, 0))) for i in static] if first_round else []
         for i in active:
             states[i], candidates = revde.ask(states[i], jobs[i].rng)
             batches.append((i, candidates))
-
-        def settle(i: int, vectors: np.ndarray, results: list[EvaluationResult]) -> None:
-            rewards = np.array([r.fitness for r in results])
-            states[i] = revde.tell(states[i], rewards)
-            evaluations[i] += len(results)
-            for v, r in zip(vectors, results, strict=True):
-                if best[i] is None or r.fitness > best[i][0]:
-                    best[i] = (r.fitness, v.copy(), r)
-
         _dispatch(batches, run_batch, executor, settle)
         if on_evaluations:
-            on_evaluations(sum(len(c) for _, c in batches))
+            on_evaluations(sum(budget if slots[i].size == 0 else len(c) for i, c in batches))
         active = [i for i in active if not states[i].done]
+        first_round = False
     outcomes = []
     for i, job in enumerate(jobs):
         history = histories[i] if slots[i].size == 0 else states[i].history
         _, vector, result = best[i]
         outcomes.append(LearningOutcome(job, tuple(history), vector, result, evaluations[i]))
     return outcomes
-
-
-def _settle_static(i, results, best, histories, evaluations, budget) -> None:
-    r = results[0]
-    best[i] = (r.fitness, np.zeros(0), r)
-    histories[i] = (r.fitness,) * budget
-    evaluations[i] = 1
 
 
 def _dispatch(batches, run_batch, executor, settle) -> None:
@@ -463,7 +452,7 @@ class Run:
 
     def __init__(
         self,
-        connection,
+        connection: sqlite3.Connection,
         *,
         system: str,
         env: str,

@@ -166,3 +166,28 @@ def test_the_paper_preset_has_the_spec_numbers():
     assert paper.learning.crossover_probability == 0.9 and paper.learning.initial_sigma == 0.5
     assert paper.evaluation_duration_s == 60.0 and paper.targets == ((1.0, -1.0), (0.0, -2.0))
     assert (paper.body_crossover_probability, paper.body_mutation_probability) == (0.8, 0.8)
+
+
+def test_a_body_without_hinges_is_evaluated_once_for_its_whole_budget():
+    from sim.body_genotype import random_body_genotype
+    from sim.evolution import LearningJob, learn_all
+    from sim.terrain import Terrain
+    from tests.sim.test_body_genotype import BIAS, BRICK_OUT, hand_made
+
+    bricks_only = hand_made({(BIAS, BRICK_OUT): 1.0})
+    assert not develop(bricks_only).hinges
+    rng = np.random.default_rng(4)
+    body = next(g for g in (random_body_genotype(rng) for _ in range(50)) if develop(g).hinges)
+    brain = bg.random_brain_genotype(rng)
+    jobs = [
+        LearningJob(("birth", 0), bricks_only, brain, np.random.default_rng(1)),
+        LearningJob(("birth", 1), body, brain, np.random.default_rng(2)),
+    ]
+    calls = []
+    static, learner = learn_all(jobs, terrain=Terrain("flat"), config=CONFIG, on_evaluations=calls.append)
+    budget = CONFIG.learning.budget
+    assert static.evaluations == 1 and len(static.rewards) == budget and len(set(static.rewards)) == 1
+    assert static.fitness_before == static.fitness_after and static.best_vector.size == 0
+    assert learner.evaluations == budget and len(learner.rewards) == budget
+    assert learner.fitness_after == max(learner.rewards) and learner.fitness_before == learner.rewards[0]
+    assert sum(calls) == 2 * budget
