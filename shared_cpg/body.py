@@ -145,9 +145,7 @@ def _column(m: Mat3, j: int) -> Vec3:
 
 
 def _matmul(a: Mat3, b: Mat3) -> Mat3:
-    return tuple(
-        tuple(sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)) for i in range(3)
-    )  # type: ignore[return-value]
+    return tuple(tuple(sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
 def _matvec(a: Mat3, v: Vec3) -> Vec3:
@@ -158,7 +156,7 @@ def child_frame(parent: PlacedModule, face: str, rotation: int) -> tuple[Vec3, M
     """Grid cell and orientation of a module attached to ``face`` of ``parent``."""
     orientation = _matmul(parent.orientation, _matmul(_FACE_YAW[face], _ROLL[rotation]))
     step = _column(orientation, 0)
-    position = tuple(p + s for p, s in zip(parent.position, step))
+    position = tuple(p + s for p, s in zip(parent.position, step, strict=True))
     return position, orientation  # type: ignore[return-value]
 
 

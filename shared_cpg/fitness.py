@@ -10,8 +10,8 @@ scores simulated runs and tracked runs on the floor. Standard library only.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 #: Simulation targets P1, P2 (SPEC 5) and the physical protocol's scaled targets (SPEC 9).
 SIM_TARGETS: tuple[tuple[float, float], ...] = ((1.0, -1.0), (0.0, -2.0))
@@ -32,7 +32,7 @@ def _distance(p: Sequence[float], q: Sequence[float]) -> float:
 
 
 def path_length(points: Sequence[Sequence[float]]) -> float:
-    return math.fsum(_distance(p, q) for p, q in zip(points, points[1:]))
+    return math.fsum(_distance(p, q) for p, q in zip(points, points[1:], strict=False))
 
 
 def point_navigation_fitness(

@@ -18,12 +18,12 @@ def identity(n: int) -> Matrix:
 
 
 def matmul(a: Matrix, b: Matrix) -> Matrix:
-    bt = list(zip(*b))
-    return [[math.fsum(x * y for x, y in zip(row, col)) for col in bt] for row in a]
+    bt = list(zip(*b, strict=True))
+    return [[math.fsum(x * y for x, y in zip(row, col, strict=True)) for col in bt] for row in a]
 
 
 def matvec(a: Matrix, v: list[float]) -> list[float]:
-    return [math.fsum(x * y for x, y in zip(row, v)) for row in a]
+    return [math.fsum(x * y for x, y in zip(row, v, strict=True)) for row in a]
 
 
 def norm_1(a: Matrix) -> float:

@@ -90,7 +90,9 @@ class _Reader:
             if unknown:
                 # A key is shown as is when it is a plain name, else quoted (a newline in it must not break the line).
                 key = unknown[0] if unknown[0].isidentifier() else json.dumps(unknown[0])
-                raise self.fail(f"{field}.{key}" if field else key, f"unknown field; expected one of {', '.join(sorted(allowed))}")
+                raise self.fail(
+                    f"{field}.{key}" if field else key, f"unknown field; expected one of {', '.join(sorted(allowed))}"
+                )
         for key in required:
             if key not in value:
                 raise self.fail(f"{field}.{key}" if field else key, "missing required field")
@@ -234,7 +236,8 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
     if absent:
         a, b = absent[0]
         raise r.fail(
-            "brain.connections", f"expected a weight for every neighbouring pair; {hinge_ids[a]}-{hinge_ids[b]} has none"
+            "brain.connections",
+            f"expected a weight for every neighbouring pair; {hinge_ids[a]}-{hinge_ids[b]} has none",
         )
     brain = BrainParameters(
         hinge_weights=tuple(weights[m] for m in hinge_ids),
@@ -260,7 +263,7 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         "body": {"modules": modules},
         "brain": {
             "type": "cpg",
-            "hinges": [{"module": h.id, "weight": w} for h, w in zip(hinges, robot.brain.hinge_weights)],
+            "hinges": [{"module": h.id, "weight": w} for h, w in zip(hinges, robot.brain.hinge_weights, strict=True)],
             "connections": [
                 {"from": hinges[c.a].id, "to": hinges[c.b].id, "weight": c.weight} for c in robot.brain.connections
             ],
@@ -279,7 +282,9 @@ def loads_robot(text: str, *, source: str = "<robot>") -> Robot:
     try:
         data = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_parse_constant)
     except json.JSONDecodeError as error:
-        raise RobotFileError(source, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})") from None
+        raise RobotFileError(
+            source, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})"
+        ) from None
     except ValueError as error:
         raise RobotFileError(source, "json", f"expected valid JSON ({error})") from None
     except RecursionError:
@@ -293,7 +298,11 @@ def load_robot(path: str | Path) -> Robot:
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
-        raise RobotFileError(str(path), "file", f"expected a readable UTF-8 text file ({error.__class__.__name__}: {error.strerror if isinstance(error, OSError) else error})") from None
+        raise RobotFileError(
+            str(path),
+            "file",
+            f"expected a readable UTF-8 text file ({error.__class__.__name__}: {error.strerror if isinstance(error, OSError) else error})",
+        ) from None
     return loads_robot(text, source=str(path))
 
 

@@ -48,4 +48,4 @@ def steer(
         return list(outputs)
     g = slowdown(theta, exponent=exponent)
     slowed_side = 1 if theta < 0 else -1
-    return [g * out if side == slowed_side else out for out, side in zip(outputs, sides)]
+    return [g * out if side == slowed_side else out for out, side in zip(outputs, sides, strict=True)]

@@ -77,7 +77,7 @@ class GeneSlots:
         return len(self.genes)
 
     def rows_cols(self) -> tuple[np.ndarray, np.ndarray]:
-        rows, cols = zip(*self.genes) if self.genes else ((), ())
+        rows, cols = zip(*self.genes, strict=True) if self.genes else ((), ())
         return np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
 
 
@@ -95,7 +95,9 @@ def gene_slots(body: Body) -> GeneSlots:
 
     # Raw index (y + 10) * 21 + (x + 10) orders the cells like cell_index and covers the centre too.
     raw = [(h.position[1] + GRID_RADIUS) * GRID_SIDE + (h.position[0] + GRID_RADIUS) for h in hinges]
-    cells = [None if c == CENTRE else cell_index(h.position[0], h.position[1]) for c, h in zip(raw, hinges, strict=True)]
+    cells = [
+        None if c == CENTRE else cell_index(h.position[0], h.position[1]) for c, h in zip(raw, hinges, strict=True)
+    ]
     hinge_gene = tuple(NO_GENE if cell is None else slot((cell, OWN_WEIGHT)) for cell in cells)
     connection_gene = []
     for a, b in neighbour_pairs(body):
@@ -146,7 +148,9 @@ def inverse(genotype: np.ndarray, slots: GeneSlots, vector: np.ndarray) -> np.nd
     return written
 
 
-def mutate(genotype: np.ndarray, rng: np.random.Generator, *, probability: float = 0.8, sigma: float = 0.5) -> np.ndarray:
+def mutate(
+    genotype: np.ndarray, rng: np.random.Generator, *, probability: float = 0.8, sigma: float = 0.5
+) -> np.ndarray:
     """Each gene, with ``probability``, gets N(0, sigma) added (SPEC 3)."""
     mask = rng.random(SHAPE) < probability
     return genotype + mask * rng.normal(0.0, sigma, size=SHAPE)
