@@ -106,6 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue the experiments in --out after their last committed generation (same options needed)",
     )  # fmt: skip
     parser.add_argument("--no-export", action="store_true", help="do not export the best robots at the end")
+    parser.add_argument(
+        "--no-plot", action="store_true",
+        help="do not redraw OUT/progress.png (mean and best fitness per generation) after every generation",
+    )  # fmt: skip
     return parser
 
 
@@ -151,6 +155,47 @@ class Progress:
     def skip(self, count: int) -> None:
         """Evaluations already in the database (resume) leave the ETA's total."""
         self.total -= count
+
+
+def plot_progress(databases: list[Path], path: Path) -> None:
+    """Mean and best fitness per generation of every run so far, one panel per experiment,
+    generations in rugged terrain shaded; written atomically to ``path`` (a PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(databases), figsize=(5 * len(databases), 3.6), squeeze=False, sharey=True)
+    for ax, database in zip(axes[0], databases, strict=True):
+        connection = storage.connect(database)
+        try:
+            rows = connection.execute(
+                "SELECT run_id, generation, terrain, AVG(fitness_after), MAX(fitness_after) FROM population "
+                "GROUP BY run_id, generation ORDER BY run_id, generation"
+            ).fetchall()
+            schedule = (storage.runs(connection) or [{"schedule": []}])[0]["schedule"]
+        finally:
+            connection.close()
+        for g, kind in enumerate(schedule):
+            if kind == "rugged":
+                ax.axvspan(g - 0.5, g + 0.5, color="0.9", lw=0)
+        for run_id in sorted({r[0] for r in rows}):
+            mine = [r for r in rows if r[0] == run_id]
+            line = ax.plot([r[1] for r in mine], [r[4] for r in mine], marker="o", ms=3, label=f"run {run_id} best")[0]
+            ax.plot(
+                [r[1] for r in mine], [r[3] for r in mine], ls="--", color=line.get_color(), label=f"run {run_id} mean"
+            )
+        ax.set_title(database.stem + " (grey: rugged)")
+        ax.set_xlabel("generation")
+        ax.set_xlim(-0.5, max(len(schedule), 1) - 0.5)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("fitness after learning")
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    tmp.replace(path)
 
 
 def load_config(preset: str, path: Path | None) -> EvolutionConfig:
@@ -267,7 +312,14 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}",
         file=sys.stderr,
     )
-    databases = []
+    databases: list[Path] = []
+    paths = [database_path(args.out, env, system) for env, system in experiments]
+
+    def on_generation(report: GenerationReport) -> None:
+        progress.generation(report)
+        if not args.no_plot:
+            plot_progress([p for p in paths if p.exists()], args.out / "progress.png")
+
     try:
         with ExitStack() as stack:
             executor = make_executor(stack, kind=args.executor, workers=args.workers, scheduler=args.scheduler)
@@ -285,9 +337,11 @@ def main(argv: list[str] | None = None) -> int:
                     progress.skip(done)
                     Run(
                         connection, system=system, env=env, run_id=run_id, seed=args.seed, config=config,
-                        executor=executor, progress=progress.generation, on_evaluations=progress.evaluations,
+                        executor=executor, progress=on_generation, on_evaluations=progress.evaluations,
                     ).run()  # fmt: skip
                 databases.append(path)
+            if not args.no_plot and databases:
+                plot_progress(databases, args.out / "progress.png")
             if not args.no_export:
                 for path in databases:
                     for exported in export_best(path, args.out / "best", executor=executor):
