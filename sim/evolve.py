@@ -21,6 +21,7 @@ import os
 import platform
 import sys
 import time
+import tomllib
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import ExitStack
 from datetime import UTC, datetime
@@ -85,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--config", type=Path, metavar="FILE",
-        help='JSON object overriding preset fields, e.g. {"generations": 10, "learning": {"iterations": 5}}',
+        help='JSON (or .toml) object overriding preset fields, e.g. {"generations": 10, "learning": {"iterations": 5}}',
     )  # fmt: skip
     parser.add_argument(
         "--workers", type=int, default=os.cpu_count() or 1,
@@ -203,14 +204,26 @@ def load_config(preset: str, path: Path | None) -> EvolutionConfig:
     if path is None:
         return base
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ConfigError(f"{path}: expected a readable JSON file ({error.strerror})") from None
-    except json.JSONDecodeError as error:
-        raise ConfigError(
-            f"{path}: line {error.lineno} column {error.colno}: expected valid JSON ({error.msg})"
-        ) from None
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        reason = error.strerror if isinstance(error, OSError) else "not UTF-8 text"
+        raise ConfigError(f"{path}: expected a readable JSON or TOML file ({reason})") from None
+    if path.suffix.lower() == ".toml":
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as error:
+            raise ConfigError(f"{path}: expected valid TOML ({error})") from None
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            where = f"line {error.lineno} column {error.colno}"
+            raise ConfigError(f"{path}: {where}: expected valid JSON ({error.msg})") from None
     return config_from_dict(data, base=base, source=str(path))
+
+
+class SchedulerError(RuntimeError):
+    """The dask scheduler named on the command line cannot be used."""
 
 
 def _warm(executor: Executor, workers: int) -> None:
@@ -232,7 +245,10 @@ def make_executor(stack: ExitStack, *, kind: str, workers: int, scheduler: str |
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client = stack.enter_context(Client(scheduler))
+        try:
+            client = stack.enter_context(Client(scheduler, timeout="20s"))
+        except (OSError, TimeoutError, ValueError) as error:
+            raise SchedulerError(f"--scheduler {scheduler}: cannot reach a dask scheduler there ({error})") from None
     else:
         cluster = stack.enter_context(
             LocalCluster(n_workers=max(workers, 1), threads_per_worker=1, processes=True, dashboard_address=None)
@@ -295,7 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     envs = ENVIRONMENTS if args.env == "all" else (args.env,)
     systems = SYSTEMS if args.system == "both" else (args.system,)
     experiments = [(env, system) for env in envs for system in systems]
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        return _fail(f"--out {args.out}: expected a folder that can be created ({error.strerror})")
     for env, system in experiments:
         path = database_path(args.out, env, system)
         if path.exists() and not args.resume:
@@ -307,11 +326,6 @@ def main(argv: list[str] | None = None) -> int:
                 return _fail(str(error))
 
     progress = Progress(sum(planned_evaluations(config, env) for env, _ in experiments) * args.runs)
-    print(
-        f"sim.evolve: preset {config.preset}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
-        f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}",
-        file=sys.stderr,
-    )
     databases: list[Path] = []
     paths = [database_path(args.out, env, system) for env, system in experiments]
 
@@ -323,6 +337,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with ExitStack() as stack:
             executor = make_executor(stack, kind=args.executor, workers=args.workers, scheduler=args.scheduler)
+            print(
+                f"sim.evolve: preset {config.preset}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
+                f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}",
+                file=sys.stderr,
+            )
+            progress.started = time.monotonic()  # the rate counts evaluations, not worker start-up
             for env, system in experiments:
                 path = database_path(args.out, env, system)
                 connection = storage.connect(path, create=True)
@@ -346,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
                 for path in databases:
                     for exported in export_best(path, args.out / "best", executor=executor):
                         print(exported)
-    except storage.StorageError as error:
+    except (storage.StorageError, SchedulerError) as error:
         return _fail(str(error))
     except KeyboardInterrupt:
         print("\nsim.evolve: interrupted; continue with the same command and --resume", file=sys.stderr)

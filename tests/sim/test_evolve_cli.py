@@ -15,7 +15,8 @@ import pytest
 
 from shared_cpg import load_robot
 from sim import storage
-from sim.evolve import main
+from sim.evolution import PRESETS
+from sim.evolve import load_config, main
 
 ROOT = Path(__file__).resolve().parents[2]
 MICRO = ["--preset", "micro", "--env", "flat_2", "--seed", "5"]
@@ -142,6 +143,8 @@ def test_bad_input_gives_one_line_and_exit_code_2(tmp_path, capsys):
     _one_line_error(cli("--config", str(unknown)), str(unknown), "mu", "unknown field")
     _one_line_error(cli("--config", str(tmp_path / "absent.json")), "absent.json")
     _one_line_error(cli("--scheduler", "tcp://localhost:1"), "--scheduler")
+    (tmp_path / "a-file").write_text("")
+    _one_line_error(cli("--out", str(tmp_path / "a-file" / "out")), "--out", "a-file")
 
     existing = tmp_path / "out"
     existing.mkdir()
@@ -153,3 +156,14 @@ def test_bad_input_gives_one_line_and_exit_code_2(tmp_path, capsys):
     _one_line_error(
         cli(*MICRO, "--system", "lamarckian", "--out", str(corrupt), "--resume"), "not an experiment database"
     )
+
+
+def test_a_toml_config_overrides_preset_fields(tmp_path):
+    path = tmp_path / "override.toml"
+    path.write_text("generations = 5\nevaluation_duration_s = 2.0\n[learning]\niterations = 3\n")
+    config = load_config("micro", path)
+    assert (config.generations, config.evaluation_duration_s, config.learning.iterations) == (5, 2.0, 3)
+    assert config.population_size == PRESETS["micro"].population_size
+    path.write_text("generations = [")
+    with pytest.raises(ValueError, match="expected valid TOML"):
+        load_config("micro", path)
