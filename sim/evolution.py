@@ -364,10 +364,16 @@ def _dispatch(batches, run_batch, executor, settle) -> None:
         for i, vectors in batches:
             settle(i, vectors, run_batch(i, vectors))
         return
-    with ThreadPoolExecutor(max_workers=min(len(batches), 64)) as threads:
+    threads = ThreadPoolExecutor(max_workers=min(len(batches), 64))
+    try:
         futures = [(i, vectors, threads.submit(run_batch, i, vectors)) for i, vectors in batches]
         for i, vectors, future in futures:
             settle(i, vectors, future.result())
+    except BaseException:
+        # Interrupted (Ctrl-C, SIGTERM) or failed: do not wait for the rest of the round.
+        threads.shutdown(wait=False, cancel_futures=True)
+        raise
+    threads.shutdown()
 
 
 # --- one run ---------------------------------------------------------------------------------

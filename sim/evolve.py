@@ -19,7 +19,9 @@ import json
 import multiprocessing
 import os
 import platform
+import signal
 import sys
+import threading
 import time
 import tomllib
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -237,9 +239,9 @@ def make_executor(stack: ExitStack, *, kind: str, workers: int, scheduler: str |
     if kind == "local":
         if workers <= 1:
             return None
-        executor = stack.enter_context(
-            ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-        )
+        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        # On an interruption, drop the queued evaluations instead of running them all first.
+        stack.callback(executor.shutdown, wait=True, cancel_futures=True)
         _warm(executor, workers)
         return executor
     from distributed import Client, LocalCluster
@@ -294,8 +296,14 @@ def _committed_evaluations(connection, run_id: int) -> int:
     return int(a)
 
 
+def _terminate(signum, frame) -> None:
+    raise KeyboardInterrupt  # SIGTERM (a batch system's time limit): stop like Ctrl-C
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     if args.runs < 1:
         return _fail("--runs: expected at least 1")
     if args.first_run < 0:
