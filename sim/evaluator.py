@@ -16,8 +16,11 @@ X_k = Phi^k X_0; steering is applied per tick with the shared steering functions
 targets equal ``shared_cpg.Controller``'s to rounding (tests compare them with tests/vectors).
 
 An evaluation is *unstable* when MuJoCo produces NaN/inf or warns of a bad acceleration (it
-then resets the state), when a constraint buffer overflows, or when the core leaves the
-10 x 10 m arena or flies (z above 1 m or below -1 m). It scores :data:`FAILED_FITNESS`,
+then resets the state), when a constraint buffer overflows, or when the core runs away (more
+than 50 m from the start: no servo-driven robot of this size walks that far in a run, so the
+state has exploded) or flies (z above 1 m or below -1 m). Walking off the 10 x 10 m arena is not
+a failure: the ground plane extends beyond it, and the scorer already penalises a robot that
+heads away from its targets. It scores :data:`FAILED_FITNESS`,
 ranks below every stable robot, and the caller carries on. Same robot, terrain, physics and
 protocol: same result, bit for bit (MuJoCo is deterministic on one thread).
 """
@@ -48,13 +51,15 @@ from shared_cpg.cpg import INITIAL_STATE
 from shared_cpg.fitness import REACH_RADIUS_M
 from shared_cpg.steering import joint_sides
 
-from .model import ARENA_SIZE_M, PhysicsSettings, build_model, build_spec
+from .model import PhysicsSettings, build_model, build_spec
 from .terrain import FLAT, Terrain
 
 #: Fitness of an unstable evaluation: far below anything a stable robot can score in the arena
 #: (whose worst is about -12: 6 m from the target plus a 60 m path), finite so means stay finite.
 FAILED_FITNESS = -100.0
 FLY_HEIGHT_M = 1.0
+#: Distance from the start beyond which the state is taken to have exploded (not walked).
+RUNAWAY_DISTANCE_M = 50.0
 TAYLOR_DEGREE = 18  # as shared_cpg.linalg.expm
 _BLOCK = 40
 _BAD_WARNINGS = (
@@ -222,9 +227,8 @@ def _state_failure(qpos: np.ndarray, time_s: float, expected_time_s: float) -> s
         return "non-finite state"
     if abs(time_s - expected_time_s) > 1e-6:  # MuJoCo resets the data after a bad acceleration
         return "MuJoCo reset the simulation (bad acceleration)"
-    half = ARENA_SIZE_M / 2
-    if abs(qpos[0]) > half or abs(qpos[1]) > half:
-        return "core left the arena"
+    if abs(qpos[0]) > RUNAWAY_DISTANCE_M or abs(qpos[1]) > RUNAWAY_DISTANCE_M:
+        return "core ran away (exploded state)"
     if abs(qpos[2]) > FLY_HEIGHT_M:
         return "core flew off"
     return ""
@@ -549,8 +553,8 @@ class Simulation:
         if not np.isfinite(self.data.qpos).all():
             return "non-finite state"
         x, y, z = (float(v) for v in self.data.xpos[self._core_id])
-        if max(abs(x), abs(y)) > ARENA_SIZE_M / 2:
-            return "core left the arena"
+        if max(abs(x), abs(y)) > RUNAWAY_DISTANCE_M:
+            return "core ran away (exploded state)"
         if abs(z) > FLY_HEIGHT_M:
             return "core flew off"
         return ""

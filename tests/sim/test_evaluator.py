@@ -188,6 +188,28 @@ def test_an_exploding_simulation_is_flagged_failed_and_the_next_evaluation_is_un
     assert FAILED_FITNESS < -12  # below any stable run in the 10 x 10 m arena
 
 
+def test_walking_off_the_arena_is_scored_but_a_runaway_state_fails():
+    robot, _ = vector("snake")
+    evaluator = BodyEvaluator(robot.body, terrain=FLAT, protocol=Protocol(2.0, SIM_TARGETS))
+
+    def move_to(x_m):
+        def hook(k, theta, ctrl):
+            if k == 5:  # put the robot down past the arena's edge (or absurdly far away)
+                evaluator.data.qpos[0] = x_m
+
+        return hook
+
+    off_arena = evaluator.evaluate(robot.brain, on_tick=move_to(6.0))
+    assert not off_arena.unstable
+    assert off_arena.trajectory[-1][1] > 5.0
+    assert off_arena.fitness == pytest.approx(
+        point_navigation_fitness(off_arena.trajectory, SIM_TARGETS).fitness, abs=1e-12
+    )
+    runaway = evaluator.evaluate(robot.brain, on_tick=move_to(60.0))
+    assert runaway.unstable and "ran away" in runaway.reason
+    assert runaway.fitness == FAILED_FITNESS
+
+
 def test_results_are_plain_picklable_data():
     robot, _ = vector("stacked")
     result = evaluate(robot, protocol=Protocol(2.0, SIM_TARGETS))
