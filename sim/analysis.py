@@ -50,7 +50,9 @@ class Band:
     n: np.ndarray
 
 
-def confidence_band(values: np.ndarray, *, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def confidence_band(
+    values: np.ndarray, *, confidence: float = 0.95
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Mean and t x standard-error band over the first axis (runs), ignoring NaN entries.
 
     Args:
@@ -266,7 +268,9 @@ def correlation(x: Sequence[float], y: Sequence[float]) -> Correlation:
         return Correlation(n, math.nan, math.nan, math.nan, math.nan)
     pearson = stats.pearsonr(xs, ys)
     spearman = stats.spearmanr(xs, ys)
-    return Correlation(n, float(pearson.statistic), float(pearson.pvalue), float(spearman.statistic), float(spearman.pvalue))
+    return Correlation(
+        n, float(pearson.statistic), float(pearson.pvalue), float(spearman.statistic), float(spearman.pvalue)
+    )
 
 
 @dataclass(frozen=True)

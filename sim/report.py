@@ -127,7 +127,9 @@ def find_databases(results_dir: Path) -> list[Path]:
         raise ReportInputError(results_dir, "expected a folder of experiment databases, found no such folder")
     found = sorted(p for p in results_dir.rglob("*") if p.suffix in DATABASE_SUFFIXES and p.is_file())
     if not found:
-        raise ReportInputError(results_dir, f"expected experiment databases ({', '.join('*' + s for s in DATABASE_SUFFIXES)}), found none")
+        raise ReportInputError(
+            results_dir, f"expected experiment databases ({', '.join('*' + s for s in DATABASE_SUFFIXES)}), found none"
+        )
     return found
 
 
@@ -135,7 +137,9 @@ def _body(robot_json: dict, where: str) -> Body:
     try:
         return robot_from_dict(robot_json, source=where).body
     except RobotFileError as error:
-        raise ReportInputError(where, f"stored robot_json is not a valid robot ({error.field}: {error.message})") from None
+        raise ReportInputError(
+            where, f"stored robot_json is not a valid robot ({error.field}: {error.message})"
+        ) from None
 
 
 def _targets_from_config(config: dict) -> tuple[tuple[float, float], ...]:
@@ -207,12 +211,16 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
     systems = {r["system"] for r in runs}
     envs = {r["env"] for r in runs}
     if len(systems) != 1 or len(envs) != 1:
-        raise ReportInputError(path, f"expected one system and one environment per database, found {sorted(systems)} x {sorted(envs)}")
+        raise ReportInputError(
+            path, f"expected one system and one environment per database, found {sorted(systems)} x {sorted(envs)}"
+        )
     system, env = systems.pop(), envs.pop()
     for run in runs:
         unknown = sorted(set(run["schedule"]) - {analysis.FLAT, analysis.RUGGED})
         if unknown:
-            raise ReportInputError(path, f"runs.schedule of run {run['run_id']}: expected flat or rugged terrains, got {unknown[0]!r}")
+            raise ReportInputError(
+                path, f"runs.schedule of run {run['run_id']}: expected flat or rugged terrains, got {unknown[0]!r}"
+            )
     tag = path.stem
     robots: list[dict] = []
     population: list[dict] = []
@@ -242,7 +250,9 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
                 row["descriptor_distance"] = math.nan
                 row["tree_distance"] = math.nan
             else:
-                child_brain = storage.learned_brain(connection, run_id, row["robot_id"], before_generation=row["generation"] + 1)
+                child_brain = storage.learned_brain(
+                    connection, run_id, row["robot_id"], before_generation=row["generation"] + 1
+                )
                 parent_brain = storage.learned_brain(connection, run_id, parent, before_generation=row["generation"])
                 row["controller_similarity"] = analysis.cosine_similarity(child_brain, parent_brain)
                 genes = gene_slots(bodies[row["robot_id"]]).rows_cols()
@@ -250,7 +260,8 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
                     analysis.cosine_similarity(child_brain[genes], parent_brain[genes]) if genes[0].size else math.nan
                 )
                 row["descriptor_distance"] = morphology.descriptor_distance(
-                    [row[n] for n in morphology.DESCRIPTOR_NAMES], [by_id[parent][n] for n in morphology.DESCRIPTOR_NAMES]
+                    [row[n] for n in morphology.DESCRIPTOR_NAMES],
+                    [by_id[parent][n] for n in morphology.DESCRIPTOR_NAMES],
                 )
                 key = (trees[row["robot_id"]], trees[parent])
                 if key not in tree_cache:
@@ -262,7 +273,10 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
             population.append({**m, "run": label})
         reevals = storage.reevaluations(connection, run_id, arrays=True)
         for r in reevals:
-            reevaluations.append({k: v for k, v in r.items() if k not in ("brain_start", "brain_learned", "trajectory", "robot_json")} | {"run": label})
+            reevaluations.append(
+                {k: v for k, v in r.items() if k not in ("brain_start", "brain_learned", "trajectory", "robot_json")}
+                | {"run": label}
+            )
         if members:
             last = max(m["generation"] for m in members)
             latest_reeval = {}
@@ -277,7 +291,11 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
                     traj, rj = source["trajectory"], source["robot_json"]
                 else:
                     traj, rj = storage.trajectory(connection, run_id, m["robot_id"]), robot_json[m["robot_id"]]
-                final.append(FinalRobot(label, m["robot_id"], last, m["terrain"], float(m["fitness_after"]), np.asarray(traj), rj))
+                final.append(
+                    FinalRobot(
+                        label, m["robot_id"], last, m["terrain"], float(m["fitness_after"]), np.asarray(traj), rj
+                    )
+                )
     if not robots:
         raise ReportInputError(path, "expected at least one committed generation, found no robots")
     final.sort(key=lambda f: -f.fitness)
@@ -455,7 +473,9 @@ def figure_fitness(setups: _Setups, out: Path) -> Section:
     if axes:
         axes[0].legend(fontsize=7)
     _save(fig, out / "fitness.png")
-    _write_csv(out / "fitness.csv", ["env", "system", "statistic", "generation", "mean", "ci95_low", "ci95_high", "runs"], rows)
+    _write_csv(
+        out / "fitness.csv", ["env", "system", "statistic", "generation", "mean", "ci95_low", "ci95_high", "runs"], rows
+    )
     return Section(
         "Fitness per generation",
         "Lines: mean over runs of each run's mean population fitness (after learning); dots: mean "
@@ -482,7 +502,10 @@ def figure_learning_delta(setups: _Setups, out: Path) -> Section:
                 analysis.learning_delta([r["fitness_before"] for r in robots], [r["fitness_after"] for r in robots]),
             )
             _band_plot(ax, band, setups.colour(system), system)
-            rows += [(env, system, int(g), m, lo, hi, int(n)) for g, m, lo, hi, n in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)]
+            rows += [
+                (env, system, int(g), m, lo, hi, int(n))
+                for g, m, lo, hi, n in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)
+            ]
         _mark_changes(ax, setups.schedule(env))
         ax.set_title(env)
         ax.set_xlabel("generation")
@@ -490,7 +513,9 @@ def figure_learning_delta(setups: _Setups, out: Path) -> Section:
     if axes:
         axes[0].legend(fontsize=7)
     _save(fig, out / "learning_delta.png")
-    _write_csv(out / "learning_delta.csv", ["env", "system", "generation", "mean", "ci95_low", "ci95_high", "runs"], rows)
+    _write_csv(
+        out / "learning_delta.csv", ["env", "system", "generation", "mean", "ci95_low", "ci95_high", "runs"], rows
+    )
     return Section(
         "Learning delta",
         "Fitness after learning minus fitness before learning of the robots born in each generation "
@@ -525,13 +550,24 @@ def figure_transferability(setups: _Setups, out: Path) -> tuple[Section, dict]:
                 for r in reevals
             ]
             transfers = analysis.transferability(survivors)
-            per_run += [(env, system, t.run, t.generation, t.direction, t.mean_before, t.mean_after, t.ratio, t.survivors) for t in transfers]
+            per_run += [
+                (env, system, t.run, t.generation, t.direction, t.mean_before, t.mean_after, t.ratio, t.survivors)
+                for t in transfers
+            ]
             for direction, ratios in analysis.transfer_by_direction(transfers).items():
                 values[(env, system, direction)] = ratios
-    dynamic = [env for env in setups.envs if any(values.get((env, s, analysis.ALL_CHANGES), np.array([])).size for s in setups.systems)]
+    dynamic = [
+        env
+        for env in setups.envs
+        if any(values.get((env, s, analysis.ALL_CHANGES), np.array([])).size for s in setups.systems)
+    ]
     tests = []
     fig, axes = plt.subplots(1, 3, figsize=(14, 4), squeeze=False)
-    titles = {analysis.EASY_TO_COMPLEX: "easy to complex", analysis.COMPLEX_TO_EASY: "complex to easy", analysis.ALL_CHANGES: "all changes"}
+    titles = {
+        analysis.EASY_TO_COMPLEX: "easy to complex",
+        analysis.COMPLEX_TO_EASY: "complex to easy",
+        analysis.ALL_CHANGES: "all changes",
+    }
     width = 0.8 / max(len(setups.systems), 1)
     for ax, direction in zip(axes[0], analysis.DIRECTIONS, strict=True):
         for e, env in enumerate(dynamic):
@@ -539,27 +575,52 @@ def figure_transferability(setups: _Setups, out: Path) -> tuple[Section, dict]:
                 v = values.get((env, system, direction), np.array([]))
                 x = e + (s - (len(setups.systems) - 1) / 2) * width
                 if v.size:
-                    ax.bar(x, v.mean(), width * 0.9, color=setups.colour(system), alpha=0.6, label=system if e == 0 else None)
+                    ax.bar(
+                        x,
+                        v.mean(),
+                        width * 0.9,
+                        color=setups.colour(system),
+                        alpha=0.6,
+                        label=system if e == 0 else None,
+                    )
                     ax.plot(np.full(v.size, x), v, ".", color="k", markersize=3)
             if len(setups.systems) >= 2:
                 a = values.get((env, setups.systems[0], direction), np.array([]))
                 b = values.get((env, setups.systems[1], direction), np.array([]))
                 result = analysis.compare_systems(a, b)
-                tests.append((env, direction, setups.systems[0], setups.systems[1], result.n_a, result.n_b,
-                              float(np.mean(a)) if a.size else math.nan, float(np.mean(b)) if b.size else math.nan,
-                              result.test, result.statistic, result.p_value))
+                tests.append(
+                    (
+                        env,
+                        direction,
+                        setups.systems[0],
+                        setups.systems[1],
+                        result.n_a,
+                        result.n_b,
+                        float(np.mean(a)) if a.size else math.nan,
+                        float(np.mean(b)) if b.size else math.nan,
+                        result.test,
+                        result.statistic,
+                        result.p_value,
+                    )
+                )
         ax.axhline(1.0, color="grey", linewidth=0.8)
         p_values = {t[0]: t[-1] for t in tests if t[1] == direction}
         ax.set_xticks(range(len(dynamic)), [f"{env}\np={_fmt_p(p_values.get(env, math.nan))}" for env in dynamic])
         ax.set_title(titles[direction])
         ax.set_ylabel("transferability (after / before)")
         if not any(values.get((env, s, direction), np.array([])).size for env in dynamic for s in setups.systems):
-            ax.text(0.5, 0.5, "no change with a ratio\nin this direction", ha="center", va="center", transform=ax.transAxes)
+            ax.text(
+                0.5, 0.5, "no change with a ratio\nin this direction", ha="center", va="center", transform=ax.transAxes
+            )
     handles, labels = axes[0][0].get_legend_handles_labels()
     if handles:
         axes[0][0].legend(fontsize=7)
     _save(fig, out / "transferability.png")
-    _write_csv(out / "transferability.csv", ["env", "system", "run", "generation", "direction", "mean_before", "mean_after", "ratio", "survivors"], per_run)
+    _write_csv(
+        out / "transferability.csv",
+        ["env", "system", "run", "generation", "direction", "mean_before", "mean_after", "ratio", "survivors"],
+        per_run,
+    )
     _write_csv(
         out / "transferability_tests.csv",
         ["env", "direction", "system_a", "system_b", "n_a", "n_b", "mean_a", "mean_b", "test", "statistic", "p_value"],
@@ -624,17 +685,32 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
                 used = [r for r in rows if math.isfinite(r[key])]
                 if not used:
                     continue
-                band = analysis.generation_band([r["run"] for r in used], [r["generation"] for r in used], [r[key] for r in used])
+                band = analysis.generation_band(
+                    [r["run"] for r in used], [r["generation"] for r in used], [r[key] for r in used]
+                )
                 _band_plot(ax, band, setups.colour(system), system)
-                band_rows += [(env, system, key, int(g), m, lo, hi, int(c)) for g, m, lo, hi, c in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)]
+                band_rows += [
+                    (env, system, key, int(g), m, lo, hi, int(c))
+                    for g, m, lo, hi, c in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)
+                ]
                 children = [r for r in rows if r.get("fitter_parent_id") is not None and math.isfinite(r[key])]
                 x = [r[key] for r in children]
                 y = [r["fitness_after"] for r in children]
                 c = analysis.correlation(x, y)
                 corr_rows.append((env, system, key, c.n, c.pearson_r, c.pearson_p, c.spearman_rho, c.spearman_p))
-                sax.plot(x, y, ".", color=setups.colour(system), alpha=0.35, markersize=3,
-                         label=f"{system}: r={_fmt(c.pearson_r, 2)}, rho={_fmt(c.spearman_rho, 2)}")
-                point_rows += [(env, system, r["run"], r["robot_id"], r["generation"], key, r[key], r["fitness_after"]) for r in children]
+                sax.plot(
+                    x,
+                    y,
+                    ".",
+                    color=setups.colour(system),
+                    alpha=0.35,
+                    markersize=3,
+                    label=f"{system}: r={_fmt(c.pearson_r, 2)}, rho={_fmt(c.spearman_rho, 2)}",
+                )
+                point_rows += [
+                    (env, system, r["run"], r["robot_id"], r["generation"], key, r[key], r["fitness_after"])
+                    for r in children
+                ]
             _mark_changes(ax, setups.schedule(env))
             ax.set_title(f"{env}: {title}", fontsize=9)
             ax.set_xlabel("generation")
@@ -647,12 +723,27 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
         axes[i][0].legend(fontsize=7)
     _save(fig, out / "similarity.png")
     _save(sfig, out / "similarity_scatter.png")
-    _write_csv(out / "similarity.csv", ["env", "system", "similarity", "generation", "mean", "ci95_low", "ci95_high", "runs"], band_rows)
-    _write_csv(out / "similarity_scatter.csv", ["env", "system", "run", "robot_id", "generation", "similarity", "value", "fitness"], point_rows)
-    _write_csv(out / "correlations.csv", ["env", "system", "similarity", "n", "pearson_r", "pearson_p", "spearman_rho", "spearman_p"], corr_rows)
+    _write_csv(
+        out / "similarity.csv",
+        ["env", "system", "similarity", "generation", "mean", "ci95_low", "ci95_high", "runs"],
+        band_rows,
+    )
+    _write_csv(
+        out / "similarity_scatter.csv",
+        ["env", "system", "run", "robot_id", "generation", "similarity", "value", "fitness"],
+        point_rows,
+    )
+    _write_csv(
+        out / "correlations.csv",
+        ["env", "system", "similarity", "n", "pearson_r", "pearson_p", "spearman_rho", "spearman_p"],
+        corr_rows,
+    )
     table = _html_table(
         ["environment", "system", "similarity", "n", "Pearson r (p)", "Spearman rho (p)"],
-        [(e, s, k.replace("_similarity", ""), n, f"{_fmt(r, 2)} ({_fmt_p(rp)})", f"{_fmt(rho, 2)} ({_fmt_p(sp)})") for e, s, k, n, r, rp, rho, sp in corr_rows],
+        [
+            (e, s, k.replace("_similarity", ""), n, f"{_fmt(r, 2)} ({_fmt_p(rp)})", f"{_fmt(rho, 2)} ({_fmt_p(sp)})")
+            for e, s, k, n, r, rp, rho, sp in corr_rows
+        ],
     )
     return [
         Section(
@@ -710,7 +801,9 @@ def figure_pca(setups: _Setups, out: Path) -> Section:
             ax.set_title(env)
             continue
         result = analysis.pca(np.array(samples))
-        scores = result.scores if result.scores.shape[1] == 2 else np.column_stack([result.scores, np.zeros(len(samples))])
+        scores = (
+            result.scores if result.scores.shape[1] == 2 else np.column_stack([result.scores, np.zeros(len(samples))])
+        )
         for system in setups.systems:
             mask = np.array([s == system for s in systems])
             if not mask.any():
@@ -724,8 +817,21 @@ def figure_pca(setups: _Setups, out: Path) -> Section:
         reach = float(np.max(np.abs(scores))) if np.max(np.abs(scores)) > 0 else 1.0
         arrow_scale = 0.8 * reach / max(float(np.max(np.abs(loadings))), 1e-9)
         for name, (lx, ly) in zip(morphology.DESCRIPTOR_NAMES, loadings, strict=True):
-            ax.annotate("", xy=(lx * arrow_scale, ly * arrow_scale), xytext=(0, 0), arrowprops=dict(arrowstyle="->", color="#444444"))
-            ax.text(lx * arrow_scale * 1.1, ly * arrow_scale * 1.1, name, fontsize=7, color="#444444", ha="center", va="center")
+            ax.annotate(
+                "",
+                xy=(lx * arrow_scale, ly * arrow_scale),
+                xytext=(0, 0),
+                arrowprops=dict(arrowstyle="->", color="#444444"),
+            )
+            ax.text(
+                lx * arrow_scale * 1.1,
+                ly * arrow_scale * 1.1,
+                name,
+                fontsize=7,
+                color="#444444",
+                ha="center",
+                va="center",
+            )
             loading_rows.append((env, name, lx, ly))
         ax.set_xlim(min(ax.get_xlim()[0], -1.2 * reach), max(ax.get_xlim()[1], 1.2 * reach))
         ax.set_ylim(min(ax.get_ylim()[0], -1.2 * reach), max(ax.get_ylim()[1], 1.2 * reach))
@@ -840,14 +946,25 @@ def draw_body(ax_top, ax_side, body: Body) -> None:
         side = _MODULE_SIDE[m.type]
         x, y, z = m.position
         for ax, (u, v) in ((ax_top, (x, y)), (ax_side, (x, z))):
-            ax.add_patch(Rectangle((u - side / 2, v - side / 2), side, side, facecolor=_MODULE_COLOURS[m.type], edgecolor="k", linewidth=0.8))
+            ax.add_patch(
+                Rectangle(
+                    (u - side / 2, v - side / 2),
+                    side,
+                    side,
+                    facecolor=_MODULE_COLOURS[m.type],
+                    edgecolor="k",
+                    linewidth=0.8,
+                )
+            )
         if m.parent is not None:
             p = body.module(m.parent).position
             ax_top.plot([p[0], x], [p[1], y], "-", color="#333333", linewidth=0.8, zorder=0)
             ax_side.plot([p[0], x], [p[2], z], "-", color="#333333", linewidth=0.8, zorder=0)
         if m.type == "hinge":
             a = m.axis_y  # the joint axis
-            ax_top.plot([x - 0.3 * a[0], x + 0.3 * a[0]], [y - 0.3 * a[1], y + 0.3 * a[1]], "-", color="k", linewidth=1.5)
+            ax_top.plot(
+                [x - 0.3 * a[0], x + 0.3 * a[0]], [y - 0.3 * a[1], y + 0.3 * a[1]], "-", color="k", linewidth=1.5
+            )
     for ax, label in ((ax_top, "y (left)"), (ax_side, "z (up)")):
         cells = [m.position for m in body.modules]
         ax.set_xlim(min(c[0] for c in cells) - 1, max(c[0] for c in cells) + 1)
@@ -876,7 +993,14 @@ def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> S
     with tempfile.TemporaryDirectory() as tmp:
         for k, (_env, _system, f) in enumerate(best):
             terrain_seed = int(exp_of[k].runs[0]["config"].get("terrain_seed", 0))
-            jobs.append({"robot_json": f.robot_json, "png": str(Path(tmp) / f"render_{k}.png"), "terrain": f.terrain, "terrain_seed": terrain_seed})
+            jobs.append(
+                {
+                    "robot_json": f.robot_json,
+                    "png": str(Path(tmp) / f"render_{k}.png"),
+                    "terrain": f.terrain,
+                    "terrain_seed": terrain_seed,
+                }
+            )
         backend = render_robots(jobs) if render == "auto" else None
         method = f"MuJoCo offscreen render ({backend})" if backend else "drawing of the module boxes (no GL backend)"
         rows, figures = [], []
@@ -895,8 +1019,34 @@ def figure_best_robots(setups: _Setups, out: Path, *, render: str = "auto") -> S
             figures.append(f"{name}.png")
             body = _body(f.robot_json, name)
             picture = f"render ({backend})" if backend else "drawing"
-            rows.append((env, system, f.run, f.robot_id, f.generation, f.terrain, f.fitness, len(body.modules), len(body.hinges), picture, f"{name}.robot.json"))
-    header = ["env", "system", "run", "robot_id", "generation", "terrain", "fitness", "modules", "hinges", "picture", "robot_json"]
+            rows.append(
+                (
+                    env,
+                    system,
+                    f.run,
+                    f.robot_id,
+                    f.generation,
+                    f.terrain,
+                    f.fitness,
+                    len(body.modules),
+                    len(body.hinges),
+                    picture,
+                    f"{name}.robot.json",
+                )
+            )
+    header = [
+        "env",
+        "system",
+        "run",
+        "robot_id",
+        "generation",
+        "terrain",
+        "fitness",
+        "modules",
+        "hinges",
+        "picture",
+        "robot_json",
+    ]
     _write_csv(out / "best_robots.csv", header, rows)
     return Section(
         "Best robot of each setup",
@@ -922,8 +1072,17 @@ def figure_trajectories(setups: _Setups, out: Path) -> Section:
             traj = f.trajectory
             if traj.size == 0:
                 continue
-            ax.plot(traj[:, 1], traj[:, 2], "-", color=cmap(k / max(len(finals) - 1, 1)), linewidth=1, label=f"{f.fitness:.2f}" if k < 3 else None)
-            rows += [(env, system, k + 1, f.run, f.robot_id, f.fitness, float(t), float(x), float(y)) for t, x, y in traj]
+            ax.plot(
+                traj[:, 1],
+                traj[:, 2],
+                "-",
+                color=cmap(k / max(len(finals) - 1, 1)),
+                linewidth=1,
+                label=f"{f.fitness:.2f}" if k < 3 else None,
+            )
+            rows += [
+                (env, system, k + 1, f.run, f.robot_id, f.fitness, float(t), float(x), float(y)) for t, x, y in traj
+            ]
         ax.plot([0], [0], "ks", markersize=6, label="start")
         tx = [t[0] for t in targets]
         ty = [t[1] for t in targets]
@@ -936,7 +1095,9 @@ def figure_trajectories(setups: _Setups, out: Path) -> Section:
         ax.set_ylabel("y (m)")
         ax.legend(fontsize=6, loc="best")
     _save(fig, out / "trajectories.png")
-    _write_csv(out / "trajectories.csv", ["env", "system", "rank", "run", "robot_id", "fitness", "t_s", "x_m", "y_m"], rows)
+    _write_csv(
+        out / "trajectories.csv", ["env", "system", "rank", "run", "robot_id", "fitness", "t_s", "x_m", "y_m"], rows
+    )
     return Section(
         "Trajectories of the best robots",
         f"The core's path of the {N_TRAJECTORIES} fittest robots of the last generation (all runs "
@@ -999,7 +1160,16 @@ def summary(setups: _Setups, out: Path) -> Section:
     _write_csv(out / "summary.csv", header, rows)
     names = f"{pair[0]} / {pair[1]}" if pair else "n/a"
     table = _html_table(
-        ["environment", "system", "runs", "final mean [95 % CI]", "final max [95 % CI]", "best", f"ratio {names} (mean / max)", "p (mean / max)"],
+        [
+            "environment",
+            "system",
+            "runs",
+            "final mean [95 % CI]",
+            "final max [95 % CI]",
+            "best",
+            f"ratio {names} (mean / max)",
+            "p (mean / max)",
+        ],
         html_rows,
     )
     return Section(
@@ -1034,7 +1204,9 @@ def what_was_run(experiments: Sequence[Experiment], out: Path) -> Section:
     rows, blocks = [], []
     for e in experiments:
         births = len(e.robots)
-        evaluations = sum(int(r.get("evaluations", 0)) for r in e.robots) + sum(int(r.get("evaluations", 0)) for r in e.reevaluations)
+        evaluations = sum(int(r.get("evaluations", 0)) for r in e.robots) + sum(
+            int(r.get("evaluations", 0)) for r in e.reevaluations
+        )
         seeds = sorted({int(r["seed"]) for r in e.runs})
         finished = sum(1 for r in e.runs if r.get("finished"))
         generations = max((r["last_generation"] for r in e.runs), default=-1) + 1
@@ -1042,7 +1214,9 @@ def what_was_run(experiments: Sequence[Experiment], out: Path) -> Section:
         argv = recorded_command.get("argv") if isinstance(recorded_command, dict) else None
         command = "python -m sim.evolve " + " ".join(str(a) for a in argv[1:]) if argv else "not recorded"
         recorded_versions = e.metadata.get("versions")
-        toolkit = recorded_versions.get("git", "not recorded") if isinstance(recorded_versions, dict) else "not recorded"
+        toolkit = (
+            recorded_versions.get("git", "not recorded") if isinstance(recorded_versions, dict) else "not recorded"
+        )
         rows.append(
             (str(e.path), e.env, e.system, len(e.runs), finished, generations, births, len(e.reevaluations), evaluations,
              " ".join(map(str, seeds)), toolkit, command)
@@ -1060,7 +1234,11 @@ def what_was_run(experiments: Sequence[Experiment], out: Path) -> Section:
     _write_csv(out / "experiments.csv", header, rows)
     versions = _versions()
     (out / "report_info.json").write_text(
-        json.dumps({"command": sys.argv, "created_utc": datetime.now(UTC).isoformat(timespec="seconds"), "versions": versions}, indent=2) + "\n",
+        json.dumps(
+            {"command": sys.argv, "created_utc": datetime.now(UTC).isoformat(timespec="seconds"), "versions": versions},
+            indent=2,
+        )
+        + "\n",
         encoding="utf-8",
     )
     text = (
@@ -1069,12 +1247,16 @@ def what_was_run(experiments: Sequence[Experiment], out: Path) -> Section:
         "stored (versions, host, command) follow; the same seed and configuration reproduce a run "
         "exactly. Report made with: " + ", ".join(f"{k} {v}" for k, v in versions.items()) + "."
     )
-    return Section("What was run", text, [], ["experiments.csv", "report_info.json"], [_html_table(header, rows)] + blocks)
+    return Section(
+        "What was run", text, [], ["experiments.csv", "report_info.json"], [_html_table(header, rows)] + blocks
+    )
 
 
 def _html_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(_csv_value(v)))}</td>" for v in row) + "</tr>" for row in rows)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(_csv_value(v)))}</td>" for v in row) + "</tr>" for row in rows
+    )
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
@@ -1091,7 +1273,9 @@ th { background: #f3f3f3; } pre { background: #f7f7f7; padding: 0.6em; overflow-
 
 def write_html(sections: Sequence[Section], out: Path, *, title: str, intro: str) -> Path:
     """Write ``report.html`` (relative links to the PNG and CSV files beside it)."""
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"]
+    parts = [
+        f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
+    ]
     parts.append(f"<h1>{html.escape(title)}</h1><p>{html.escape(intro)}</p><ul>")
     parts += [f"<li><a href='#s{i}'>{html.escape(s.title)}</a></li>" for i, s in enumerate(sections)]
     parts.append("</ul>")
@@ -1100,7 +1284,11 @@ def write_html(sections: Sequence[Section], out: Path, *, title: str, intro: str
         parts += [f"<img src='{html.escape(f)}' alt='{html.escape(s.title)}'>" for f in s.figures]
         parts += s.tables
         if s.csvs:
-            parts.append("<p class='csv'>Data: " + ", ".join(f"<a href='{html.escape(c)}'>{html.escape(c)}</a>" for c in s.csvs) + "</p>")
+            parts.append(
+                "<p class='csv'>Data: "
+                + ", ".join(f"<a href='{html.escape(c)}'>{html.escape(c)}</a>" for c in s.csvs)
+                + "</p>"
+            )
     parts.append("</body></html>\n")
     path = out / "report.html"
     path.write_text("\n".join(parts), encoding="utf-8")
@@ -1173,8 +1361,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             "trajectories, and a summary table. Every figure is a PNG with its CSV data beside it."
         ),
     )
-    parser.add_argument("results_dir", metavar="RESULTS_DIR", type=Path, help="folder with *.sqlite / *.db experiment databases (searched recursively)")
-    parser.add_argument("--out", type=Path, default=None, help="report folder (default: RESULTS_DIR/report); replaced if it exists")
+    parser.add_argument(
+        "results_dir",
+        metavar="RESULTS_DIR",
+        type=Path,
+        help="folder with *.sqlite / *.db experiment databases (searched recursively)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="report folder (default: RESULTS_DIR/report); replaced if it exists"
+    )
     parser.add_argument(
         "--render",
         choices=("auto", "drawing"),

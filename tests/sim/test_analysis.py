@@ -99,7 +99,9 @@ def test_transferability_of_a_made_up_survivor_table():
 
 def test_transferability_rejects_a_non_change():
     with pytest.raises(ValueError, match="flat"):
-        transferability([dict(run=0, generation=3, terrain_before="flat", terrain_after="flat", fitness_before=1, fitness_after=1)])
+        transferability(
+            [dict(run=0, generation=3, terrain_before="flat", terrain_after="flat", fitness_before=1, fitness_after=1)]
+        )
 
 
 def test_mann_whitney_exact_p():
@@ -130,7 +132,9 @@ def test_cosine_similarity_known_vectors():
     assert cosine_similarity(np.array([1.0, 0.0]), np.array([0.0, 1.0])) == 0.0
     assert cosine_similarity(np.array([1.0, 1.0]), np.array([2.0, 2.0])) == pytest.approx(1.0)
     assert cosine_similarity(np.array([1.0, 0.0]), np.array([-3.0, 0.0])) == pytest.approx(-1.0)
-    assert cosine_similarity(np.array([1.0, 2.0, 3.0]), np.array([4.0, 5.0, 6.0])) == pytest.approx(32 / math.sqrt(14 * 77))
+    assert cosine_similarity(np.array([1.0, 2.0, 3.0]), np.array([4.0, 5.0, 6.0])) == pytest.approx(
+        32 / math.sqrt(14 * 77)
+    )
     assert cosine_similarity(np.ones((2, 3)), np.ones((2, 3))) == pytest.approx(1.0)
     assert cosine_similarity(None, np.ones(3)) == 0.0  # initial population: no parent
     assert cosine_similarity(np.zeros(3), np.ones(3)) == 0.0

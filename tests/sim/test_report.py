@@ -43,7 +43,21 @@ FIGURES = (
 def micro_results(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("results")
     code = evolve.main(
-        ["--preset", "micro", "--env", "flat_5", "--runs", "2", "--workers", "1", "--no-export", "--seed", "3", "--out", str(out)]
+        [
+            "--preset",
+            "micro",
+            "--env",
+            "flat_5",
+            "--runs",
+            "2",
+            "--workers",
+            "1",
+            "--no-export",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+        ]
     )
     assert code == 0
     assert sorted(p.name for p in out.glob("*.sqlite")) == ["flat_5-darwinian.sqlite", "flat_5-lamarckian.sqlite"]
@@ -112,7 +126,12 @@ def test_report_numbers_match_the_databases(micro_results, tmp_path):
         per_run_mean, per_run_max = [], []
         for (run_id,) in db.execute("SELECT run_id FROM runs ORDER BY run_id"):
             (last,) = db.execute("SELECT MAX(generation) FROM population WHERE run_id = ?", (run_id,)).fetchone()
-            values = [v for (v,) in db.execute("SELECT fitness_after FROM population WHERE run_id = ? AND generation = ?", (run_id, last))]
+            values = [
+                v
+                for (v,) in db.execute(
+                    "SELECT fitness_after FROM population WHERE run_id = ? AND generation = ?", (run_id, last)
+                )
+            ]
             per_run_mean.append(np.mean(values))
             per_run_max.append(np.max(values))
         finals[system] = per_run_mean
@@ -124,7 +143,14 @@ def test_report_numbers_match_the_databases(micro_results, tmp_path):
 
         # generation 0 mean fitness: mean over runs of each run's population mean
         gen0 = [
-            np.mean([v for (v,) in db.execute("SELECT fitness_after FROM population WHERE run_id = ? AND generation = 0", (r,))])
+            np.mean(
+                [
+                    v
+                    for (v,) in db.execute(
+                        "SELECT fitness_after FROM population WHERE run_id = ? AND generation = 0", (r,)
+                    )
+                ]
+            )
             for r in (0, 1)
         ]
         row0 = next(r for r in fitness if r["system"] == system and r["statistic"] == "mean" and r["generation"] == "0")
@@ -234,10 +260,14 @@ def test_terrain_changes():
 
 
 def test_drawing_of_a_body_places_every_module():
-    body = build_body([ModuleSpec(0, "core"), ModuleSpec(1, "hinge", 0, "left"), ModuleSpec(2, "brick", 1, "front", 90)])
+    body = build_body(
+        [ModuleSpec(0, "core"), ModuleSpec(1, "hinge", 0, "left"), ModuleSpec(2, "brick", 1, "front", 90)]
+    )
     fig, (top, side) = plt.subplots(1, 2)
     report.draw_body(top, side, body)
-    centres = sorted((round(p.get_x() + p.get_width() / 2, 6), round(p.get_y() + p.get_height() / 2, 6)) for p in top.patches)
+    centres = sorted(
+        (round(p.get_x() + p.get_width() / 2, 6), round(p.get_y() + p.get_height() / 2, 6)) for p in top.patches
+    )
     assert centres == [(0.0, 0.0), (0.0, 1.0), (0.0, 2.0)]
     assert len(side.patches) == 3
     plt.close(fig)
@@ -248,13 +278,14 @@ def test_offscreen_render_of_a_robot(tmp_path):
     png = tmp_path / "spider.png"
     backend = report.render_robots([{"robot_json": robot, "png": str(png), "terrain": "rugged", "terrain_seed": 0}])
     if backend is None:
-        pytest.skip(f"no offscreen GL backend works here (tried MUJOCO_GL in {report._gl_candidates()}); the report draws instead")
+        pytest.skip(
+            f"no offscreen GL backend works here (tried MUJOCO_GL in {report._gl_candidates()}); the report draws instead"
+        )
     image = mpimg.imread(png)
     assert image.shape[:2] == report.RENDER_SIZE_PX
     # the yellow core must be in the picture: some pixels with high red+green and low blue
     rgb = image[..., :3]
     assert np.any((rgb[..., 0] > 0.7) & (rgb[..., 1] > 0.6) & (rgb[..., 2] < 0.3))
-
 
 
 def test_confidence_ellipse_axes():
