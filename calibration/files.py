@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from shared_cpg.strict_json import DataFileError
+
 CAMERA_FORMAT = "camera-calibration"
 FLOOR_LAYOUT_FORMAT = "floor-layout"
 FLOOR_FORMAT = "floor-calibration"
@@ -41,14 +43,8 @@ _KIND_HINT = {
 }
 
 
-class CalibrationFileError(ValueError):
+class CalibrationFileError(DataFileError):
     """A calibration file that cannot be used; the message is one line."""
-
-    def __init__(self, source: str, field: str, message: str):
-        super().__init__(f"{source}: {field}: {message}")
-        self.source = source
-        self.field = field
-        self.message = message
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from shared_cpg.strict_json import DataFileError, FieldReader, describe, first_non_finite, is_int, parse
+
 FORMAT = "hardware.json"
 VERSION = 1
 SUPPORTED_VERSIONS = (1,)
@@ -48,14 +50,8 @@ DEFAULT_HSV_RANGES: tuple[tuple[tuple[int, int, int], tuple[int, int, int]], ...
 )
 
 
-class HardwareFileError(ValueError):
+class HardwareFileError(DataFileError):
     """A hardware description that cannot be used; the message is one line."""
-
-    def __init__(self, source: str, field: str, message: str):
-        super().__init__(f"{source}: {field}: {message}")
-        self.source = source
-        self.field = field
-        self.message = message
 
 
 @dataclass(frozen=True)
@@ -131,62 +127,9 @@ class Hardware:
         raise KeyError(hinge_id)
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _kind(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return f"boolean {str(value).lower()}"
-    if isinstance(value, (int, float)):
-        return f"number {value!r}"
-    if isinstance(value, str):
-        return f"string {value!r}"
-    if isinstance(value, list):
-        return "an array"
-    return "an object"
-
-
-class _Reader:
+class _Reader(FieldReader):
     def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, field: str, message: str) -> HardwareFileError:
-        return HardwareFileError(self.source, field, message)
-
-    def obj(self, value: Any, field: str, *, allowed: set[str], required: tuple[str, ...] = ()) -> dict:
-        if not isinstance(value, dict):
-            raise self.fail(field or "document", f"expected an object, got {_kind(value)}")
-        unknown = sorted(set(value) - allowed)
-        if unknown:
-            where = f"{field}.{unknown[0]}" if field else unknown[0]
-            raise self.fail(where, f"unknown field; expected one of {', '.join(sorted(allowed))}")
-        for key in required:
-            if key not in value:
-                raise self.fail(f"{field}.{key}" if field else key, "missing required field")
-        return value
-
-    def integer(self, value: Any, field: str, *, low: int | None = None, high: int | None = None) -> int:
-        if not _is_int(value):
-            raise self.fail(field, f"expected an integer, got {_kind(value)}")
-        if (low is not None and value < low) or (high is not None and value > high):
-            raise self.fail(field, f"expected an integer in [{low}, {high}], got {value}")
-        return value
-
-    def number(
-        self, value: Any, field: str, *, low: float | None = None, high: float | None = None, open_low: bool = False
-    ) -> float:
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise self.fail(field, f"expected a number, got {_kind(value)}")
-        if not math.isfinite(value):
-            raise self.fail(field, f"expected a finite number, got {value!r}")
-        too_low = low is not None and (value <= low if open_low else value < low)
-        if too_low or (high is not None and value > high):
-            bracket = "(" if open_low else "["
-            raise self.fail(field, f"expected a number in {bracket}{low}, {high}], got {value!r}")
-        return float(value)
+        super().__init__(source, HardwareFileError)
 
     def optional_pin(self, value: Any, field: str) -> int | None:
         if value is None:
@@ -200,22 +143,22 @@ def _address(r: _Reader, value: Any, field: str) -> int:
         try:
             value = int(value, 16) if value.lower().startswith("0x") else int(value)
         except ValueError:
-            raise r.fail(field, f'expected an I2C address like 64 or "0x40", got {_kind(value)}') from None
+            raise r.fail(field, f'expected an I2C address like 64 or "0x40", got {describe(value)}') from None
     return r.integer(value, field, low=0x03, high=0x77)
 
 
 def _hsv_ranges(r: _Reader, value: Any, field: str) -> tuple:
     if not isinstance(value, list) or not value:
-        raise r.fail(field, f"expected a non-empty array of [[h, s, v], [h, s, v]] ranges, got {_kind(value)}")
+        raise r.fail(field, f"expected a non-empty array of [[h, s, v], [h, s, v]] ranges, got {describe(value)}")
     ranges = []
     for i, pair in enumerate(value):
         where = f"{field}[{i}]"
         if not isinstance(pair, list) or len(pair) != 2:
-            raise r.fail(where, f"expected [[h, s, v] low, [h, s, v] high], got {_kind(pair)}")
+            raise r.fail(where, f"expected [[h, s, v] low, [h, s, v] high], got {describe(pair)}")
         bounds = []
         for j, triple in enumerate(pair):
             if not isinstance(triple, list) or len(triple) != 3:
-                raise r.fail(f"{where}[{j}]", f"expected an [h, s, v] triple, got {_kind(triple)}")
+                raise r.fail(f"{where}[{j}]", f"expected an [h, s, v] triple, got {describe(triple)}")
             limits = (179, 255, 255)
             bounds.append(
                 tuple(r.integer(c, f"{where}[{j}][{k}]", low=0, high=limits[k]) for k, c in enumerate(triple))
@@ -240,8 +183,8 @@ def _servo(r: _Reader, value: Any, where: str) -> ServoCalibration:
         min_pulse_us=r.number(s["min_pulse_us"], f"{where}.min_pulse_us", low=low_us, high=high_us),
         max_pulse_us=r.number(s["max_pulse_us"], f"{where}.max_pulse_us", low=low_us, high=high_us),
     )
-    if not _is_int(servo.direction) or servo.direction not in (1, -1):
-        raise r.fail(f"{where}.direction", f"expected 1 or -1, got {_kind(servo.direction)}")
+    if not is_int(servo.direction) or servo.direction not in (1, -1):
+        raise r.fail(f"{where}.direction", f"expected 1 or -1, got {describe(servo.direction)}")
     if servo.min_pulse_us >= servo.max_pulse_us:
         raise r.fail(
             f"{where}.max_pulse_us",
@@ -278,11 +221,11 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
     }
     top = r.obj(data, "", allowed=top_keys, required=("format", "version", "servos"))
     if top["format"] != FORMAT:
-        raise r.fail("format", f"expected {FORMAT!r}, got {_kind(top['format'])}")
-    if not _is_int(top["version"]) or top["version"] not in SUPPORTED_VERSIONS:
-        raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS}, got {_kind(top['version'])}")
+        raise r.fail("format", f"expected {FORMAT!r}, got {describe(top['format'])}")
+    if not is_int(top["version"]) or top["version"] not in SUPPORTED_VERSIONS:
+        raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS}, got {describe(top['version'])}")
     if "meta" in top and not isinstance(top["meta"], dict):
-        raise r.fail("meta", f"expected an object, got {_kind(top['meta'])}")
+        raise r.fail("meta", f"expected an object, got {describe(top['meta'])}")
 
     i2c_obj = r.obj(top.get("i2c", {}), "i2c", allowed={"bus", "address"})
     i2c = I2cSettings(
@@ -299,7 +242,7 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
 
     servo_list = top["servos"]
     if not isinstance(servo_list, list):
-        raise r.fail("servos", f"expected an array, got {_kind(servo_list)}")
+        raise r.fail("servos", f"expected an array, got {describe(servo_list)}")
     servos: list[ServoCalibration] = []
     channels: dict[int, int] = {}
     hinges: dict[int, int] = {}
@@ -332,9 +275,9 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
         allowed={"source", "width_px", "height_px", "fps", "hfov_deg", "hsv_ranges", "min_area_px", "max_age_s"},
     )
     cam_source = cam.get("source", "auto")
-    if not (isinstance(cam_source, str) and cam_source) and not (_is_int(cam_source) and cam_source >= 0):
+    if not (isinstance(cam_source, str) and cam_source) and not (is_int(cam_source) and cam_source >= 0):
         raise r.fail(
-            "camera.source", f'expected "auto", "picamera2", a device index or a video path, got {_kind(cam_source)}'
+            "camera.source", f'expected "auto", "picamera2", a device index or a video path, got {describe(cam_source)}'
         )
     camera = CameraSettings(
         source=cam_source,
@@ -368,28 +311,10 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
     )
 
 
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    result: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in result:
-            raise ValueError(f"key {key!r} appears twice in one object")
-        result[key] = value
-    return result
-
-
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name}")
-
-
 def loads_hardware(text: str, *, source: str = "<hardware>") -> Hardware:
-    try:
-        data = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_reject_constant)
-    except json.JSONDecodeError as error:
-        raise HardwareFileError(
-            source, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})"
-        ) from None
-    except ValueError as error:
-        raise HardwareFileError(source, "json", f"expected valid JSON ({error})") from None
+    data = parse(text, source=source, error=HardwareFileError, what="a hardware description")
+    if isinstance(data, dict) and (bad := first_non_finite(data.get("meta"), "meta")):
+        raise HardwareFileError(source, bad, "expected a finite number (hardware.json is strict JSON)")
     return hardware_from_dict(data, source=source)
 
 

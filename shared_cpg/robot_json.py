@@ -10,13 +10,13 @@ root on the Pi and must never build objects from data.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 from .body import BodyError, ModuleSpec, build_body
 from .cpg import BrainParameters, Connection, neighbour_pairs
 from .robot import DEFAULT_CONTROL_HZ, Robot
+from .strict_json import DataFileError, FieldReader, describe, first_non_finite, is_int, parse
 
 FORMAT = "robot.json"
 VERSION = 1
@@ -26,125 +26,22 @@ _TOP_KEYS = {"format", "version", "id", "control_hz", "body", "brain", "meta"}
 _MODULE_KEYS = {"id", "type", "parent", "face", "rotation"}
 
 
-class RobotFileError(ValueError):
+class RobotFileError(DataFileError):
     """A robot description that cannot be used; the message is one line."""
-
-    def __init__(self, source: str, field: str, message: str):
-        super().__init__(f"{source}: {field}: {message}")
-        self.source = source
-        self.field = field
-        self.message = message
-
-
-def _parse_constant(name: str) -> float:
-    # NaN / Infinity / -Infinity parse to floats so the field check can name where they are.
-    return float(name)
-
-
-def _first_non_finite(value: Any, field: str) -> str | None:
-    """The path of the first NaN or infinity inside free-form data (``meta``), if any."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return field
-    if isinstance(value, dict):
-        items = value.items()
-    elif isinstance(value, list):
-        items = enumerate(value)
-    else:
-        return None
-    for key, item in items:
-        found = _first_non_finite(item, f"{field}[{key}]" if isinstance(key, int) else f"{field}.{key}")
-        if found:
-            return found
-    return None
-
-
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    result: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in result:
-            raise ValueError(f"key {key!r} appears twice in one object")
-        result[key] = value
-    return result
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return (isinstance(value, (int, float))) and not isinstance(value, bool)
-
-
-class _Reader:
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, field: str, message: str) -> RobotFileError:
-        return RobotFileError(self.source, field, message)
-
-    def obj(self, value: Any, field: str, *, allowed: set[str] | None = None, required: tuple[str, ...] = ()) -> dict:
-        if not isinstance(value, dict):
-            raise self.fail(field or "document", f"expected an object, got {_kind(value)}")
-        if allowed is not None:
-            unknown = sorted(set(value) - allowed)
-            if unknown:
-                # A key is shown as is when it is a plain name, else quoted (a newline in it must not break the line).
-                key = unknown[0] if unknown[0].isidentifier() else json.dumps(unknown[0])
-                raise self.fail(
-                    f"{field}.{key}" if field else key, f"unknown field; expected one of {', '.join(sorted(allowed))}"
-                )
-        for key in required:
-            if key not in value:
-                raise self.fail(f"{field}.{key}" if field else key, "missing required field")
-        return value
-
-    def integer(self, value: Any, field: str) -> int:
-        if not _is_int(value):
-            raise self.fail(field, f"expected an integer, got {_kind(value)}")
-        return value
-
-    def number(self, value: Any, field: str) -> float:
-        if not _is_number(value):
-            raise self.fail(field, f"expected a number, got {_kind(value)}")
-        if not math.isfinite(value):
-            raise self.fail(field, f"expected a finite number, got {value!r}")
-        return float(value)
-
-    def string(self, value: Any, field: str) -> str:
-        if not isinstance(value, str):
-            raise self.fail(field, f"expected a string, got {_kind(value)}")
-        return value
-
-    def array(self, value: Any, field: str) -> list:
-        if not isinstance(value, list):
-            raise self.fail(field, f"expected an array, got {_kind(value)}")
-        return value
-
-
-def _kind(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return f"boolean {str(value).lower()}"
-    if isinstance(value, (int, float)):
-        return f"number {value!r}"
-    if isinstance(value, str):
-        return f"string {value!r}"
-    if isinstance(value, list):
-        return "an array"
-    return "an object"
 
 
 def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
     """Validate a parsed ``robot.json`` document and build the :class:`Robot`."""
-    r = _Reader(source)
+    r = FieldReader(source, RobotFileError)
     # Format and version first: a file from a newer toolkit should say so, not list its new fields.
     top = r.obj(data, "", required=("format", "version"))
     if top["format"] != FORMAT:
-        raise r.fail("format", f"expected {FORMAT!r}, got {_kind(top['format'])}")
+        raise r.fail("format", f"expected {FORMAT!r}, got {describe(top['format'])}")
     version = top["version"]
-    if not _is_int(version) or version not in SUPPORTED_VERSIONS:
-        raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS} (this toolkit's formats), got {_kind(version)}")
+    if not is_int(version) or version not in SUPPORTED_VERSIONS:
+        raise r.fail(
+            "version", f"expected one of {SUPPORTED_VERSIONS} (this toolkit's formats), got {describe(version)}"
+        )
     r.obj(top, "", allowed=_TOP_KEYS, required=("id", "body", "brain"))
     robot_id = r.string(top["id"], "id")
     control_hz = r.number(top.get("control_hz", DEFAULT_CONTROL_HZ), "control_hz")
@@ -152,7 +49,7 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
         raise r.fail("control_hz", f"expected a rate in (0, 1000] Hz, got {control_hz!r}")
     meta = top.get("meta", {})
     r.obj(meta, "meta")
-    bad = _first_non_finite(meta, "meta")
+    bad = first_non_finite(meta, "meta")
     if bad:
         raise r.fail(bad, "expected a finite number (robot.json is strict JSON)")
 
@@ -195,7 +92,7 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
 
     brain_obj = r.obj(top["brain"], "brain", allowed={"type", "hinges", "connections"}, required=("type", "hinges"))
     if brain_obj["type"] != "cpg":
-        raise r.fail("brain.type", f"expected 'cpg', got {_kind(brain_obj['type'])}")
+        raise r.fail("brain.type", f"expected 'cpg', got {describe(brain_obj['type'])}")
     hinge_ids = [h.id for h in body.hinges]
     order = {module_id: k for k, module_id in enumerate(hinge_ids)}
     weights: dict[int, float] = {}
@@ -279,17 +176,7 @@ def dumps_robot(robot: Robot) -> str:
 
 
 def loads_robot(text: str, *, source: str = "<robot>") -> Robot:
-    try:
-        data = json.loads(text, object_pairs_hook=_unique_keys, parse_constant=_parse_constant)
-    except json.JSONDecodeError as error:
-        raise RobotFileError(
-            source, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})"
-        ) from None
-    except ValueError as error:
-        raise RobotFileError(source, "json", f"expected valid JSON ({error})") from None
-    except RecursionError:
-        raise RobotFileError(source, "json", "expected a robot description, got nesting too deep to read") from None
-    return robot_from_dict(data, source=source)
+    return robot_from_dict(parse(text, source=source, error=RobotFileError, what="a robot description"), source=source)
 
 
 def load_robot(path: str | Path) -> Robot:

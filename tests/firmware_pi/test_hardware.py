@@ -118,7 +118,7 @@ def test_file_errors(tmp_path: Path):
         load_hardware(bad)
     with pytest.raises(HardwareFileError, match="appears twice"):
         loads_hardware('{"format": "hardware.json", "format": "hardware.json"}')
-    with pytest.raises(HardwareFileError, match="non-finite"):
+    with pytest.raises(HardwareFileError, match="pwm_hz: expected a finite number"):
         loads_hardware('{"format": "hardware.json", "version": 1, "pwm_hz": NaN, "servos": []}')
 
 
