@@ -35,7 +35,8 @@ def ensure_environment(extras: str) -> Path:
         venv.EnvBuilder(with_pip=True).create(VENV)
     digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()[:16]
     stamp = VENV / f".installed-{extras}-{digest}"
-    if not stamp.exists():
+    covered = stamp.exists() or (VENV / f".installed-all-{digest}").exists()  # [all] includes every extra
+    if not covered:
         print(f"dev.py: installing the toolkit with extras [{extras}] (first run only)", flush=True)
         log = VENV / "install.log"
         pip = [str(python), "-m", "pip", "--disable-pip-version-check", "-q"]
