@@ -222,23 +222,31 @@ def core_pose(qpos: np.ndarray) -> tuple[float, float, float]:
 TickHook = Callable[[int, "float | None", np.ndarray], None]
 
 
+def _position_failure(x: float, y: float, z: float) -> str:
+    if abs(x) > RUNAWAY_DISTANCE_M or abs(y) > RUNAWAY_DISTANCE_M:
+        return "core ran away (exploded state)"
+    if abs(z) > FLY_HEIGHT_M:
+        return "core flew off"
+    return ""
+
+
+def _warning_failure(data: mujoco.MjData) -> str:
+    for warning in _BAD_WARNINGS:
+        if data.warning[warning].number:
+            return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
+    return ""
+
+
 def _state_failure(qpos: np.ndarray, time_s: float, expected_time_s: float) -> str:
     if not np.isfinite(qpos).all():
         return "non-finite state"
     if abs(time_s - expected_time_s) > 1e-6:  # MuJoCo resets the data after a bad acceleration
         return "MuJoCo reset the simulation (bad acceleration)"
-    if abs(qpos[0]) > RUNAWAY_DISTANCE_M or abs(qpos[1]) > RUNAWAY_DISTANCE_M:
-        return "core ran away (exploded state)"
-    if abs(qpos[2]) > FLY_HEIGHT_M:
-        return "core flew off"
-    return ""
+    return _position_failure(float(qpos[0]), float(qpos[1]), float(qpos[2]))
 
 
 def _failure(data: mujoco.MjData, qpos: np.ndarray, expected_time_s: float) -> str:
-    for warning in _BAD_WARNINGS:
-        if data.warning[warning].number:
-            return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
-    return _state_failure(qpos, float(data.time), expected_time_s)
+    return _warning_failure(data) or _state_failure(qpos, float(data.time), expected_time_s)
 
 
 class _Navigation:
@@ -547,14 +555,8 @@ class Simulation:
 
     def unstable(self) -> str:
         """Why the simulation has failed (see the module docstring), or ``""``."""
-        for warning in _BAD_WARNINGS:
-            if self.data.warning[warning].number:
-                return f"MuJoCo warning {mujoco.mjtWarning(warning).name}"
+        if reason := _warning_failure(self.data):
+            return reason
         if not np.isfinite(self.data.qpos).all():
             return "non-finite state"
-        x, y, z = (float(v) for v in self.data.xpos[self._core_id])
-        if max(abs(x), abs(y)) > RUNAWAY_DISTANCE_M:
-            return "core ran away (exploded state)"
-        if abs(z) > FLY_HEIGHT_M:
-            return "core flew off"
-        return ""
+        return _position_failure(*(float(v) for v in self.data.xpos[self._core_id]))

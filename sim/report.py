@@ -425,6 +425,14 @@ def _mark_changes(ax, schedule: Sequence[str]) -> None:
         ax.axvline(g - 0.5, color=CHANGE_COLOURS[direction], linestyle=":", linewidth=1.2)
 
 
+def _band_rows(band: analysis.Band, *keys: str) -> list[tuple]:
+    """CSV rows ``(*keys, generation, mean, ci95_low, ci95_high, runs)`` of a band."""
+    return [
+        (*keys, int(g), m, lo, hi, int(n))
+        for g, m, lo, hi, n in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)
+    ]
+
+
 def _band_plot(ax, band: analysis.Band, colour: str, label: str, *, dots: bool = False, alpha: float = 0.2) -> None:
     if dots:
         ax.plot(band.generations, band.mean, "o", color=colour, markersize=3, label=label)
@@ -462,10 +470,7 @@ def figure_fitness(setups: _Setups, out: Path) -> Section:
             _band_plot(ax, mean, setups.colour(system), f"{system} mean")
             _band_plot(ax, top, setups.colour(system), f"{system} max", dots=True, alpha=0.1)
             for stat, band in (("mean", mean), ("max", top)):
-                rows += [
-                    (env, system, stat, int(g), m, lo, hi, int(n))
-                    for g, m, lo, hi, n in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)
-                ]
+                rows += _band_rows(band, env, system, stat)
         _mark_changes(ax, setups.schedule(env))
         ax.set_title(env)
         ax.set_xlabel("generation")
@@ -502,10 +507,7 @@ def figure_learning_delta(setups: _Setups, out: Path) -> Section:
                 analysis.learning_delta([r["fitness_before"] for r in robots], [r["fitness_after"] for r in robots]),
             )
             _band_plot(ax, band, setups.colour(system), system)
-            rows += [
-                (env, system, int(g), m, lo, hi, int(n))
-                for g, m, lo, hi, n in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)
-            ]
+            rows += _band_rows(band, env, system)
         _mark_changes(ax, setups.schedule(env))
         ax.set_title(env)
         ax.set_xlabel("generation")
@@ -689,10 +691,7 @@ def figure_similarity(setups: _Setups, out: Path) -> list[Section]:
                     [r["run"] for r in used], [r["generation"] for r in used], [r[key] for r in used]
                 )
                 _band_plot(ax, band, setups.colour(system), system)
-                band_rows += [
-                    (env, system, key, int(g), m, lo, hi, int(c))
-                    for g, m, lo, hi, c in zip(band.generations, band.mean, band.lower, band.upper, band.n, strict=True)
-                ]
+                band_rows += _band_rows(band, env, system, key)
                 children = [r for r in rows if r.get("fitter_parent_id") is not None and math.isfinite(r[key])]
                 x = [r[key] for r in children]
                 y = [r["fitness_after"] for r in children]

@@ -215,15 +215,17 @@ _ROBOT_SCALARS = (
 )
 
 
+def _select(connection: sqlite3.Connection, select: str, order: str, run_id: int | None) -> sqlite3.Cursor:
+    """``select`` over all runs, or one run, in ``order``."""
+    if run_id is None:
+        return connection.execute(f"{select} ORDER BY {order}")
+    return connection.execute(f"{select} WHERE run_id = ? ORDER BY {order}", (run_id,))
+
+
 def robots(connection: sqlite3.Connection, run_id: int | None = None) -> list[dict[str, Any]]:
     """Scalar columns of every robot (no blobs); add ``learning_delta`` = after - before."""
-    sql = f"SELECT {_ROBOT_SCALARS} FROM robots"
-    args: tuple = ()
-    if run_id is not None:
-        sql += " WHERE run_id = ?"
-        args = (run_id,)
     out = []
-    for r in connection.execute(sql + " ORDER BY run_id, robot_id", args):
+    for r in _select(connection, f"SELECT {_ROBOT_SCALARS} FROM robots", "run_id, robot_id", run_id):
         row = dict(r)
         row["learning_delta"] = row["fitness_after"] - row["fitness_before"]
         out.append(row)
@@ -259,13 +261,8 @@ def reevaluations(
     connection: sqlite3.Connection, run_id: int | None = None, *, arrays: bool = False
 ) -> list[dict[str, Any]]:
     """Survivor re-evaluations at terrain changes; ``arrays`` decodes the blobs too."""
-    sql = "SELECT * FROM reevaluations"
-    args: tuple = ()
-    if run_id is not None:
-        sql += " WHERE run_id = ?"
-        args = (run_id,)
     out = []
-    for r in connection.execute(sql + " ORDER BY run_id, generation, robot_id", args):
+    for r in _select(connection, "SELECT * FROM reevaluations", "run_id, generation, robot_id", run_id):
         row = dict(r)
         if arrays:
             row["brain_start"] = decode_array(row["brain_start"], GENOTYPE_SHAPE)
