@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from tracking.cli import OneLineParser
+from shared_cpg.cli import OneLineParser
 from tracking.source import FrameSource, SourceError
 
 from .files import CameraCalibration, save_camera

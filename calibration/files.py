@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shared_cpg.files import write_json_atomic
 from shared_cpg.strict_json import DataFileError
 
 CAMERA_FORMAT = "camera-calibration"
@@ -155,27 +154,6 @@ def tag_corners_m(centre_m: tuple[float, float], yaw_rad: float, size_m: float, 
 
 
 # ---------------------------------------------------------------------------------------- writing
-
-
-def write_json_atomic(path: str | Path, data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` so that a crash leaves the old file or the new one."""
-    write_bytes_atomic(path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode("utf-8"))
-
-
-def write_bytes_atomic(path: str | Path, payload: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def camera_to_dict(camera: CameraCalibration) -> dict[str, Any]:

@@ -25,7 +25,7 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
-from tracking.cli import OneLineParser
+from shared_cpg.cli import OneLineParser
 from tracking.detect import detect_tags, make_detector
 from tracking.source import FrameSource, SourceError
 

@@ -45,7 +45,7 @@ from firmware_pi.hardware import (
     save_hardware,
 )
 from firmware_pi.servos import ServoBank, ServoBusError, open_servo_bank, pulse_for_angle
-from tracking.cli import OneLineParser
+from shared_cpg.cli import OneLineParser
 
 HELP = __doc__.split("Commands (one per line, Enter to send):")[1].split("\n\n")[1]
 

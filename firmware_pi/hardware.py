@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from shared_cpg.files import write_text_atomic
 from shared_cpg.strict_json import DataFileError, FieldReader, describe, first_non_finite, is_int, parse
 
 FORMAT = "hardware.json"
@@ -374,13 +374,7 @@ def dumps_hardware(hardware: Hardware) -> str:
 
 def save_hardware(hardware: Hardware, path: str | Path) -> None:
     """Write a hardware file atomically (temp file + rename: never half a file)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(dumps_hardware(hardware), encoding="utf-8")
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_text_atomic(path, dumps_hardware(hardware))
 
 
 def default_hardware(hinge_ids: list[int] | tuple[int, ...]) -> Hardware:

@@ -32,7 +32,6 @@ instead of a camera. This is the only module of :mod:`firmware_pi` that imports 
 from __future__ import annotations
 
 import math
-import os
 import queue
 import threading
 import time
@@ -43,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import Robot, point_navigation_fitness
+from shared_cpg.files import atomic_path
 from shared_cpg.fitness import REACH_RADIUS_M
 
 from .fake_bus import fake_servo_hat
@@ -376,14 +376,11 @@ class SimPlant:
         ax.set_ylabel("y (m, to the left)")
         ax.set_title(f"{self.robot.id}: {self.terrain.kind}, {self.protocol.duration_s:g} s, physical targets")
         ax.legend(loc="best", fontsize=7)
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
-            fig.savefig(tmp, format="png", bbox_inches="tight")
-            tmp.replace(path)
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, format="png", bbox_inches="tight")
         finally:
             plt.close(fig)
-            tmp.unlink(missing_ok=True)
 
     def close(self) -> None:
         if self.frame_source is not None:

@@ -39,9 +39,7 @@ import contextlib
 import dataclasses
 import datetime as _dt
 import io
-import json
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -52,6 +50,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from shared_cpg import Controller, Robot, RobotFileError, dumps_robot, load_robot
+from shared_cpg.cli import OneLineParser
+from shared_cpg.files import write_json_atomic
 
 from .hardware import Hardware, HardwareFileError, check_robot_mapping, dumps_hardware, load_hardware
 from .loop import Clock, LoopStats, TickRecord, WallClock, WatchdogStop, run_control_loop
@@ -417,13 +417,8 @@ class _Stopped(Exception):
     """A signal arrived while waiting for the start button."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit code 2 (argparse would print the usage too)
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = OneLineParser(
         prog="firmware_pi/run.py",
         description="Run an exported robot's CPG brain on the Raspberry Pi's servos, steered by its camera.",
         epilog=(
@@ -508,15 +503,6 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
     return p
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _hardware_bus(hardware: Hardware) -> Any:
@@ -648,7 +634,7 @@ def main(
         finally:
             if args.bus_log is not None and args.plant in ("fake", "sim"):
                 state = (plant.chip if plant is not None else chip).state_dict()
-                _write_json_atomic(Path(args.bus_log), state)
+                write_json_atomic(Path(args.bus_log), state, indent=1)
             if plant is not None:
                 plant.close()
         print(result.summary_line(), flush=True)

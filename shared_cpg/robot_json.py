@@ -15,6 +15,7 @@ from typing import Any
 
 from .body import BodyError, ModuleSpec, build_body
 from .cpg import BrainParameters, Connection, neighbour_pairs
+from .files import write_text_atomic
 from .robot import DEFAULT_CONTROL_HZ, Robot
 from .strict_json import DataFileError, FieldReader, describe, first_non_finite, is_int, parse
 
@@ -195,7 +196,4 @@ def load_robot(path: str | Path) -> Robot:
 
 def save_robot(robot: Robot, path: str | Path) -> None:
     """Write ``robot.json`` atomically (a crash leaves the old file or the new one, never half)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(dumps_robot(robot), encoding="utf-8")
-    tmp.replace(path)
+    write_text_atomic(path, dumps_robot(robot))

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import resource
 import sys
@@ -46,6 +45,7 @@ from shared_cpg import (
     robot_to_dict,
 )
 from shared_cpg.body import child_frame, core_module
+from shared_cpg.files import write_json_atomic
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
 from .model import PhysicsSettings
@@ -287,9 +287,7 @@ def convergence(
                       "fitness": {t.kind: fitness[(r, t.kind)] for t in terrains},
                       "cpu_s": {t.kind: cpu[(r, t.kind)] for t in terrains}} for r, (label, physics, delta) in enumerate(rows)],
         }  # fmt: skip
-        with open(save + ".tmp", "w", encoding="utf-8") as f:
-            json.dump(document, f)
-        os.replace(save + ".tmp", save)
+        write_json_atomic(save, document, indent=None)
 
     def error(r: int, kind: str) -> tuple[float, float, float]:
         ref = np.asarray(fitness[(0, kind)])

@@ -19,14 +19,9 @@ import sys
 import time
 from pathlib import Path
 
+from shared_cpg.cli import USAGE_ERROR, OneLineParser
+
 from .render import choose_gl_backend
-
-USAGE_ERROR = 2
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, exit 2 (argparse would print the usage too)
-        self.exit(USAGE_ERROR, f"{self.prog}: {message} (see --help)\n")
 
 
 def _target(text: str) -> tuple[float, float]:
@@ -48,7 +43,8 @@ def _positive(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineParser(
+        formatter_class=argparse.HelpFormatter,
         prog="python -m sim.evaluate",
         description="Simulate one robot (robot.json) on the point-navigation task and print its fitness "
         "(SPEC 5: F = progress to the targets - 0.1 x path length).",

@@ -33,6 +33,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from shared_cpg.cli import OneLineParser
+from shared_cpg.files import atomic_path
 from sim import storage
 from sim.environments import ENVIRONMENTS
 from sim.evolution import (
@@ -50,13 +52,8 @@ from sim.evolution import (
 from sim.export import export_best, git_version
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit code 2
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineParser(
         prog="python -m sim.evolve",
         description=(
             "Evolve modular robots (CPPN body + CPG brain) with RevDE lifetime learning, Lamarckian "
@@ -195,10 +192,9 @@ def plot_progress(databases: list[Path], path: Path) -> None:
     axes[0][0].set_ylabel("fitness after learning")
     axes[0][-1].legend(fontsize=7, loc="best")
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp")
-    fig.savefig(tmp, dpi=90, format="png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
-    tmp.replace(path)
 
 
 def load_config(preset: str, path: Path | None) -> EvolutionConfig:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared_cpg import Robot, RobotFileError, load_robot
-from tracking.cli import OneLineParser
+from shared_cpg.cli import OneLineParser
 
 TERRAINS = ("flat", "rugged")
 #: Real runs per robot and terrain in the paper's validation (SPEC 9).
@@ -299,7 +299,7 @@ Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|.</p
 
 def write_report(entries: list[GapEntry], out: Path) -> None:
     """Write gap.json, the two PNGs and report.html into ``out`` (each file atomically)."""
-    from calibration.files import write_bytes_atomic, write_json_atomic
+    from shared_cpg.files import write_bytes_atomic, write_json_atomic
 
     boxes, paths = boxplot_png(entries), trajectories_png(entries)
     out.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tracking.cli import OneLineParser
+from shared_cpg.cli import OneLineParser
 
 if TYPE_CHECKING:
     from tracking.track import TrackedRun

@@ -41,13 +41,12 @@ from calibration.files import (
     FloorCalibration,
     load_camera,
     load_floor,
-    write_bytes_atomic,
-    write_json_atomic,
 )
 from calibration.geometry import plane_homography, rays_to_plane, undistort_normalized
 from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
+from shared_cpg.cli import OneLineParser
+from shared_cpg.files import write_bytes_atomic, write_json_atomic
 
-from .cli import OneLineParser
 from .detect import RegionTracker, TagDetection
 from .source import FrameSource, SourceError
 from .trajectory import (

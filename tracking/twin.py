@@ -44,9 +44,9 @@ from calibration.files import (
     FloorTag,
     save_camera,
     save_layout,
-    write_bytes_atomic,
 )
-from tracking.cli import OneLineParser
+from shared_cpg.cli import OneLineParser
+from shared_cpg.files import atomic_path, write_bytes_atomic
 
 TAG_DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-11)
@@ -514,16 +514,15 @@ def render_video(
     hidden = set(hidden_frames)
     all_poses = [poses[0].at(k / fps) for k in range(lead_in_frames)]
     all_poses += [p.at(p.t_s + lead_in_frames / fps) for p in poses]
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")
-    writer = video_writer(tmp, fps, renderer.arena.camera.image_size)
-    try:
-        for k, pose in enumerate(all_poses):
-            writer.write(renderer.render(pose, occluded=k in hidden))
-            if progress is not None:
-                progress(k + 1, len(all_poses))
-    finally:
-        writer.release()
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        writer = video_writer(tmp, fps, renderer.arena.camera.image_size)
+        try:
+            for k, pose in enumerate(all_poses):
+                writer.write(renderer.render(pose, occluded=k in hidden))
+                if progress is not None:
+                    progress(k + 1, len(all_poses))
+        finally:
+            writer.release()
     visible = tuple(k not in hidden for k in range(len(all_poses)))
     return TwinVideo(path, tuple(all_poses), visible, fps, renderer.arena)
 

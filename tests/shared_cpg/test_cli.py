@@ -150,3 +150,14 @@ def test_bench_reports_build_and_tick_against_the_control_period():
     share = float(lines[3].rsplit(":", 1)[1])
     assert 0 < share < 1  # a tick must fit in the 50 ms control period on any machine that runs tests
     assert run_cli("bench", str(VECTORS / "spider.robot.json"), "--ticks", "0").returncode == 2
+
+
+def test_one_line_parser_reports_a_bad_option_in_one_line(capsys):
+    from shared_cpg.cli import USAGE_ERROR, OneLineParser
+
+    parser = OneLineParser(prog="tool")
+    parser.add_argument("--n", type=int, default=1)
+    with pytest.raises(SystemExit) as info:
+        parser.parse_args(["--n", "x"])
+    assert info.value.code == USAGE_ERROR == 2
+    assert capsys.readouterr().err == "tool: error: argument --n: invalid int value: 'x' (see --help)\n"
