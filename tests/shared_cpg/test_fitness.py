@@ -122,3 +122,40 @@ def test_fitness_never_exceeds_the_course_and_path_length_is_additive(points):
     )
     # F + omega L is the progress term: at most the length of the course P0 -> P1 -> P2.
     assert score.fitness + 0.1 * score.path_length <= course + 1e-9
+
+
+def test_a_sample_exactly_r_from_the_target_reaches_it():
+    # The reach test is d <= r (SPEC 5: "within r"). 0.1 is exact here: P2 = (0, -2), sample (0.1, -2).
+    on_the_circle = [(0.0, 0.0), (1.0, -1.0), (0.1, -2.0)]
+    score = point_navigation_fitness(on_the_circle)
+    assert score.targets_reached == 2
+    assert score.fitness == 2 * SQRT2 - 0.1 * score.path_length
+    # The same with a radius of 0.25 (exact in binary) on P1, and a hair outside it is not reached.
+    assert point_navigation_fitness([(1.25, -1.0)], r=0.25).targets_reached == 1
+    assert point_navigation_fitness([(1.25 + 2**-40, -1.0)], r=0.25).targets_reached == 0
+
+
+def test_all_targets_reached_leaves_no_partial_term():
+    # k = N: the course length alone, whatever happens after the last target, less omega L.
+    wander = [(0.0, 0.0), (1.0, -1.0), (0.0, -2.0), (5.0, 5.0)]
+    score = point_navigation_fitness(wander)
+    length = 2 * SQRT2 + math.hypot(5.0, 7.0)
+    assert score.targets_reached == 2
+    assert score.path_length == pytest.approx(length, abs=1e-12)
+    assert score.fitness == pytest.approx(2 * SQRT2 - 0.1 * length, abs=1e-12)
+
+
+def test_the_partial_term_uses_the_last_sample_not_the_closest():
+    # Gets within 0.2 of P1 (not reached), then goes back to the start: P_T = P0, progress 0.
+    trajectory = [(0.0, 0.0), (0.8, -1.0), (0.0, 0.0)]
+    score = point_navigation_fitness(trajectory)
+    assert score.targets_reached == 0
+    assert score.fitness == pytest.approx(-0.1 * 2 * math.hypot(0.8, 1.0), abs=1e-12)
+
+
+def test_one_sample_is_a_still_robot_and_omega_scales_the_path():
+    assert point_navigation_fitness([(0.0, 0.0)]) == point_navigation_fitness([(0.0, 0.0)] * 5)
+    moved = [(0.0, 0.0), (0.0, 1.0)]
+    a, b = point_navigation_fitness(moved, omega=0.0), point_navigation_fitness(moved, omega=1.0)
+    assert a.fitness - b.fitness == pytest.approx(1.0, abs=1e-12)
+    assert a.fitness == pytest.approx(SQRT2 - math.hypot(1.0, 2.0), abs=1e-12)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sim.environments import ENVIRONMENTS, change_generations, environment, terrain_schedule
+from sim.environments import ENVIRONMENTS, block_length, change_generations, environment, terrain_schedule
 
 
 def test_flat_2_is_flat_rugged_flat_in_blocks_of_ten():
@@ -45,3 +45,38 @@ def test_short_runs_keep_the_rule():
 def test_unknown_names_are_refused(name):
     with pytest.raises(ValueError, match="expected one of flat_0"):
         environment(name)
+
+
+F, R = "flat", "rugged"
+PAPER_SCHEDULES = {
+    "flat_0": (F,) * 30,
+    "rugged_0": (R,) * 30,
+    "flat_2": (F,) * 10 + (R,) * 10 + (F,) * 10,
+    "rugged_2": (R,) * 10 + (F,) * 10 + (R,) * 10,
+    "flat_5": ((F,) * 5 + (R,) * 5) * 3,
+    "rugged_5": ((R,) * 5 + (F,) * 5) * 3,
+}
+PAPER_CHANGES = {
+    "flat_0": (),
+    "rugged_0": (),
+    "flat_2": (10, 20),
+    "rugged_2": (10, 20),
+    "flat_5": (5, 10, 15, 20, 25),
+    "rugged_5": (5, 10, 15, 20, 25),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_SCHEDULES))
+def test_the_paper_schedule_of_every_environment(name):
+    assert terrain_schedule(name, 30) == PAPER_SCHEDULES[name]
+    assert change_generations(name, 30) == PAPER_CHANGES[name]
+    env = environment(name)
+    assert env.dynamic == (env.changes > 0) == bool(PAPER_CHANGES[name])
+
+
+def test_block_length_is_the_ceiling():
+    assert [block_length(2, g) for g in (3, 6, 7, 9, 10, 30, 31)] == [1, 2, 3, 3, 4, 10, 11]
+    assert block_length(0, 30) == 30 and block_length(5, 30) == 5 and block_length(5, 31) == 6
+    # 31 generations, 2 changes: blocks of 11, the last one shorter.
+    assert change_generations("flat_2", 31) == (11, 22)
+    assert terrain_schedule("rugged_5", 7) == (R, R, F, F, R, R, F)

@@ -123,3 +123,43 @@ def test_revde_improves_the_inherited_vector_on_the_sphere():
         start = sphere(x0[None])[0]
         assert state.history[0] == start
         assert state.best_reward > start + 0.3 * abs(start)
+
+
+def test_selection_ties_go_to_the_earlier_member_parents_first():
+    params = revde.RevDEParameters(population_size=3, iterations=3)
+    state, first = revde.ask(revde.init(np.zeros(2), params=params), np.random.default_rng(0))
+    state = revde.tell(state, np.array([1.0, 2.0, 1.0]))
+    # Best first; the tie between candidates 0 and 2 keeps the earlier one.
+    np.testing.assert_array_equal(state.population, first[[1, 0, 2]])
+    np.testing.assert_array_equal(state.rewards, [2.0, 1.0, 1.0])
+    state, second = revde.ask(state, np.random.default_rng(1))
+    rewards = np.zeros(9)
+    rewards[[4, 7]] = 2.0  # ties the best parent: the parent stays ahead of both candidates
+    state = revde.tell(state, rewards)
+    np.testing.assert_array_equal(state.population, np.stack([first[1], second[4], second[7]]))
+    assert state.iteration == 2 and not state.done
+
+
+def test_the_best_vector_is_the_first_assessed_with_the_highest_reward():
+    params = revde.RevDEParameters(population_size=3, iterations=2)
+    state, first = revde.ask(revde.init(np.zeros(2), params=params), np.random.default_rng(0))
+    state = revde.tell(state, np.array([0.5, 0.5, 0.25]))
+    np.testing.assert_array_equal(state.best_vector, first[0])
+    assert state.best_reward == 0.5
+    state, second = revde.ask(state, np.random.default_rng(1))
+    state = revde.tell(state, np.array([0.5] * 9))  # equal is no improvement
+    np.testing.assert_array_equal(state.best_vector, first[0])
+    assert state.done and state.history == (0.5, 0.5, 0.25) + (0.5,) * 9
+    with pytest.raises(ValueError, match="budget is spent"):
+        revde.ask(state, np.random.default_rng(2))
+
+
+def test_a_worse_round_keeps_the_best_and_the_population():
+    params = revde.RevDEParameters(population_size=3, iterations=2)
+    state, first = revde.ask(revde.init(np.zeros(1), params=params), np.random.default_rng(3))
+    state = revde.tell(state, np.array([3.0, 2.0, 1.0]))
+    state, _ = revde.ask(state, np.random.default_rng(4))
+    state = revde.tell(state, np.full(9, -1.0))
+    np.testing.assert_array_equal(state.best_vector, first[0])
+    np.testing.assert_array_equal(state.population, first)
+    assert state.best_reward == 3.0 and list(state.rewards) == [3.0, 2.0, 1.0]

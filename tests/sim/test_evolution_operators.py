@@ -1,0 +1,385 @@
+"""The operators of SPEC 8 on hand-made populations, each with its exact outcome.
+
+Selection is checked with a scripted generator (it hands out the contestant indices a test
+chooses), so a tournament that keeps the worse contestant, draws without replacement, reads the
+fitness before learning or breaks ties the other way fails here. The loop tests run
+:class:`sim.evolution.Run` over real bodies and real MuJoCo models with the scorer replaced by
+a known landscape (:func:`landscape`), so every fitness, write-back and re-evaluation has an
+exact expected value. Tie rules pinned here are the decisions in docs/testing.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from sim import brain_genotype as bg
+from sim import storage
+from sim.body_genotype import crossover, develop, genotype_from_dict, random_body_genotype
+from sim.body_genotype import mutate as mutate_body
+from sim.environments import change_generations, terrain_schedule
+from sim.evaluator import BodyEvaluator, EvaluationResult
+from sim.evolution import (
+    PRESETS,
+    Individual,
+    Run,
+    child_streams,
+    make_child_genotypes,
+    select_parents,
+    select_survivors,
+)
+from sim.revde import RevDEParameters
+
+
+class ScriptedRng:
+    """Stands in for a ``numpy.random.Generator`` in selection: ``integers`` returns the scripted
+    contestant indices, in order, and records how it was asked."""
+
+    def __init__(self, indices):
+        self.indices = list(indices)
+        self.calls: list[tuple[int, int]] = []
+
+    def integers(self, high, size):
+        self.calls.append((int(high), int(size)))
+        out, self.indices = self.indices[:size], self.indices[size:]
+        assert len(out) == size, "the test scripted too few draws"
+        assert all(0 <= k < high for k in out)
+        return np.array(out)
+
+
+def member(robot_id: int, after: float, before: float = 0.0, **changes) -> Individual:
+    genotype = np.full(bg.SHAPE, float(robot_id))
+    fields = dict(
+        robot_id=robot_id,
+        generation=0,
+        body_genotype=None,
+        brain_inherited=genotype,
+        heritable=genotype,
+        fitness_before=before,
+        fitness_after=after,
+    )
+    fields.update(changes)
+    return Individual(**fields)
+
+
+# Fitness after learning 1, 5, 3, 2; before learning the order is reversed, so reading the
+# wrong fitness picks other robots.
+POPULATION = [member(0, 1.0, 9.0), member(1, 5.0, 1.0), member(2, 3.0, 4.0), member(3, 2.0, 8.0)]
+
+
+# --- tournaments and parents -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("draw", "winner"),
+    [((0, 1), 1), ((1, 0), 1), ((2, 3), 2), ((3, 2), 2), ((0, 3), 3), ((3, 0), 3)],
+)
+def test_a_binary_tournament_keeps_the_fitter_contestant_after_learning(draw, winner):
+    rng = ScriptedRng(draw * 2)
+    (first, second) = select_parents(POPULATION, rng, count=1)[0]
+    assert first.robot_id == second.robot_id == winner
+    assert rng.calls == [(4, 2), (4, 2)]  # two contestants out of all four, per tournament
+
+
+def test_a_tournament_draws_with_replacement():
+    # The same robot drawn twice meets itself: the weakest can win. Without replacement it never would.
+    rng = ScriptedRng([0, 0, 0, 0])
+    assert [m.robot_id for m in select_parents(POPULATION, rng, count=1)[0]] == [0, 0]
+    # And over many draws from a real generator the weakest of two wins a quarter of its tournaments.
+    pair = [member(0, 0.0), member(1, 1.0)]
+    pairs = select_parents(pair, np.random.default_rng(0), count=2000)
+    weakest = np.mean([m.robot_id == 0 for p in pairs for m in p])
+    assert 0.22 < weakest < 0.28
+
+
+def test_tournament_size_is_the_number_of_contestants():
+    rng = ScriptedRng([0, 3, 2, 0, 3, 0])
+    first, second = select_parents(POPULATION, rng, count=1, tournament_size=3)[0]
+    assert rng.calls == [(4, 3), (4, 3)]
+    assert (first.robot_id, second.robot_id) == (2, 3)
+    rng = ScriptedRng([3, 0])
+    assert [m.robot_id for m in select_parents(POPULATION, rng, count=1, tournament_size=1)[0]] == [3, 0]
+
+
+def test_a_tied_tournament_goes_to_the_first_contestant_drawn():
+    tied = [member(0, 2.0), member(1, 2.0), member(2, 2.0)]
+    rng = ScriptedRng([2, 0, 1, 2])
+    assert [m.robot_id for m in select_parents(tied, rng, count=1)[0]] == [2, 1]
+    rng = ScriptedRng([1, 2, 0, 2, 1, 0])
+    assert [m.robot_id for m in select_parents(tied, rng, count=1, tournament_size=3)[0]] == [1, 2]
+
+
+def test_parent_pairs_come_from_consecutive_tournaments():
+    rng = ScriptedRng([0, 0, 1, 1, 2, 2, 3, 3, 0, 1, 2, 3])
+    pairs = select_parents(POPULATION, rng, count=3)
+    assert [(a.robot_id, b.robot_id) for a, b in pairs] == [(0, 1), (2, 3), (1, 2)]
+    assert len(rng.calls) == 6
+
+
+def test_parents_are_drawn_from_the_whole_population():
+    pairs = select_parents(POPULATION, np.random.default_rng(4), count=400)
+    drawn = {m.robot_id for p in pairs for m in p}
+    # Robot 0 is the weakest: it wins only when it meets itself (1/16 of the tournaments).
+    assert drawn == {0, 1, 2, 3}
+
+
+# --- survivors -------------------------------------------------------------------------------
+
+
+def test_survivors_are_the_best_by_fitness_after_learning():
+    survivors = select_survivors(POPULATION, 2)
+    assert [m.robot_id for m in survivors] == [1, 2]
+    assert [m.robot_id for m in select_survivors(POPULATION, 3)] == [1, 2, 3]
+    assert [m.robot_id for m in select_survivors(POPULATION, 4)] == [1, 2, 3, 0]
+
+
+def test_survivor_ties_go_to_the_older_robot():
+    population = [member(7, 1.0), member(3, 2.0), member(5, 2.0), member(4, 2.0), member(1, 0.5)]
+    assert [m.robot_id for m in select_survivors(population, 2)] == [3, 4]
+    assert [m.robot_id for m in select_survivors(list(reversed(population)), 3)] == [3, 4, 5]
+
+
+# --- a child's genotypes ------------------------------------------------------------------------
+
+
+def _parents(after_a: float, after_b: float) -> tuple[Individual, Individual]:
+    a = member(10, after_a, body_genotype=random_body_genotype(np.random.default_rng(1)))
+    b = member(11, after_b, body_genotype=random_body_genotype(np.random.default_rng(2)))
+    # The heritable brain differs from the one inherited (a Lamarckian robot after learning).
+    a = dataclasses.replace(a, heritable=np.full(bg.SHAPE, 0.25))
+    b = dataclasses.replace(b, heritable=np.full(bg.SHAPE, -0.25))
+    return a, b
+
+
+def _streams(seed: int) -> dict[str, np.random.Generator]:
+    return child_streams(seed, "flat_2", 0, 1, 0)
+
+
+@pytest.mark.parametrize(("after", "fitter_id"), [((1.0, 2.0), 11), ((2.0, 1.0), 10), ((1.5, 1.5), 10)])
+def test_the_child_s_brain_is_the_fitter_parent_s_heritable_brain_mutated(after, fitter_id):
+    a, b = _parents(*after)
+    fitter_in = a if fitter_id == 10 else b
+    config = PRESETS["paper"]
+    body, brain, fitter = make_child_genotypes((a, b), _streams(3), config)
+    assert fitter.robot_id == fitter_id  # ties: the first parent (docs/testing.md)
+    expected = bg.mutate(fitter_in.heritable, _streams(3)["brain"], probability=0.8, sigma=0.5)
+    np.testing.assert_array_equal(brain, expected)
+    assert not np.array_equal(brain, fitter_in.brain_inherited + (expected - fitter_in.heritable))
+
+
+def test_brain_mutation_settings_reach_the_child():
+    a, b = _parents(2.0, 1.0)
+    config = dataclasses.replace(PRESETS["paper"], brain_mutation_probability=0.3, brain_mutation_sigma=2.0)
+    _, brain, _ = make_child_genotypes((a, b), _streams(5), config)
+    changed = brain != a.heritable
+    assert 0.28 < changed.mean() < 0.32
+    assert np.std((brain - a.heritable)[changed]) == pytest.approx(2.0, rel=0.05)
+    config = dataclasses.replace(PRESETS["paper"], brain_mutation_probability=0.0)
+    np.testing.assert_array_equal(make_child_genotypes((a, b), _streams(5), config)[1], a.heritable)
+
+
+def test_body_is_crossover_then_mutation_when_both_happen():
+    a, b = _parents(1.0, 2.0)  # b is fitter: it goes first in the crossover
+    always = dataclasses.replace(PRESETS["paper"], body_crossover_probability=1.0, body_mutation_probability=1.0)
+    body, _, _ = make_child_genotypes((a, b), _streams(6), always)
+    rng = _streams(6)["body"]
+    rng.random()
+    expected = crossover(b.body_genotype, a.body_genotype, rng)
+    rng.random()
+    assert body == mutate_body(expected, rng, neat=always.neat)
+    never = dataclasses.replace(always, body_crossover_probability=0.0, body_mutation_probability=0.0)
+    assert make_child_genotypes((a, b), _streams(6), never)[0] == b.body_genotype
+
+
+def _body_changed(crossover_p: float, mutation_p: float, n: int = 400) -> float:
+    """How often the child's body differs from the fitter parent's."""
+    a, b = _parents(2.0, 1.0)
+    # Same structure, other weights: a crossover mixes weights, so it (almost) always shows.
+    b = dataclasses.replace(
+        b,
+        body_genotype=dataclasses.replace(
+            a.body_genotype,
+            connections=tuple(dataclasses.replace(c, weight=c.weight + 1.0) for c in a.body_genotype.connections),
+        ),
+    )
+    config = dataclasses.replace(
+        PRESETS["paper"], body_crossover_probability=crossover_p, body_mutation_probability=mutation_p
+    )
+    changed = [make_child_genotypes((a, b), _streams(seed), config)[0] != a.body_genotype for seed in range(n)]
+    return float(np.mean(changed))
+
+
+def test_body_crossover_and_mutation_happen_at_their_rates():
+    assert PRESETS["paper"].body_crossover_probability == PRESETS["paper"].body_mutation_probability == 0.8
+    assert 0.74 < _body_changed(0.8, 0.0) < 0.86
+    assert 0.74 < _body_changed(0.0, 0.8) < 0.86
+    assert 0.24 < _body_changed(0.3, 0.0) < 0.36
+    assert _body_changed(0.0, 0.0, n=50) == 0.0
+
+
+# --- the loop on a known landscape --------------------------------------------------------------
+
+TARGET = {"flat": 0.5, "rugged": -0.5}
+
+
+def landscape(brain, kind: str) -> float:
+    """A known fitness: one point per CPG weight, less its squared distance to the terrain's target."""
+    c = TARGET[kind]
+    weights = [*brain.hinge_weights, *(x.weight for x in brain.connections)]
+    return float(sum(1.0 - (w - c) ** 2 for w in weights))
+
+
+@pytest.fixture
+def known_landscape(monkeypatch):
+    """Every evaluation scores :func:`landscape` on the evaluator's terrain (the body is compiled
+    in MuJoCo as usual; only the closed-loop run is replaced)."""
+
+    def evaluate(self, brain, *, control_hz=20.0, on_tick=None):
+        return EvaluationResult(landscape(brain, self.terrain.kind), 0, 0.0, ((0.0, 0.0, 0.0),))
+
+    monkeypatch.setattr(BodyEvaluator, "evaluate", evaluate)
+
+
+LOOP = dataclasses.replace(
+    PRESETS["micro"],
+    population_size=6,
+    offspring_size=3,
+    generations=3,
+    learning=RevDEParameters(population_size=4, iterations=3),
+)
+
+
+SEED = 4  # a seed where ranking by fitness before learning picks other survivors (checked below)
+
+
+def _evolve(tmp_path, system: str, env: str, seed: int = SEED):
+    connection = storage.connect(tmp_path / f"{system}-{env}.sqlite", create=True)
+    final = Run(connection, system=system, env=env, run_id=0, seed=seed, config=LOOP).run()
+    return connection, {m.robot_id: m for m in final}
+
+
+def _score(genotype: np.ndarray, body_document: dict, kind: str) -> float:
+    body = develop(genotype_from_dict(body_document))
+    return landscape(bg.forward(genotype, body), kind)
+
+
+@pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
+def test_births_score_the_inherited_and_the_learned_brain(tmp_path, known_landscape, system):
+    db, _ = _evolve(tmp_path, system, "flat_2")
+    schedule = terrain_schedule("flat_2", LOOP.generations)
+    assert schedule == ("flat", "rugged", "flat")
+    for row in storage.robots(db, 0):
+        r = storage.robot(db, 0, row["robot_id"])
+        kind = schedule[r["generation"]]
+        assert r["terrain"] == kind
+        assert r["fitness_before"] == _score(r["brain_inherited"], r["body_genotype"], kind)
+        assert r["fitness_after"] == _score(r["brain_learned"], r["body_genotype"], kind)
+        curve = storage.learning_curve(db, 0, r["robot_id"])
+        assert len(curve) == LOOP.learning.budget
+        assert curve[0] == r["fitness_before"] and curve.max() == r["fitness_after"]
+        # Learning writes only the genes the body reads.
+        slots = bg.gene_slots(develop(genotype_from_dict(r["body_genotype"])))
+        outside = np.ones(bg.SHAPE, dtype=bool)
+        outside[slots.rows_cols()] = False
+        np.testing.assert_array_equal(r["brain_learned"][outside], r["brain_inherited"][outside])
+
+
+def _heritable_before(db, system: str, robot_id: int, generation: int) -> np.ndarray:
+    """What a robot passes on in ``generation`` by SPEC 8: Lamarckian its latest learned brain,
+    Darwinian the brain it was born with."""
+    if system == "darwinian":
+        return storage.robot(db, 0, robot_id)["brain_inherited"]
+    reevaluated = [
+        e
+        for e in storage.reevaluations(db, 0, arrays=True)
+        if e["robot_id"] == robot_id and e["generation"] < generation
+    ]
+    if reevaluated:
+        return reevaluated[-1]["brain_learned"]
+    return storage.robot(db, 0, robot_id)["brain_learned"]
+
+
+@pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
+def test_children_start_from_the_fitter_parent_s_written_back_or_inherited_brain(tmp_path, known_landscape, system):
+    db, _ = _evolve(tmp_path, system, "flat_2")
+    children = [r for r in storage.robots(db, 0) if r["generation"] > 0]
+    assert len(children) == LOOP.offspring_size * (LOOP.generations - 1)
+    for row in children:
+        g = row["generation"]
+        fitness = {p["robot_id"]: p["fitness_after"] for p in storage.population(db, 0, g - 1)}
+        parents = (row["parent1_id"], row["parent2_id"])
+        assert set(parents) <= set(fitness)
+        fitter = parents[0] if fitness[parents[0]] >= fitness[parents[1]] else parents[1]
+        assert row["fitter_parent_id"] == fitter
+        slot = row["robot_id"] - min(r["robot_id"] for r in children if r["generation"] == g)
+        start = bg.mutate(
+            _heritable_before(db, system, fitter, g),
+            child_streams(SEED, "flat_2", 0, g, slot)["brain"],
+            probability=0.8,
+        )
+        np.testing.assert_array_equal(storage.robot(db, 0, row["robot_id"])["brain_inherited"], start)
+
+
+@pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
+def test_survivors_are_the_best_by_fitness_after_and_relearn_at_every_change(tmp_path, known_landscape, system):
+    env = "flat_2"
+    db, final = _evolve(tmp_path, system, env)
+    schedule = terrain_schedule(env, LOOP.generations)
+    changes = change_generations(env, LOOP.generations)
+    assert changes == (1, 2)
+    reevaluations = storage.reevaluations(db, 0, arrays=True)
+    ranking_by_before_differs = False
+    for g in range(1, LOOP.generations):
+        previous = storage.population(db, 0, g - 1)
+        survivors = [p for p in storage.population(db, 0, g) if p["role"] == "survivor"]
+        by_after = sorted(previous, key=lambda p: (-p["fitness_after"], p["robot_id"]))[: LOOP.survivors]
+        by_before = sorted(previous, key=lambda p: (-p["fitness_before"], p["robot_id"]))[: LOOP.survivors]
+        assert [p["robot_id"] for p in survivors] == sorted(p["robot_id"] for p in by_after)
+        ranking_by_before_differs |= {p["robot_id"] for p in by_before} != {p["robot_id"] for p in by_after}
+        # Every survivor learns again in the new terrain, from what it passes on.
+        here = [e for e in reevaluations if e["generation"] == g]
+        assert [e["robot_id"] for e in here] == [p["robot_id"] for p in survivors]
+        old = {p["robot_id"]: p["fitness_after"] for p in previous}
+        for e, p in zip(here, survivors, strict=True):
+            body = storage.robot(db, 0, e["robot_id"])["body_genotype"]
+            assert (e["terrain_old"], e["terrain_new"]) == (schedule[g - 1], schedule[g])
+            assert e["fitness_old"] == old[e["robot_id"]]
+            np.testing.assert_array_equal(e["brain_start"], _heritable_before(db, system, e["robot_id"], g))
+            assert e["fitness_before"] == _score(e["brain_start"], body, schedule[g])
+            assert e["fitness_after"] == _score(e["brain_learned"], body, schedule[g])
+            assert e["fitness_after"] >= e["fitness_before"]
+            # The population carries the fitness in the new terrain.
+            assert (p["fitness_before"], p["fitness_after"]) == (e["fitness_before"], e["fitness_after"])
+    assert ranking_by_before_differs, "the landscape must tell the two rankings apart"
+    # What the final population passes on: Lamarckian the last learned brain, Darwinian the inherited.
+    for robot_id, m in final.items():
+        np.testing.assert_array_equal(m.heritable, _heritable_before(db, system, robot_id, LOOP.generations))
+        if system == "lamarckian" and m.generation < LOOP.generations - 1:
+            assert not np.array_equal(m.heritable, m.brain_inherited)
+
+
+def test_no_reevaluation_without_a_terrain_change(tmp_path, known_landscape):
+    db, _ = _evolve(tmp_path, "lamarckian", "flat_0")
+    assert storage.reevaluations(db, 0) == []
+    survivors = [p for p in storage.population(db, 0) if p["role"] == "survivor"]
+    assert len(survivors) == LOOP.survivors * (LOOP.generations - 1)
+    for p in survivors:  # a survivor keeps the fitnesses of its birth
+        r = storage.robot(db, 0, p["robot_id"])
+        assert (p["fitness_before"], p["fitness_after"]) == (r["fitness_before"], r["fitness_after"])
+
+
+def test_both_systems_differ_only_in_what_is_passed_on(tmp_path, known_landscape):
+    lamarckian, _ = _evolve(tmp_path, "lamarckian", "flat_2")
+    darwinian, _ = _evolve(tmp_path, "darwinian", "flat_2")
+    first = [storage.robot(lamarckian, 0, r["robot_id"]) for r in storage.robots(lamarckian, 0)]
+    second = [storage.robot(darwinian, 0, r["robot_id"]) for r in storage.robots(darwinian, 0)]
+    generation_0 = [(a, b) for a, b in zip(first, second, strict=True) if a["generation"] == 0]
+    assert len(generation_0) == LOOP.population_size
+    for a, b in generation_0:
+        np.testing.assert_array_equal(a["brain_learned"], b["brain_learned"])
+        assert json.dumps(a["body_genotype"]) == json.dumps(b["body_genotype"])
+    later = [(a, b) for a, b in zip(first, second, strict=True) if a["generation"] == 1]
+    assert any(not np.array_equal(a["brain_inherited"], b["brain_inherited"]) for a, b in later)
