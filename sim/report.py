@@ -13,7 +13,10 @@ report itself and in ``docs/report.md``. The statistics are the pure functions o
 :mod:`sim.analysis`; this module only loads, aggregates and draws.
 
 The report is built in a temporary folder beside ``--out`` and moved into place at the end, so
-a failure never leaves a half-written report. A missing, unreadable or foreign database gives
+a failure never leaves a half-written report. ``--out`` must be new, empty, or an earlier
+report (which is replaced); a folder holding anything else (the results themselves, say) is
+refused before any work (:mod:`shared_cpg.outputs`: nothing the report did not write is ever
+removed). A missing, unreadable or foreign database gives
 one line ``error: <path>: <what is wrong>`` and exit code 2.
 
 Best-robot pictures are MuJoCo offscreen renders when a GL backend works (``MUJOCO_GL`` if set,
@@ -31,7 +34,6 @@ import json
 import math
 import os
 import platform
-import shutil
 import sqlite3
 import subprocess
 import sys
@@ -47,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import SIM_TARGETS, Body, RobotFileError, robot_from_dict
+from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
 from . import analysis, morphology, storage
 from .brain_genotype import gene_slots
@@ -59,6 +62,7 @@ CHANGE_COLOURS = {analysis.EASY_TO_COMPLEX: "#d62728", analysis.COMPLEX_TO_EASY:
 N_TRAJECTORIES = 10
 RENDER_SIZE_PX = (360, 480)
 _WORKER_FLAG = "--render-worker"
+TOOL = "sim.report"
 
 
 class ReportInputError(ValueError):
@@ -1297,9 +1301,13 @@ def write_html(sections: Sequence[Section], out: Path, *, title: str, intro: str
 def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: str = "auto", progress=None) -> Path:
     """Write the whole report into ``out_dir`` (built in a temporary folder, then moved in).
 
+    Raises:
+        OutputError: ``out_dir`` is not a folder the report may fill, or the disk refused.
+
     Args:
         experiments: loaded databases (:func:`load_experiment`).
-        out_dir: the report folder; replaced if it exists.
+        out_dir: the report folder: new, empty, or an earlier report (replaced); a folder
+            holding anything else is refused (:mod:`shared_cpg.outputs`).
         render: ``"auto"`` (MuJoCo render where GL works, else drawings) or ``"drawing"``.
         progress: optional callable taking one line of progress text.
 
@@ -1312,9 +1320,7 @@ def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: st
     say = progress or (lambda _line: None)
     setups = _Setups(experiments)
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
-    try:
+    with staging_folder(out_dir, tool=TOOL) as tmp:
         steps = [
             ("fitness", lambda: [figure_fitness(setups, tmp)]),
             ("learning delta", lambda: [figure_learning_delta(setups, tmp)]),
@@ -1340,12 +1346,6 @@ def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: st
             title="Lamarckian vs Darwinian robot evolution: report",
             intro=f"{len(experiments)} experiment database(s): {systems} in {envs}. Every figure has its CSV data beside it.",
         )
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out_dir / "report.html"
 
 
@@ -1367,7 +1367,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="folder with *.sqlite / *.db experiment databases (searched recursively)",
     )
     parser.add_argument(
-        "--out", type=Path, default=None, help="report folder (default: RESULTS_DIR/report); replaced if it exists"
+        "--out",
+        type=Path,
+        default=None,
+        help="report folder (default: RESULTS_DIR/report): new, empty or an earlier report (replaced); "
+        "a folder holding anything else is refused",
     )
     parser.add_argument(
         "--render",
@@ -1393,10 +1397,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--workers: expected at least 1, got {args.workers}")
     out = args.out if args.out is not None else args.results_dir / "report"
     try:
+        check_new_folder(out, tool=TOOL)
         paths = find_databases(args.results_dir)
         experiments = load_experiments(paths, workers=args.workers, progress=say)
         report = build_report(experiments, out, render=args.render, progress=say)
-    except ReportInputError as error:
+    except (ReportInputError, OutputError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(report)

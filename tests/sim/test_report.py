@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import re
 import sqlite3
 from pathlib import Path
@@ -295,3 +296,58 @@ def test_confidence_ellipse_axes():
     assert np.max(np.abs(outline[:, 0])) == pytest.approx(math.sqrt(5.991 * 8 / 3), rel=1e-3)
     assert np.max(np.abs(outline[:, 1])) == pytest.approx(math.sqrt(5.991 * 2 / 3), rel=1e-3)
     assert report._ellipse(points[:2]) is None
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("where", ["results", "parent"])
+def test_out_holding_other_files_is_refused_and_nothing_is_lost(micro_results, tmp_path, where, capsys):
+    # Issue 10: `--out results` used to replace the results folder (databases gone).
+    results = tmp_path / "parent" / "results"
+    results.parent.mkdir()
+    (results / "best").mkdir(parents=True)
+    for db in micro_results.glob("*.sqlite"):
+        (results / db.name).write_bytes(db.read_bytes())
+    (results / "best" / "mine.robot.json").write_text("{}")
+    before = _tree(tmp_path / "parent")
+    out = results if where == "results" else results.parent
+    assert report.main([str(results), "--out", str(out), "--render", "drawing", "--quiet"]) == 2
+    line = _one_error_line(capsys)
+    assert str(out) in line and "did not write" in line
+    assert _tree(tmp_path / "parent") == before
+    assert not list(results.parent.glob(".*")) and not list(results.glob(".*"))
+
+
+def test_an_earlier_report_is_replaced_but_a_file_added_to_it_is_kept(micro_results, tmp_path, capsys):
+    out = tmp_path / "report"
+    args = [str(micro_results), "--out", str(out), "--render", "drawing", "--quiet"]
+    assert report.main(args) == 0
+    (out / "fitness.png").write_bytes(b"stale")
+    assert report.main(args) == 0  # our own earlier report: replaced
+    assert (out / "fitness.png").read_bytes()[:8] == PNG_MAGIC
+    assert not list(tmp_path.glob(".report-*"))
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert report.main(args) == 2  # now it holds a file the report did not write: refused
+    assert "notes.txt" in _one_error_line(capsys)
+    assert (out / "notes.txt").read_text() == "mine" and (out / "report.html").is_file()
+
+
+def test_out_that_is_a_file_or_read_only_is_one_line(micro_results, tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    assert report.main([str(micro_results), "--out", str(afile), "--quiet"]) == 2
+    assert "is a file" in _one_error_line(capsys)
+    assert afile.read_text() == "keep"
+    if os.geteuid() == 0:
+        pytest.skip("root writes into read-only folders")
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        assert report.main([str(micro_results), "--out", str(locked / "report"), "--quiet"]) == 2
+        assert "not writable" in _one_error_line(capsys)
+    finally:
+        locked.chmod(0o755)
