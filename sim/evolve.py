@@ -15,16 +15,17 @@ generation: generation, terrain, evaluations per second, ETA, best and mean fitn
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import multiprocessing
 import os
 import platform
 import signal
+import sqlite3
 import sys
 import threading
 import time
 import tomllib
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from contextlib import ExitStack
 from datetime import UTC, datetime
 from pathlib import Path
@@ -35,6 +36,7 @@ import numpy as np
 
 from shared_cpg.cli import OneLineParser
 from shared_cpg.files import atomic_path
+from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error, writer_lock
 from sim import storage
 from sim.environments import ENVIRONMENTS
 from sim.evolution import (
@@ -50,6 +52,10 @@ from sim.evolution import (
     planned_evaluations,
 )
 from sim.export import export_best, git_version
+from sim.parallel import process_pool
+
+TOOL = "sim.evolve"
+PROGRESS_PNG = "progress.png"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -235,7 +241,7 @@ def make_executor(stack: ExitStack, *, kind: str, workers: int, scheduler: str |
     if kind == "local":
         if workers <= 1:
             return None
-        executor = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        executor = process_pool(workers)
         # On an interruption, drop the queued evaluations instead of running them all first.
         stack.callback(executor.shutdown, wait=True, cancel_futures=True)
         _warm(executor, workers)
@@ -315,12 +321,29 @@ def main(argv: list[str] | None = None) -> int:
     envs = ENVIRONMENTS if args.env == "all" else (args.env,)
     systems = SYSTEMS if args.system == "both" else (args.system,)
     experiments = [(env, system) for env in envs for system in systems]
+    folder = OutputFolder(args.out, tool=TOOL)
+    created: list[Path] = []
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        return _fail(f"--out {args.out}: expected a folder that can be created ({error.strerror})")
-    for env, system in experiments:
-        path = database_path(args.out, env, system)
+        folder.create()
+        with writer_lock(args.out, tool=TOOL):  # a second sim.evolve on this --out is refused here
+            try:
+                return _evolve(args, config, experiments, folder, created)
+            finally:
+                _remove_empty_databases(created)
+    except OutputError as error:
+        return _fail(str(error))
+
+
+def _evolve(
+    args: argparse.Namespace,
+    config: EvolutionConfig,
+    experiments: list[tuple[str, str]],
+    folder: OutputFolder,
+    created: list[Path],
+) -> int:
+    """The run itself, with the writer lock held; appends every database it creates to ``created``."""
+    paths = [database_path(args.out, env, system) for env, system in experiments]
+    for path in paths:
         if path.exists() and not args.resume:
             return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
         if path.exists():
@@ -328,15 +351,17 @@ def main(argv: list[str] | None = None) -> int:
                 storage.connect(path).close()
             except storage.StorageError as error:
                 return _fail(str(error))
+    if not args.no_plot:
+        folder.check_writable([PROGRESS_PNG])
 
     progress = Progress(sum(planned_evaluations(config, env) for env, _ in experiments) * args.runs)
     databases: list[Path] = []
-    paths = [database_path(args.out, env, system) for env, system in experiments]
 
     def on_generation(report: GenerationReport) -> None:
         progress.generation(report)
         if not args.no_plot:
-            plot_progress([p for p in paths if p.exists()], args.out / "progress.png")
+            plot_progress([p for p in paths if p.exists()], args.out / PROGRESS_PNG)
+            folder.record([PROGRESS_PNG])
 
     try:
         with ExitStack() as stack:
@@ -347,10 +372,12 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             progress.started = time.monotonic()  # the rate counts evaluations, not worker start-up
-            for env, system in experiments:
-                path = database_path(args.out, env, system)
+            for (env, system), path in zip(experiments, paths, strict=True):
+                if not path.exists():
+                    created.append(path)
                 connection = storage.connect(path, create=True)
                 stack.callback(connection.close)
+                folder.record([path.name])
                 if not storage.metadata(connection):
                     storage.write_metadata(
                         connection,
@@ -365,17 +392,55 @@ def main(argv: list[str] | None = None) -> int:
                     ).run()  # fmt: skip
                 databases.append(path)
             if not args.no_plot and databases:
-                plot_progress(databases, args.out / "progress.png")
+                plot_progress(databases, args.out / PROGRESS_PNG)
+                folder.record([PROGRESS_PNG])
             if not args.no_export:
                 for path in databases:
                     for exported in export_best(path, args.out / "best", executor=executor):
                         print(exported)
-    except (storage.StorageError, SchedulerError) as error:
-        return _fail(str(error))
     except KeyboardInterrupt:
         print("\nsim.evolve: interrupted; continue with the same command and --resume", file=sys.stderr)
         return 130
+    except (storage.DiskError, sqlite3.OperationalError, OSError) as error:
+        if isinstance(error, sqlite3.OperationalError) and not storage.is_disk_error(error):
+            raise
+        # A full or failing disk: every committed generation is intact (one transaction each).
+        print(
+            f"python -m sim.evolve: error: {args.out}: cannot write ({_reason(error)}); the databases hold every "
+            "finished generation: free space, then continue with the same command and --resume",
+            file=sys.stderr,
+        )
+        return 1
+    except (storage.StorageError, SchedulerError, OutputError) as error:
+        return _fail(str(error))
     return 0
+
+
+def _reason(error: BaseException) -> str:
+    if isinstance(error, OSError):
+        return describe_os_error(error)
+    text = str(error).splitlines()[0] if str(error) else type(error).__name__
+    return text.rsplit("(", 1)[-1].rstrip(")") if isinstance(error, storage.DiskError) else text
+
+
+def _remove_empty_databases(created: list[Path]) -> None:
+    """A database this command created but never committed a generation to is removed, so that
+    a failed start does not block the next command with 'exists; pass --resume'."""
+    for path in created:
+        try:
+            connection = sqlite3.connect(path, timeout=5.0)
+            try:
+                committed = connection.execute("SELECT COUNT(*) FROM population").fetchone()[0]
+            finally:
+                connection.close()
+        except sqlite3.OperationalError as error:
+            committed = 0 if "no such table" in str(error) else 1  # a schema never written: ours, empty
+        except sqlite3.Error:
+            committed = 1  # unreadable now: keep it, the next command says what is wrong
+        if committed == 0:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                with contextlib.suppress(OSError):
+                    Path(f"{path}{suffix}").unlink()
 
 
 def _fail(message: str) -> int:

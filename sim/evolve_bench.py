@@ -19,10 +19,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -31,6 +29,7 @@ from sim.body_genotype import develop, random_body_genotype
 from sim.brain_genotype import random_brain_genotype
 from sim.environments import ENVIRONMENTS
 from sim.evolution import PRESETS, LearningJob, learn_all, planned_evaluations
+from sim.parallel import process_pool
 from sim.terrain import Terrain
 
 
@@ -192,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         f"reference, in-process serial: {serial_rate:6.2f} eval/s ({serial_cpu / (len(reference) * per_learner) * 1e3:.0f} ms CPU per evaluation)"
     )
 
-    with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with process_pool(args.workers) as pool:
         for future in [pool.submit(abs, -k) for k in range(args.workers)]:
             future.result()
         t0 = time.perf_counter()

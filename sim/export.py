@@ -31,10 +31,13 @@ from pathlib import Path
 from typing import Any
 
 from shared_cpg import Robot, robot_from_dict, save_robot
+from shared_cpg.outputs import OutputError, OutputFolder
 from sim import storage
 from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
 from sim.parallel import evaluate_robots
 from sim.terrain import Terrain
+
+TOOL = "sim.export"
 
 PROTOCOLS = {"sim": SIM_PROTOCOL, "physical": PHYSICAL_PROTOCOL}
 
@@ -93,8 +96,12 @@ def export_best(
 ) -> list[Path]:
     """Write the best robot of every run in ``database`` to ``out_dir``; returns the paths.
 
+    Only new files, or files this exporter wrote before, are written (:mod:`shared_cpg.outputs`).
+
     Raises:
         StorageError: the database cannot be read or holds no committed generation.
+        OutputError: ``out_dir`` cannot be written, or a file there has an exported robot's
+            name and was not written by the exporter.
     """
     database = Path(database)
     connection = storage.connect(database)
@@ -103,6 +110,10 @@ def export_best(
         chosen = [(run, best_of_run(connection, run["run_id"])) for run in storage.runs(connection)]
     finally:
         connection.close()
+    names = [f"{run['env']}-{run['system']}-run{run['run_id']}" for run, _ in chosen]
+    folder = OutputFolder(out_dir, tool=TOOL, option=None)
+    folder.create()
+    folder.check_writable([f"{name}.robot.json" for name in names])  # before the evaluations
     seed = terrain_seed if terrain_seed is not None else int(meta.get("config", {}).get("terrain_seed", 0))
     robots: list[Robot] = [robot_from_dict(best["robot_json"], source=str(database)) for _, best in chosen]
     fitness: list[dict[str, dict[str, Any]]] = [{} for _ in chosen]
@@ -119,10 +130,8 @@ def export_best(
                 }
     version = git_version()
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for (run, best), robot, entry in zip(chosen, robots, fitness, strict=True):
-        name = f"{run['env']}-{run['system']}-run{run['run_id']}"
+    for (run, best), robot, entry, name in zip(chosen, robots, fitness, names, strict=True):
         robot_meta = {
             "provenance": {
                 "experiment": {"env": run["env"], "system": run["system"]},
@@ -143,6 +152,7 @@ def export_best(
         exported = Robot(id=name, body=robot.body, brain=robot.brain, control_hz=robot.control_hz, meta=robot_meta)
         path = out_dir / f"{name}.robot.json"
         save_robot(exported, path)
+        folder.record([path.name])
         paths.append(path)
     return paths
 
@@ -162,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         for database in args.databases:
             for path in export_best(database, args.out):
                 print(path)
-    except storage.StorageError as error:
+    except (storage.StorageError, OutputError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     return 0

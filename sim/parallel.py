@@ -16,8 +16,10 @@ cache, since a MuJoCo ``MjData`` must not be shared between threads.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -130,6 +132,41 @@ def evaluate_brains(
     return evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)
 
 
-def process_pool(workers: int | None = None) -> ProcessPoolExecutor:
-    """A process pool of ``workers`` processes (default: one per CPU core)."""
-    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1)
+def _die_with_parent(parent_pid: int) -> None:
+    """Worker initializer: end this worker as soon as the process that started it is gone.
+
+    A ``kill -9`` of the parent gives it no chance to stop its pool; without this the workers
+    (and, through them, multiprocessing's resource tracker, which waits for every holder of its
+    pipe) would live on, reparented to init. A daemon thread polls the parent id (portable:
+    Linux and macOS); ``prctl(PR_SET_PDEATHSIG)`` is not used because it fires when the parent
+    *thread* that started the worker ends, and the pool may start workers from any thread.
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    if os.getppid() != parent_pid:  # the parent died while this worker started
+        os._exit(1)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+#: How often a pool worker checks that its parent is alive (seconds).
+PARENT_POLL_S = 0.25
+
+
+def process_pool(workers: int | None = None, *, start_method: str | None = "spawn") -> ProcessPoolExecutor:
+    """The toolkit's process pool: ``workers`` processes (default: one per CPU core) that die
+    with the process that made the pool, even after a ``kill -9`` of it.
+
+    ``spawn`` (the default) starts each worker from a fresh interpreter: no inherited threads
+    or MuJoCo state, and the same behaviour on Linux and macOS.
+    """
+    context = multiprocessing.get_context(start_method) if start_method else None
+    return ProcessPoolExecutor(
+        max_workers=workers or os.cpu_count() or 1,
+        mp_context=context,
+        initializer=_die_with_parent,
+        initargs=(os.getpid(),),
+    )

@@ -195,10 +195,10 @@ def load_experiments(paths: Sequence[Path], *, workers: int = 1, progress=None) 
             say(f"loading {path}")
             loaded.append(load_experiment(path, progress=say))
         return loaded
-    from concurrent.futures import ProcessPoolExecutor
+    from .parallel import process_pool
 
     say(f"loading {len(paths)} databases with {min(workers, len(paths))} processes")
-    with ProcessPoolExecutor(max_workers=min(workers, len(paths))) as pool:
+    with process_pool(min(workers, len(paths))) as pool:
         futures = [pool.submit(load_experiment, path) for path in paths]
         loaded = []
         for path, future in zip(paths, futures, strict=True):

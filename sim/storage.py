@@ -19,7 +19,7 @@ import json
 import sqlite3
 import zlib
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +116,19 @@ class StorageError(ValueError):
     """A database that is not an experiment database of this toolkit; one line."""
 
 
+class DiskError(StorageError):
+    """The disk refused a database write or read (full, read-only, failing); nothing committed is lost."""
+
+
+_DISK_CODES = {sqlite3.SQLITE_FULL, sqlite3.SQLITE_IOERR, sqlite3.SQLITE_READONLY, sqlite3.SQLITE_CANTOPEN}
+
+
+def is_disk_error(error: BaseException) -> bool:
+    """True for an SQLite error that the disk caused (full, read-only, I/O), not the file's content."""
+    code = getattr(error, "sqlite_errorcode", None)
+    return isinstance(error, sqlite3.Error) and code is not None and (code & 0xFF) in _DISK_CODES
+
+
 def encode_array(array: np.ndarray) -> bytes:
     """zlib of the little-endian float64 bytes (exact round trip)."""
     return zlib.compress(np.ascontiguousarray(array, dtype="<f8").tobytes(), 6)
@@ -131,6 +144,7 @@ def connect(path: str | Path, *, create: bool = False) -> sqlite3.Connection:
     """Open an experiment database (WAL mode). ``create`` makes the file and schema if absent.
 
     Raises:
+        DiskError: the disk refused (full, read-only, cannot open).
         StorageError: the file is missing (and ``create`` is false), is not SQLite, or lacks a table.
     """
     path = Path(path)
@@ -145,6 +159,8 @@ def connect(path: str | Path, *, create: bool = False) -> sqlite3.Connection:
             connection.executescript(SCHEMA)
         present = {r[0] for r in connection.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     except sqlite3.DatabaseError as error:
+        if is_disk_error(error):
+            raise DiskError(f"{path}: cannot be written ({error})") from None
         raise StorageError(f"{path}: not an experiment database ({error})") from None
     missing = [t for t in TABLES if t not in present]
     if missing:
@@ -159,10 +175,13 @@ def transaction(connection: sqlite3.Connection) -> Iterator[sqlite3.Connection]:
     connection.execute("BEGIN IMMEDIATE")
     try:
         yield connection
+        connection.execute("COMMIT")
     except BaseException:
-        connection.execute("ROLLBACK")
+        # SQLite may already have rolled back (a full disk at COMMIT): then there is nothing to undo.
+        if connection.in_transaction:
+            with suppress(sqlite3.Error):
+                connection.execute("ROLLBACK")
         raise
-    connection.execute("COMMIT")
 
 
 def write_metadata(connection: sqlite3.Connection, items: dict[str, Any]) -> None:
