@@ -32,6 +32,8 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
+from .files import write_json_atomic
+
 MARKER = ".lamarck-output.json"
 LOCK = ".lamarck-lock"
 _OWN = (MARKER, LOCK)
@@ -70,13 +72,7 @@ def write_marker(folder: Path, tool: str, files: Iterable[str]) -> None:
     """Write (atomically) the marker saying that ``tool`` wrote ``files`` in ``folder``."""
     folder = Path(folder)
     names = sorted({str(f) for f in files} - set(_OWN))
-    text = json.dumps({"tool": tool, "files": names}, indent=1) + "\n"
-    tmp = folder / f"{MARKER}.tmp"
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, folder / MARKER)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_json_atomic(folder / MARKER, {"tool": tool, "files": names}, indent=1)
 
 
 def _contents(folder: Path) -> list[str]:
@@ -91,7 +87,7 @@ def _contents(folder: Path) -> list[str]:
 def _foreign(folder: Path, tool: str) -> list[str]:
     """Files in ``folder`` that ``tool`` did not write (per the marker); all of them if no marker."""
     marker = read_marker(folder)
-    present = [f for f in _contents(folder) if f not in _OWN and f != f"{MARKER}.tmp"]
+    present = [f for f in _contents(folder) if f not in _OWN]
     if marker is None or marker["tool"] != tool:
         return present
     own = set(marker["files"])
