@@ -72,25 +72,62 @@ class BoardFinder:
             self.object_points = np.column_stack([grid * spec.square_m, np.zeros(len(grid))]).astype(np.float32)
 
     def find(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        return self.search(gray)[0]
+
+    def search(self, gray: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray] | None, str]:
+        """(the board's points or None, why it was not found: "" when it was)."""
         if self.spec.kind == "charuco":
             corners, ids, _, _ = self.detector.detectBoard(gray)
-            if ids is None or len(ids) < 6:
-                return None
+            count = 0 if ids is None else len(ids)
+            if count < 6:
+                return None, (
+                    f"{count} ChArUco corners found, expected at least 6 "
+                    f"(check --squares, --marker and --dictionary {self.spec.dictionary})"
+                )
             obj, img = self.board.matchImagePoints(corners, ids)
-            return obj.reshape(-1, 3).astype(np.float32), img.reshape(-1, 2).astype(np.float32)
+            return (obj.reshape(-1, 3).astype(np.float32), img.reshape(-1, 2).astype(np.float32)), ""
         pattern = (self.spec.squares[0] - 1, self.spec.squares[1] - 1)
         found, corners = cv2.findChessboardCornersSB(
             gray, pattern, flags=cv2.CALIB_CB_ACCURACY + cv2.CALIB_CB_NORMALIZE_IMAGE
         )
         if not found:
-            return None
-        return self.object_points, corners.reshape(-1, 2).astype(np.float32)
+            cols, rows = self.spec.squares
+            return None, (
+                f"no {cols}x{rows}-square chessboard found ({pattern[0]}x{pattern[1]} inner corners; "
+                "the whole board must be in view and sharp)"
+            )
+        return (self.object_points, corners.reshape(-1, 2).astype(np.float32)), ""
+
+
+@dataclass
+class BoardViews:
+    """The board views taken from a source, where each came from, and what could not be used.
+
+    Attributes:
+        views: (object points (N, 3), image points (N, 2)) per view.
+        names: where each view came from (the image file, or the frame's time in a video).
+        skipped: (image, why) for every image of a folder that gave no view; for a video or a
+            camera, one entry counting the frames without the board.
+        image_size: (width, height) of the frames.
+        looked_at: images (or video frames, one per interval) searched for the board.
+        from_images: the views come from a folder of image files.
+    """
+
+    views: list[tuple[np.ndarray, np.ndarray]]
+    names: list[str]
+    skipped: list[tuple[str, str]]
+    image_size: tuple[int, int]
+    looked_at: int = 0
+    from_images: bool = False
 
 
 def calibrate_views(
     views: list[tuple[np.ndarray, np.ndarray]], *, image_size: tuple[int, int], spec: BoardSpec
-) -> CameraCalibration:
+) -> tuple[CameraCalibration, list[float]]:
     """Fit intrinsics and distortion to board views (object points, image points).
+
+    Returns:
+        (the calibration, each view's RMS reprojection error in pixels).
 
     Raises:
         CameraCalibrationError: fewer than :data:`MIN_VIEWS` views.
@@ -99,8 +136,8 @@ def calibrate_views(
         raise CameraCalibrationError(f"expected the board in at least {MIN_VIEWS} views, found it in {len(views)}")
     obj = [v[0] for v in views]
     img = [v[1] for v in views]
-    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, image_size, None, None)
-    return CameraCalibration(
+    rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(obj, img, image_size, None, None)
+    camera = CameraCalibration(
         image_size=tuple(image_size),  # type: ignore[arg-type]
         camera_matrix=tuple(tuple(float(v) for v in row) for row in K),  # type: ignore[arg-type]
         distortion=tuple(float(v) for v in dist.ravel()[:5]),
@@ -108,36 +145,79 @@ def calibrate_views(
         views=len(views),
         board=tuple(sorted(spec.describe().items())),
     )
+    return camera, [float(e) for e in np.ravel(per_view)]
 
 
-def collect_views(
-    source: str, spec: BoardSpec, *, max_views: int = 40, every_s: float = 0.5
-) -> tuple[list, tuple[int, int]]:
-    """Board views from a source (at most one per ``every_s`` of its time) and the frame size."""
+def _image_views(source: FrameSource, finder: BoardFinder, max_views: int) -> BoardViews:
+    """Every image of a folder: a view, or a named reason why not."""
+    result = BoardViews([], [], [], (0, 0), from_images=True)
+    for path in source.image_paths:
+        name = str(path)
+        result.looked_at += 1
+        if len(result.views) >= max_views:
+            result.skipped.append((name, f"not needed: --max-views {max_views} views were already taken"))
+            continue
+        frame = cv2.imread(name, cv2.IMREAD_GRAYSCALE)
+        if frame is None:
+            result.skipped.append((name, "not a readable image"))
+            continue
+        h, w = frame.shape[:2]
+        if result.image_size == (0, 0):
+            result.image_size = (w, h)
+        elif result.image_size != (w, h):
+            first_w, first_h = result.image_size
+            result.skipped.append((name, f"{w}x{h} pixels, expected {first_w}x{first_h} like the first image"))
+            continue
+        found, why = finder.search(frame)
+        if found is None:
+            result.skipped.append((name, why))
+            continue
+        result.views.append(found)
+        result.names.append(name)
+    return result
+
+
+def collect_views(source: str, spec: BoardSpec, *, max_views: int = 40, every_s: float = 0.5) -> BoardViews:
+    """Board views from a source: every image of a folder (each one that gives no view is named
+    with the reason), or at most one per ``every_s`` of a video's or camera's time."""
     finder = BoardFinder(spec)
-    views = []
-    size = None
-    last = -np.inf
     with FrameSource(source) as frames:
+        if frames.image_paths:
+            result = _image_views(frames, finder, max_views)
+            if result.image_size == (0, 0):
+                raise SourceError(f"{source}: source: expected readable images, none could be read")
+            return result
+        result = BoardViews([], [], [], (0, 0))
+        missed = ""
+        last = -np.inf
         for t, frame in frames:
             h, w = frame.shape[:2]
-            if size is None:
-                size = (w, h)
-            elif size != (w, h):
-                raise CameraCalibrationError(f"expected frames of one size, got {size[0]}x{size[1]} and {w}x{h}")
+            if result.image_size == (0, 0):
+                result.image_size = (w, h)
+            elif result.image_size != (w, h):
+                raise CameraCalibrationError(
+                    f"expected frames of one size, got {result.image_size[0]}x{result.image_size[1]} and {w}x{h}"
+                )
             if t - last < every_s:
                 continue
-            found = finder.find(frame)
-            if found is not None:
-                views.append(found)
-                last = t
-                if frames.live:
-                    print(f"calibration.camera: view {len(views)}/{max_views}", file=sys.stderr)
-            if len(views) >= max_views:
+            result.looked_at += 1
+            found, why = finder.search(frame)
+            if found is None:
+                missed = why
+                continue
+            result.views.append(found)
+            result.names.append(f"{source} at {t:.2f} s")
+            last = t
+            if frames.live:
+                print(f"calibration.camera: view {len(result.views)}/{max_views}", file=sys.stderr)
+            if len(result.views) >= max_views:
                 break
-    if size is None:
+    if result.image_size == (0, 0):
         raise SourceError(f"{source}: source: expected at least one frame, got none")
-    return views, size
+    without = result.looked_at - len(result.views)
+    if without:
+        result.skipped.append((source, f"{without} of {result.looked_at} frames looked at: {missed}"))
+    return result
 
 
 def parse_squares(text: str) -> tuple[int, int]:
@@ -185,8 +265,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     spec = BoardSpec(args.board, squares, args.square, args.marker, args.dictionary)
     try:
-        views, size = collect_views(args.source, spec, max_views=args.max_views, every_s=args.every)
-        camera = calibrate_views(views, image_size=size, spec=spec)
+        found = collect_views(args.source, spec, max_views=args.max_views, every_s=args.every)
+        for name, why in found.skipped:
+            print(f"calibration.camera: not used: {name}: {why}", file=sys.stderr)
+        camera, per_view = calibrate_views(found.views, image_size=found.image_size, spec=spec)
     except SourceError as error:
         print(error, file=sys.stderr)
         return 2
@@ -194,11 +276,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.source}: calibration: {error}", file=sys.stderr)
         return 2
     fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
-    summary = f"{camera.views} views, RMS reprojection error {camera.rms_px:.3f} px; fx {fx:.1f} fy {fy:.1f} cx {cx:.1f} cy {cy:.1f} px"
+    used = f"{camera.views} views"
+    if found.from_images:
+        used = f"{camera.views} of {found.looked_at} images"
+    summary = (
+        f"{used}, RMS reprojection error {camera.rms_px:.3f} px; fx {fx:.1f} fy {fy:.1f} cx {cx:.1f} cy {cy:.1f} px"
+    )
     if camera.rms_px > args.max_rms:
+        worst = sorted(zip(per_view, found.names, strict=True), reverse=True)[:3]
+        listed = ", ".join(f"{name} {error:.2f} px" for error, name in worst)
         print(
             f"{args.source}: calibration: RMS reprojection error {camera.rms_px:.2f} px exceeds --max-rms {args.max_rms:g} px; "
-            "refusing (check the board is flat and sharp, the --squares/--square sizes, and that all views come from this camera)",
+            f"refusing (worst views: {listed}; check the board is flat and sharp, the --squares/--square sizes, "
+            "and that all views come from this camera)",
             file=sys.stderr,
         )
         return 2

@@ -40,6 +40,7 @@ import dataclasses
 import datetime as _dt
 import io
 import math
+import shlex
 import signal
 import socket
 import subprocess
@@ -102,6 +103,12 @@ def load_inputs(robot_path: str | Path, hardware_path: str | Path) -> tuple[Robo
     """Read and cross-check both files. Raises :class:`InputError` (one line) on any problem."""
     try:
         robot = load_robot(robot_path)
+        if not Path(hardware_path).exists():
+            command = f"sudo python -m calibration.servo --robot {shlex.quote(str(robot_path))} --hardware {shlex.quote(str(hardware_path))}"
+            raise InputError(
+                f"{hardware_path}: file: expected an existing hardware file (not found); create it by calibrating the "
+                f"servos: {command} (docs/tracking.md, servo calibration)"
+            )
         hardware = load_hardware(hardware_path)
         check_robot_mapping(hardware, [h.id for h in robot.body.hinges])
     except (RobotFileError, HardwareFileError) as error:

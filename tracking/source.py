@@ -93,6 +93,11 @@ class FrameSource:
                 raise SourceError(f"{spec}: source: expected a video with a frame rate, found none")
             self.frame_count = int(self._capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
 
+    @property
+    def image_paths(self) -> list[Path]:
+        """The image files of a folder or image source, in frame order (empty for videos and cameras)."""
+        return list(self._images)
+
     def __iter__(self) -> Iterator[tuple[float, np.ndarray]]:
         if self._images:
             for k, path in enumerate(self._images):

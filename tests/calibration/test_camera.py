@@ -82,7 +82,28 @@ def test_refuses_a_calibration_worse_than_one_pixel(tmp_path, true_camera, capsy
     )
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "RMS" in err and "exceeds --max-rms 1" in err
+    assert "worst views: " in err and ".png" in err.split("worst views: ")[1]
     assert not out.exists()
+
+
+def test_names_each_image_it_could_not_use_and_why(tmp_path, true_camera, capsys):
+    spec = BoardSpec("chessboard", (10, 7), 0.025)
+    images = _write_views(tmp_path / "views", true_camera, spec, views=6, seed=3)
+    blank = np.full((SIZE[1], SIZE[0]), 200, np.uint8)
+    cv2.imwrite(str(images / "50_no_board.png"), blank)
+    cv2.imwrite(str(images / "51_small.png"), cv2.resize(blank, (320, 180)))
+    (images / "52_broken.jpg").write_bytes(b"not an image at all")
+    out = tmp_path / "camera.json"
+    assert camera_cli.main(["--source", str(images), "--squares", "10x7", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 3
+    assert lines[0].startswith(f"calibration.camera: not used: {images / '50_no_board.png'}: ")
+    assert "no 10x7-square chessboard found (9x6 inner corners" in lines[0]
+    assert f"{images / '51_small.png'}: 320x180 pixels, expected 640x360 like the first image" in lines[1]
+    assert f"{images / '52_broken.jpg'}: not a readable image" in lines[2]
+    assert "6 of 9 images" in captured.out
+    assert load_camera(out).views == 6
 
 
 def test_too_few_views_and_bad_sources_are_one_line_exit_2(tmp_path, true_camera, capsys):

@@ -328,3 +328,56 @@ def test_log_directory_gets_one_file_per_run(files, capsys, tmp_path):
     assert read_metadata(log)["summary"]["ended_by"] == "completed"
     rc, _, err, _ = _main([*argv, "--log", tmp_path / "missing" / "run.mcap"], capsys)
     assert rc == 2 and "--log: expected a path in an existing directory" in err
+
+
+def test_readme_one_liner_works_once_the_hardware_file_exists(tmp_path, monkeypatch, capsys):
+    """``sudo python firmware_pi/run.py robot.json`` in a working folder with only the robot: the
+    missing hardware file names the command that creates it; that command creates it; then the
+    one-liner runs as printed (the Pi's I2C bus, pins and camera faked at the lowest boundary)."""
+    import shlex
+
+    import cv2
+    import numpy as np
+
+    from calibration import servo as servo_cli
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "robot.json").write_text((VECTORS / "spider.robot.json").read_text())
+    proc = subprocess.run([sys.executable, str(RUN_PY), "robot.json"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("error: hardware.json: file: expected an existing hardware file (not found)")
+    command = proc.stderr.split("servos: ")[1].split(" (docs/")[0]
+    assert command == "sudo python -m calibration.servo --robot robot.json --hardware hardware.json"
+
+    words = shlex.split(command)
+    assert words[:4] == ["sudo", "python", "-m", "calibration.servo"]
+    assert servo_cli.main([*words[4:], "--fake-bus"], read_line=lambda _prompt: "w") == 0
+    assert (tmp_path / "hardware.json").is_file()
+    capsys.readouterr()
+
+    # the Pi's camera: a short video of an empty scene in its place
+    hardware = json.loads((tmp_path / "hardware.json").read_text())
+    cam = hardware["camera"]
+    video = tmp_path / "camera.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 15.0, (cam["width_px"], cam["height_px"]))
+    for _ in range(30):
+        writer.write(np.full((cam["height_px"], cam["width_px"], 3), 90, np.uint8))
+    writer.release()
+    cam["source"] = str(video)
+    (tmp_path / "hardware.json").write_text(json.dumps(hardware))
+
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))  # Ctrl-C after a second
+    buses = _Buses()
+    try:
+        timer.start()
+        rc = firmware_run.main(["robot.json"], bus_factory=buses, pin_factory=MockFactory(pin_class=MockPWMPin))
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, handlers[0])
+        signal.signal(signal.SIGTERM, handlers[1])
+    out, err = capsys.readouterr()
+    assert rc == 128 + signal.SIGINT, err
+    assert "robot spider: " in out
+    written = [servo["channel"] for servo in hardware["servos"] if len(buses.chips[0].history(servo["channel"])) >= 3]
+    assert len(written) == len(hardware["servos"])
