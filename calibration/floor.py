@@ -7,7 +7,7 @@ frames), and two things are fitted on the undistorted corners:
   which lets the tracker cut a pixel's ray with the plane of the robot's tag, h above the floor
   (``calibration.geometry``). A homography fitted at floor height would be off by about
   h * d / H for a point d from the image centre seen from height H (28 mm median for a tag
-  8 cm up, NOTES);
+  8 cm up, docs/field-notes.md);
 * the pixel -> floor-metres homography at floor height on undistorted pixels, kept in the file
   for tools that only need the floor.
 

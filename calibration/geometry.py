@@ -5,7 +5,7 @@ convergence: OpenCV's default of five iterations leaves visible errors in the co
 lens). The floor calibration gives the camera's pose over the floor (X_cam = R X_floor + t), so
 the ray can be cut by any horizontal plane z = h. That is how the robot's tag, mounted h above
 the floor, is placed: a homography fitted at floor height would put a tag 8 cm up off by
-centimetres away from the image centre (NOTES, overhead camera).
+centimetres away from the image centre (docs/field-notes.md, overhead camera).
 
 Cutting the plane z = h is itself a homography of the normalised ray, H_h = [r1 r2 (t + h r3)]^-1,
 so mapping many points costs one 3 x 3 product each.

@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="experiment seed; every random choice derives from it")
     parser.add_argument(
         "--preset", choices=tuple(PRESETS), default="quick",
-        help="paper = SPEC numbers (mu 50, lambda 25, 30 generations, 280 x 60 s assessments per robot); "
+        help="paper = the numbers of docs/spec.md (mu 50, lambda 25, 30 generations, 280 x 60 s assessments per robot); "
         "quick = smoke scale (minutes); micro = seconds, for tests",
     )  # fmt: skip
     parser.add_argument(

@@ -11,7 +11,7 @@ Steps, each a function so tests and tools can run them one by one:
    (9 samples, quadratic, 0.3 s at 30 fps), on x, y and the unwrapped heading. This removes
    the jitter that would otherwise inflate the path length the fitness penalises (omega * L)
    but keeps the core's real sway: a robot's gait rocks its core at 1-3 Hz and the simulator's
-   path length counts that sway, so a longer window (NOTES: 5 then 15) would make real runs
+   path length counts that sway, so a longer window (docs/field-notes.md: 5 then 15) would make real runs
    look straighter than simulated ones. On the twin's gecko run with 3 mm added jitter, 3/9
    gave 1.8 mm median and 4.7 mm max error, 5/15 1.8 mm and 8.8 mm.
 4. :func:`resample`: linear interpolation at 5 Hz over [t0, t0 + duration]; a sample inside a

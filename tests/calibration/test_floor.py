@@ -67,7 +67,7 @@ def test_tag_above_the_floor_is_placed_by_its_ray_not_the_floor_homography(scene
         errors_floor.append(np.linalg.norm(pixels_to_floor(arena.camera, floor, px, height_m=0.0)[0] - c))
         errors_ray.append(np.linalg.norm(pixels_to_floor(arena.camera, floor, px, height_m=height)[0] - c))
     assert max(errors_ray) < 1e-6
-    assert np.median(errors_floor) > 0.02  # centimetres off, as the NOTES measured
+    assert np.median(errors_floor) > 0.02  # centimetres off, as docs/field-notes.md records
     assert min(errors_floor) < 0.01  # under the camera the parallax is small
 
 
