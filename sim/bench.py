@@ -4,6 +4,9 @@ reference measured in the same run, so the ratios hold on any machine.
 
 Speed (default): for a 10-module robot on flat and rugged ground, 60 s simulated,
 
+* the default physics against the settings before issue 13 (``sim.model.LEGACY_PHYSICS``),
+  CPU seconds per evaluation and their ratio, timed alternately in the same run;
+
 * wall seconds per evaluation, compile time, and the ratio of the full evaluation to a bare
   loop of ``mj_step(model, data, nstep)`` over the same compiled model replaying the same
   controls (so both simulate the same contacts);
@@ -12,6 +15,10 @@ Speed (default): for a 10-module robot on flat and rugged ground, 60 s simulated
   ``mujoco.batch`` (:meth:`sim.evaluator.BodyEvaluator.evaluate_many`), with the speed-up of 2
   workers over 1;
 * peak resident memory per worker process.
+
+Fidelity (``--fidelity``, :mod:`sim.fidelity`): whether cheaper settings rank random robots and
+the candidates of a RevDE iteration as the reference does; resumable (``--cache``), ``--quick``
+for a smoke test.
 
 Convergence (``--convergence``): 20 fixed random robots (seeded), each evaluated on flat and
 rugged ground with every (integrator, timestep) candidate and with the fine reference (RK4,
@@ -29,6 +36,7 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -48,7 +56,7 @@ from shared_cpg.body import child_frame, core_module
 from shared_cpg.files import write_json_atomic
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
-from .model import PhysicsSettings
+from .model import LEGACY_PHYSICS, PhysicsSettings
 from .parallel import evaluate_brains, evaluate_payload, process_pool
 from .terrain import Terrain
 
@@ -166,6 +174,36 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
     )
 
 
+def _short(physics: PhysicsSettings) -> str:
+    """The settings that differ from the legacy ones, e.g. ``implicitfast 2.5 ms, no islands``."""
+    text = f"{physics.integrator} {physics.timestep_s * 1e3:g} ms"
+    for f in dataclasses.fields(PhysicsSettings):
+        if f.name not in ("integrator", "timestep_s") and getattr(physics, f.name) != getattr(LEGACY_PHYSICS, f.name):
+            text += f", {f.name}={getattr(physics, f.name)}"
+    return text
+
+
+def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> list[str]:
+    """Today's default and the legacy settings on one robot, timed alternately (best of ``repeats``)."""
+    evaluators = {
+        "legacy": BodyEvaluator(robot.body, terrain=terrain, physics=LEGACY_PHYSICS),
+        "default": BodyEvaluator(robot.body, terrain=terrain),
+    }
+    times: dict[str, list[tuple[float, float]]] = {name: [] for name in evaluators}
+    fitness = {name: e.evaluate(robot.brain).fitness for name, e in evaluators.items()}
+    for _ in range(repeats):
+        for name, evaluator in evaluators.items():
+            times[name].append(_timed(lambda e=evaluator: e.evaluate(robot.brain)))
+    best = {name: (min(t[0] for t in ts), min(t[1] for t in ts)) for name, ts in times.items()}
+    rows = []
+    for name, label in (("legacy", _short(LEGACY_PHYSICS) + " (before)"), ("default", _short(PhysicsSettings()))):
+        wall, cpu = best[name]
+        rows.append(
+            f"| {terrain.kind} | {label} | {cpu:.3f} | {wall:.3f} | {fitness[name]:.4f} | {best['legacy'][1] / cpu:.2f}x |"
+        )
+    return rows
+
+
 def _throughput_rows(
     robot: Robot, terrain: Terrain, brains: list[BrainParameters], workers: int, peaks: list[float]
 ) -> list[str]:
@@ -217,6 +255,12 @@ def speed(
     print("|---|---|---|---|---|---|---|---|")
     for kind in terrains:
         print(_evaluation_row(robot, Terrain(kind), repeats), flush=True)
+    print(f"\nthe default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}), same robot, same run")
+    print("| terrain | physics | evaluation CPU (s) | evaluation wall (s) | fitness | speed-up (CPU) |")
+    print("|---|---|---|---|---|---|")
+    for kind in terrains:
+        for line in _default_rows(robot, Terrain(kind), repeats):
+            print(line, flush=True)
     print(f"\nlearning throughput: one RevDE iteration, {candidates} candidates on one body, 60 s each")
     print("| terrain | executor | wall (s) | evaluations / s | vs in-process | CPU share | CPU s / evaluation |")
     print("|---|---|---|---|---|---|---|")
@@ -227,6 +271,42 @@ def speed(
             print(line, flush=True)
     print(f"\npeak resident memory per worker process: {max(peaks):.0f} MB (max over workers)")
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
+
+
+def servo_speeds(paths: Sequence[str], *, physics_rows: Sequence[PhysicsSettings], duration_s: float = 60.0) -> None:
+    """How far joints exceed the servo's no-load speed in open-loop gaits (no steering): per
+    robot and setting, the peak |joint speed| and the share of (joint, physics step) pairs above
+    6.34 rad/s and above 1.1 x that, sampled at every physics step on flat ground."""
+    import mujoco
+
+    from shared_cpg import JOINT_RANGE_RAD, load_robot
+
+    from .evaluator import cpg_outputs, schedule
+    from .model import SERVO_SPEED_RAD_S
+
+    print(f"open-loop gaits, {duration_s:g} s on flat ground, joint speeds at every physics step")
+    print("| robot | physics | peak joint speed (rad/s) | joint-steps above 6.34 rad/s | above 6.97 rad/s |")
+    print("|---|---|---|---|---|")
+    protocol = Protocol(duration_s, ())
+    for path in paths:
+        robot = load_robot(path)
+        for physics in physics_rows:
+            evaluator = BodyEvaluator(robot.body, terrain=Terrain("flat"), protocol=protocol, physics=physics)
+            model, data = evaluator.model, evaluator.data
+            plan = schedule(protocol, control_hz=robot.control_hz, timestep_s=physics.timestep_s)
+            outputs = cpg_outputs(robot.brain, control_hz=robot.control_hz, ticks=plan.ticks)
+            mujoco.mj_resetData(model, data)
+            speeds = np.empty((plan.ticks * plan.steps_per_tick, model.nu))
+            row = 0
+            for k in range(plan.ticks):
+                data.ctrl[:] = outputs[k] * JOINT_RANGE_RAD
+                for _ in range(plan.steps_per_tick):
+                    mujoco.mj_step(model, data)
+                    speeds[row] = np.abs(data.actuator_velocity)
+                    row += 1
+            print(f"| {Path(path).stem.removesuffix('.robot')} | {_short(physics)} | {speeds.max():.2f} | "
+                  f"{np.mean(speeds > SERVO_SPEED_RAD_S):.3%} | {np.mean(speeds > 1.1 * SERVO_SPEED_RAD_S):.3%} |",
+                  flush=True)  # fmt: skip
 
 
 def _cpu_timed_payload(robot_document: dict, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings):
@@ -326,8 +406,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark"
     )
+    parser.add_argument(
+        "--fidelity",
+        action="store_true",
+        help="run the fidelity study (ranking agreement of cheaper physics settings; docs/physics.md)",
+    )
+    parser.add_argument("--quick", action="store_true", help="fidelity: a smoke test of a few short evaluations")
+    parser.add_argument(
+        "--cache",
+        metavar="FILE.jsonl",
+        help="fidelity: results file, appended and resumed from (default: fidelity.jsonl, fidelity-quick.jsonl)",
+    )
+    parser.add_argument(
+        "--servo-speed",
+        nargs="+",
+        metavar="ROBOT.json",
+        help="measure how far joints exceed the servo's no-load speed, at the default and the legacy settings",
+    )
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
-    parser.add_argument("--robots", type=int, default=20, help="robots in the convergence study (default: 20)")
+    parser.add_argument(
+        "--robots", type=int, help="robots in the convergence study (default: 20) or the fidelity study (default: 60)"
+    )
     parser.add_argument(
         "--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)"
     )
@@ -340,6 +439,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--save", metavar="FILE.json", help="convergence: also write the raw fitnesses to this file")
     args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error("--workers: expected at least 1")
+    if args.robots is not None and args.robots < 3:
+        parser.error("--robots: expected at least 3")
+    if args.servo_speed:
+        servo_speeds(args.servo_speed, physics_rows=(LEGACY_PHYSICS, PhysicsSettings()), duration_s=args.duration)
+        return 0
+    if args.fidelity:
+        from .fidelity import main as fidelity_main
+
+        if args.robots is None:
+            args.robots = 60
+        return fidelity_main(args)
+    if args.robots is None:
+        args.robots = 20
     if args.convergence:
         convergence(robots=args.robots, workers=args.workers, duration_s=args.duration, save=args.save)
     else:

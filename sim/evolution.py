@@ -65,6 +65,7 @@ from sim.body_genotype import (
 from sim.body_genotype import mutate as mutate_body
 from sim.environments import ENVIRONMENTS, environment, terrain_schedule
 from sim.evaluator import EvaluationResult, Protocol
+from sim.model import LEGACY_PHYSICS, PhysicsSettings
 from sim.morphology import descriptors
 from sim.parallel import evaluate_brains
 from sim.terrain import Terrain
@@ -94,6 +95,8 @@ class EvolutionConfig:
         control_hz: CPG/controller rate.
         terrain_seed: seed of the rugged height field.
         neat: body genotype mutation settings.
+        physics: the MuJoCo settings of every assessment (recorded with the run; a database
+            whose config has none was made with :data:`sim.model.LEGACY_PHYSICS`).
     """
 
     preset: str = "paper"
@@ -113,6 +116,7 @@ class EvolutionConfig:
     control_hz: float = 20.0
     terrain_seed: int = 0
     neat: NeatParameters = field(default_factory=NeatParameters)
+    physics: PhysicsSettings = field(default_factory=PhysicsSettings)
 
     @property
     def protocol(self) -> Protocol:
@@ -176,15 +180,22 @@ def config_from_dict(
         if key not in fields:
             raise ConfigError(f"{source}: {key}: unknown field; expected one of {', '.join(fields)}")
         current = getattr(base, key)
-        if key in ("learning", "neat"):
+        if key in ("learning", "neat", "physics"):
             if not isinstance(value, dict):
                 raise ConfigError(f"{source}: {key}: expected an object")
             sub = {f.name for f in dataclasses.fields(current)}
+            values = {}
             for k, v in value.items():
                 if k not in sub:
                     raise ConfigError(f"{source}: {key}.{k}: unknown field; expected one of {', '.join(sorted(sub))}")
+                if isinstance(getattr(current, k), tuple) and isinstance(v, list):
+                    v = tuple(v)  # JSON and TOML arrays
                 _check_type(f"{source}: {key}.{k}", getattr(current, k), v)
-            changes[key] = dataclasses.replace(current, **value)
+                values[k] = v
+            try:
+                changes[key] = dataclasses.replace(current, **values)
+            except ValueError as error:  # PhysicsSettings checks its own values
+                raise ConfigError(f"{source}: {key}.{error}") from None
         elif key == "targets":
             try:
                 changes[key] = tuple((float(x), float(y)) for x, y in value)
@@ -196,6 +207,22 @@ def config_from_dict(
     config = dataclasses.replace(base, **changes)
     validate_config(config, source=source)
     return config
+
+
+def recorded_physics(config: dict[str, Any]) -> PhysicsSettings:
+    """The physics a stored run's config (``runs.config`` or the metadata's ``config``) was
+    evaluated with: its ``physics`` object, or :data:`~sim.model.LEGACY_PHYSICS` for a database
+    made before the config recorded physics."""
+    if "physics" not in config:
+        return LEGACY_PHYSICS
+    return config_from_dict({"physics": config["physics"]}, base=EvolutionConfig(), source="stored config").physics
+
+
+def _normalised_config(config: dict[str, Any]) -> str:
+    """A stored config as JSON, with the physics it implies written out (see recorded_physics)."""
+    full = dict(config)
+    full["physics"] = json.loads(json.dumps(dataclasses.asdict(recorded_physics(config))))
+    return json.dumps(full, sort_keys=True)
 
 
 def _check_type(where: str, current: Any, value: Any) -> None:
@@ -317,8 +344,9 @@ def learn_all(
     def run_batch(i: int, vectors: np.ndarray) -> list[EvaluationResult]:
         brains = [bg.brain_parameters(slots[i], v) for v in vectors]
         return evaluate_brains(
-            bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz, executor=executor
-        )
+            bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz,
+            physics=config.physics, executor=executor,
+        )  # fmt: skip
 
     # A body without hinges has nothing to learn: one evaluation (in the first round) stands
     # for its whole budget.
@@ -507,7 +535,8 @@ class Run:
                     ],
                 )
             return 0, [], 0
-        if (row["system"], row["env"], row["seed"], row["config"]) != (self.system, self.env, self.seed, config_json):
+        stored = _normalised_config(json.loads(row["config"]))
+        if (row["system"], row["env"], row["seed"], stored) != (self.system, self.env, self.seed, config_json):
             raise storage.StorageError(
                 f"run {self.run_id}: the database holds a run with another system, environment, seed or config; "
                 "expected the same ones to resume (or use another --out)"
@@ -728,6 +757,7 @@ __all__ = [
     "child_streams",
     "config_from_dict",
     "config_to_dict",
+    "recorded_physics",
     "database_path",
     "learn_all",
     "make_child_genotypes",

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import platform
@@ -50,6 +51,7 @@ from sim.evolution import (
     config_to_dict,
     database_path,
     planned_evaluations,
+    recorded_physics,
 )
 from sim.export import export_best, git_version
 from sim.parallel import process_pool
@@ -207,6 +209,10 @@ def load_config(preset: str, path: Path | None) -> EvolutionConfig:
     base = PRESETS[preset]
     if path is None:
         return base
+    return config_from_dict(_config_document(path), base=base, source=str(path))
+
+
+def _config_document(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
@@ -214,16 +220,32 @@ def load_config(preset: str, path: Path | None) -> EvolutionConfig:
         raise ConfigError(f"{path}: expected a readable JSON or TOML file ({reason})") from None
     if path.suffix.lower() == ".toml":
         try:
-            data = tomllib.loads(text)
+            return tomllib.loads(text)
         except tomllib.TOMLDecodeError as error:
             raise ConfigError(f"{path}: expected valid TOML ({error})") from None
-    else:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as error:
-            where = f"line {error.lineno} column {error.colno}"
-            raise ConfigError(f"{path}: {where}: expected valid JSON ({error.msg})") from None
-    return config_from_dict(data, base=base, source=str(path))
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:
+        where = f"line {error.lineno} column {error.colno}"
+        raise ConfigError(f"{path}: {where}: expected valid JSON ({error.msg})") from None
+
+
+def resumed_config(
+    config: EvolutionConfig, recorded: dict[str, Any], *, explicit_physics: bool, path: Path
+) -> EvolutionConfig:
+    """The config to continue a database with: its recorded physics (a database without any was
+    made with ``LEGACY_PHYSICS``), so a changed default never changes a resumed run. A --config
+    that sets other physics than the database's is refused."""
+    physics = recorded_physics(recorded)
+    if physics == config.physics:
+        return config
+    if explicit_physics:
+        raise ConfigError(
+            f"{path}: physics: the database was made with {physics}; expected the same physics to resume "
+            "(or use another --out)"
+        )
+    print(f"sim.evolve: {path.name}: resuming with the physics it recorded: {physics}", file=sys.stderr)
+    return dataclasses.replace(config, physics=physics)
 
 
 class SchedulerError(RuntimeError):
@@ -343,13 +365,24 @@ def _evolve(
 ) -> int:
     """The run itself, with the writer lock held; appends every database it creates to ``created``."""
     paths = [database_path(args.out, env, system) for env, system in experiments]
-    for path in paths:
+    configs: dict[tuple[str, str], EvolutionConfig] = {}
+    explicit_physics = args.config is not None and "physics" in _config_document(args.config)
+    for (env, system), path in zip(experiments, paths, strict=True):
+        configs[(env, system)] = config
         if path.exists() and not args.resume:
             return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
         if path.exists():
             try:
-                storage.connect(path).close()
-            except storage.StorageError as error:
+                connection = storage.connect(path)
+                try:
+                    recorded = storage.metadata(connection).get("config")
+                finally:
+                    connection.close()
+                if recorded is not None:
+                    configs[(env, system)] = resumed_config(
+                        config, recorded, explicit_physics=explicit_physics, path=path
+                    )
+            except (storage.StorageError, ConfigError) as error:
                 return _fail(str(error))
     if not args.no_plot:
         folder.check_writable([PROGRESS_PNG])
@@ -378,16 +411,19 @@ def _evolve(
                 connection = storage.connect(path, create=True)
                 stack.callback(connection.close)
                 folder.record([path.name])
+                experiment_config = configs[(env, system)]
                 if not storage.metadata(connection):
                     storage.write_metadata(
                         connection,
-                        experiment_metadata(env=env, system=system, config=config, seed=args.seed, args=args),
+                        experiment_metadata(
+                            env=env, system=system, config=experiment_config, seed=args.seed, args=args
+                        ),
                     )
                 for run_id in range(args.first_run, args.first_run + args.runs):
                     done = _committed_evaluations(connection, run_id) * config.learning.budget
                     progress.skip(done)
                     Run(
-                        connection, system=system, env=env, run_id=run_id, seed=args.seed, config=config,
+                        connection, system=system, env=env, run_id=run_id, seed=args.seed, config=experiment_config,
                         executor=executor, progress=on_generation, on_evaluations=progress.evaluations,
                     ).run()  # fmt: skip
                 databases.append(path)

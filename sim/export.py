@@ -13,8 +13,9 @@ The exported file carries, in ``meta``:
   the database file and the toolkit's git version;
 * ``fitness``: ``{flat: {sim, physical}, rugged: {sim, physical}}``, the robot evaluated again
   with :mod:`sim.evaluator` on both terrains under both protocols (SPEC 5: 60 s, targets
-  (1, -1), (0, -2); SPEC 9: 24 s, targets (0.4, 0), (0, -0.4)); each entry holds fitness,
-  targets reached and path length;
+  (1, -1), (0, -2); SPEC 9: 24 s, targets (0.4, 0), (0, -0.4)) with the physics the database
+  recorded (``sim.evolution.recorded_physics``); each entry holds fitness, targets reached and
+  path length;
 * ``evolution``: its fitness before/after learning in the database.
 
 Files are written atomically (temp + rename) as ``<env>-<system>-run<k>.robot.json``.
@@ -34,6 +35,7 @@ from shared_cpg import Robot, robot_from_dict, save_robot
 from shared_cpg.outputs import OutputError, OutputFolder
 from sim import storage
 from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
+from sim.evolution import recorded_physics
 from sim.parallel import evaluate_robots
 from sim.terrain import Terrain
 
@@ -115,12 +117,13 @@ def export_best(
     folder.create()
     folder.check_writable([f"{name}.robot.json" for name in names])  # before the evaluations
     seed = terrain_seed if terrain_seed is not None else int(meta.get("config", {}).get("terrain_seed", 0))
+    physics = recorded_physics(meta.get("config", {}))  # what the runs were evaluated with
     robots: list[Robot] = [robot_from_dict(best["robot_json"], source=str(database)) for _, best in chosen]
     fitness: list[dict[str, dict[str, Any]]] = [{} for _ in chosen]
     for kind in ("flat", "rugged"):
         terrain = Terrain(kind, seed=seed)
         for name, protocol in PROTOCOLS.items():
-            results = evaluate_robots(robots, terrain=terrain, protocol=protocol, executor=executor)
+            results = evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)
             for entry, result in zip(fitness, results, strict=True):
                 entry.setdefault(kind, {})[name] = {
                     "fitness": result.fitness,

@@ -14,8 +14,11 @@ the metric layout). What the compiled model guarantees, and the tests check:
 * the core, body ``"core"``, has a free joint; the robot spawns upright, facing world +x, with
   its lowest point exactly on the ground (no penetration, no drop).
 
-The joint targets go into ``data.ctrl`` in the hinge order of :attr:`shared_cpg.Body.hinges`;
-joint ``k`` and actuator ``k`` belong to hinge ``k``.
+The joint targets go into ``data.ctrl`` in the hinge order of :attr:`shared_cpg.Body.hinges`:
+actuator ``k`` drives hinge ``k``. Joints are numbered in MuJoCo's body-tree order (depth
+first), which is not always the hinge order (it differs for ``examples/gecko``, ``gecko3d`` and
+``stilts``): read a hinge's joint by its name, ``model.joint("hinge_<module id>")``, or through
+its actuator (``data.actuator_length[k]``, ``data.actuator_velocity[k]``), never by index.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import numpy as np
 
 from shared_cpg import BRICK, CORE, HINGE, JOINT_RANGE_RAD, Body, PlacedModule
 
-from .terrain import FIELD_SAMPLES, FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, max_height_under
+from .terrain import FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, max_height_under
 
 # --- SPEC 1 module geometry (m) and masses (kg) ---
 CORE_SIZE_M = (0.089, 0.089, 0.0603)
@@ -71,6 +74,11 @@ _INTEGRATORS = {
 }
 
 
+_SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG, "pgs": mujoco.mjtSolver.mjSOL_PGS}
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_CONDIMS = (1, 3, 4, 6)
+
+
 @dataclass(frozen=True)
 class PhysicsSettings:
     """How MuJoCo integrates the world; the defaults come from the convergence study
@@ -81,8 +89,19 @@ class PhysicsSettings:
         timestep_s: physics step.
         integrator: one of ``euler``, ``rk4``, ``implicit``, ``implicitfast``.
         friction: (sliding, torsional, rolling) coefficients on every geom.
-        iterations: constraint solver iterations (Newton solver).
+        iterations: constraint solver iterations.
         ls_iterations: line-search iterations of the solver.
+        solver: ``newton``, ``cg`` or ``pgs``.
+        tolerance: the solver's convergence tolerance.
+        cone: friction cones, ``pyramidal`` or ``elliptic``.
+        condim: contact dimensionality: 3 (sliding friction), 4 (+ torsional), 6 (+ rolling);
+            1 is frictionless.
+        islands: MuJoCo's constraint island discovery (off: one island per step).
+        hinge_frame_contacts: the hinge frames (the small boxes on the parent side of each
+            hinge) collide; off, they are only mass.
+        self_contacts: robot parts collide with each other; off, they collide with the ground only.
+        terrain_stride: the rugged height field keeps every ``terrain_stride``-th sample (1 =
+            SPEC 6's 80 x 80; 2 = 40 x 40, a coarser terrain, not SPEC 6's).
     """
 
     timestep_s: float = 0.001
@@ -90,12 +109,49 @@ class PhysicsSettings:
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     iterations: int = 50
     ls_iterations: int = 20
+    solver: str = "newton"
+    tolerance: float = 1e-8
+    cone: str = "pyramidal"
+    condim: int = 3
+    islands: bool = True
+    hinge_frame_contacts: bool = True
+    self_contacts: bool = True
+    terrain_stride: int = 1
 
     def __post_init__(self) -> None:
         if self.integrator not in _INTEGRATORS:
             raise ValueError(f"integrator: expected one of {', '.join(_INTEGRATORS)}, got {self.integrator!r}")
         if not self.timestep_s > 0:
             raise ValueError(f"timestep_s: expected a positive number, got {self.timestep_s!r}")
+        if self.solver not in _SOLVERS:
+            raise ValueError(f"solver: expected one of {', '.join(_SOLVERS)}, got {self.solver!r}")
+        if self.cone not in _CONES:
+            raise ValueError(f"cone: expected one of {', '.join(_CONES)}, got {self.cone!r}")
+        if self.condim not in _CONDIMS:
+            raise ValueError(f"condim: expected one of {', '.join(map(str, _CONDIMS))}, got {self.condim!r}")
+        if not self.tolerance >= 0:
+            raise ValueError(f"tolerance: expected a number >= 0, got {self.tolerance!r}")
+        if not (isinstance(self.terrain_stride, int) and 1 <= self.terrain_stride <= 8):
+            raise ValueError(f"terrain_stride: expected a whole number 1..8, got {self.terrain_stride!r}")
+
+
+#: The settings of every evaluation before issue 13 (and of every database that does not record
+#: its physics): implicitfast 1 ms, Newton 50 / 20, pyramidal cones, condim 3, all parts collide.
+LEGACY_PHYSICS = PhysicsSettings(
+    timestep_s=0.001,
+    integrator="implicitfast",
+    friction=(1.0, 0.005, 0.0001),
+    iterations=50,
+    ls_iterations=20,
+    solver="newton",
+    tolerance=1e-8,
+    cone="pyramidal",
+    condim=3,
+    islands=True,
+    hinge_frame_contacts=True,
+    self_contacts=True,
+    terrain_stride=1,
+)
 
 
 @dataclass(frozen=True)
@@ -203,8 +259,9 @@ def build_spec(
         targets: (x, y) of red visual-only cubes (no collisions, no mass).
 
     Returns:
-        A spec whose core body is named ``"core"``, hinge ``k`` (hinge order) has joint and
-        actuator ``"hinge_<module id>"``, index ``k``.
+        A spec whose core body is named ``"core"``; hinge ``k`` (hinge order) has joint and
+        actuator ``"hinge_<module id>"``, the actuator at index ``k`` (the joint's index follows
+        the body tree, not the hinge order).
     """
     spec = mujoco.MjSpec()
     spec.modelname = "robot"
@@ -214,14 +271,17 @@ def build_spec(
     spec.option.integrator = _INTEGRATORS[physics.integrator]
     spec.option.iterations = physics.iterations
     spec.option.ls_iterations = physics.ls_iterations
-    spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
-    spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.solver = _SOLVERS[physics.solver]
+    spec.option.tolerance = physics.tolerance
+    spec.option.cone = _CONES[physics.cone]
+    if not physics.islands:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     # The midphase (bounding-volume tree) only prunes collision pairs; for a 10-module robot it
     # costs more than it saves (3-8 % of an evaluation) and results are identical without it.
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
     friction = list(physics.friction)
 
-    _add_ground(spec, terrain, friction)
+    _add_ground(spec, terrain, friction, physics.terrain_stride)
     for i, target in enumerate(targets):
         spec.worldbody.add_geom(
             name=f"target_{i + 1}",
@@ -285,6 +345,7 @@ def build_spec(
 
     for module in body.hinges:
         _add_servo(spec, f"hinge_{module.id}")
+    _set_contacts(spec, physics)
 
     core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
     if terrain.kind != "flat":
@@ -298,7 +359,21 @@ def max_height_under_point(terrain: Terrain, point: tuple[float, float]) -> floa
     return max_height_under(terrain, (x - half, x + half), (y - half, y + half))
 
 
-def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float]) -> None:
+def _set_contacts(spec: mujoco.MjSpec, physics: PhysicsSettings) -> None:
+    """Contact dimensionality and which robot parts collide (:class:`PhysicsSettings`)."""
+    for geom in spec.geoms:
+        if geom.contype == 0 and geom.conaffinity == 0:
+            continue  # visual only (target cubes)
+        geom.condim = physics.condim
+        if not geom.name.startswith("m"):
+            continue  # the ground
+        if not physics.hinge_frame_contacts and geom.name.endswith("_frame"):
+            geom.contype, geom.conaffinity = 0, 0
+        elif not physics.self_contacts:
+            geom.contype = 0  # still collides with the ground (contype 1, conaffinity 1)
+
+
+def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float], stride: int = 1) -> None:
     texture = spec.add_texture(
         name="floor",
         type=mujoco.mjtTexture.mjTEXTURE_2D,
@@ -311,6 +386,8 @@ def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float]) ->
     material = spec.add_material(name="floor", texrepeat=[ARENA_SIZE_M * 2, ARENA_SIZE_M * 2], texuniform=False)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture.name
     field = heights(terrain)
+    if field is not None and stride > 1:
+        field = field[::stride, ::stride]
     # Under a height field the plane sits a little lower, so the two never touch the robot at
     # once in the grooves (height 0) and do not z-fight in pictures.
     spec.worldbody.add_geom(
@@ -327,8 +404,8 @@ def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float]) ->
     spec.add_hfield(
         name="terrain",
         size=[half, half, MAX_HEIGHT_M, 0.05],
-        nrow=FIELD_SAMPLES,
-        ncol=FIELD_SAMPLES,
+        nrow=field.shape[0],
+        ncol=field.shape[1],
         userdata=(field / MAX_HEIGHT_M).ravel().tolist(),
     )
     spec.add_material(name="terrain", rgba=[0.55, 0.5, 0.42, 1.0], specular=0.0, shininess=0.0, reflectance=0.0)

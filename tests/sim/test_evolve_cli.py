@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,8 +16,9 @@ import pytest
 
 from shared_cpg import load_robot
 from sim import storage
-from sim.evolution import PRESETS
+from sim.evolution import PRESETS, ConfigError
 from sim.evolve import load_config, main
+from sim.model import LEGACY_PHYSICS, PhysicsSettings
 
 ROOT = Path(__file__).resolve().parents[2]
 MICRO = ["--preset", "micro", "--env", "flat_2", "--seed", "5"]
@@ -166,4 +168,62 @@ def test_a_toml_config_overrides_preset_fields(tmp_path):
     assert config.population_size == PRESETS["micro"].population_size
     path.write_text("generations = [")
     with pytest.raises(ValueError, match="expected valid TOML"):
+        load_config("micro", path)
+
+
+def test_a_database_without_recorded_physics_resumes_with_the_settings_it_was_made_with(tmp_path, monkeypatch):
+    """Databases made before the config recorded its physics were made with LEGACY_PHYSICS;
+    a resume must continue with those, not with today's default."""
+    import sim.evolve
+
+    legacy = tmp_path / "legacy.json"
+    legacy.write_text(json.dumps({"physics": dataclasses.asdict(LEGACY_PHYSICS)}))
+    args = [*MICRO, "--system", "lamarckian", "--workers", "1", "--no-export"]
+    assert main([*args, "--config", str(legacy), "--no-plot", "--out", str(tmp_path / "whole")]) == 0
+
+    plots = []
+
+    def interrupt_after_generation_1(databases, path):
+        plots.append(path)
+        if len(plots) == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(sim.evolve, "plot_progress", interrupt_after_generation_1)
+    old = tmp_path / "old"
+    assert main([*args, "--config", str(legacy), "--out", str(old)]) == 130
+    monkeypatch.undo()
+    # Written as the code before the physics field wrote it: configs without "physics".
+    path = old / "flat_2-lamarckian.sqlite"
+    connection = sqlite3.connect(path)
+    (config_json,) = connection.execute("SELECT config FROM runs").fetchone()
+    stripped = json.loads(config_json)
+    del stripped["physics"]
+    connection.execute("UPDATE runs SET config = ?", (json.dumps(stripped, sort_keys=True),))
+    meta = json.loads(connection.execute("SELECT value FROM metadata WHERE key = 'config'").fetchone()[0])
+    del meta["physics"]
+    connection.execute("UPDATE metadata SET value = ? WHERE key = 'config'", (json.dumps(meta),))
+    connection.commit()
+    connection.close()
+    assert content(path)["runs"][0][6] == 1  # interrupted after generation 1 of 4
+
+    assert PhysicsSettings() != LEGACY_PHYSICS  # otherwise this test could not tell them apart
+    assert main([*args, "--no-plot", "--out", str(old), "--resume"]) == 0
+    resumed, whole = content(path), content(tmp_path / "whole" / "flat_2-lamarckian.sqlite")
+    strip_config = lambda tables: {**tables, "runs": [r[:4] + r[5:] for r in tables["runs"]]}  # noqa: E731
+    assert strip_config(resumed) == strip_config(whole)
+    # A --config naming other physics than the database's is refused, in one line.
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"physics": {"timestep_s": 0.005}}))
+    assert main([*args, "--config", str(other), "--no-plot", "--out", str(old), "--resume"]) == 2
+
+
+def test_physics_in_a_config_file(tmp_path):
+    path = tmp_path / "physics.toml"
+    path.write_text('[physics]\ntimestep_s = 0.0025\nfriction = [0.8, 0.005, 0.0001]\nsolver = "cg"\n')
+    config = load_config("micro", path)
+    assert config.physics == dataclasses.replace(
+        PRESETS["micro"].physics, timestep_s=0.0025, friction=(0.8, 0.005, 0.0001), solver="cg"
+    )
+    path.write_text('[physics]\nsolver = "gauss"\n')
+    with pytest.raises(ConfigError, match="physics.solver"):
         load_config("micro", path)

@@ -219,3 +219,84 @@ def test_target_cubes_are_visual_only():
 def test_core_only_body_compiles():
     model = build_model(build_body([ModuleSpec(0, "core")]), terrain=RUGGED)
     assert model.nu == 0 and model.body_subtreemass[model.body("core").id] == pytest.approx(0.25)
+
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.mark.parametrize("name", ["gecko", "gecko3d", "stilts", "snake"])
+def test_actuator_k_drives_hinge_k_while_joints_follow_the_body_tree(name):
+    robot = load_robot(EXAMPLES / f"{name}.robot.json")
+    model = build_model(robot.body, terrain=FLAT)
+    joints = [model.joint(f"hinge_{h.id}").id for h in robot.body.hinges]
+    assert [int(model.actuator_trnid[k][0]) for k in range(model.nu)] == joints
+    tree_order = joints == sorted(joints)
+    assert tree_order == (name == "snake")  # gecko, gecko3d and stilts: joint index != hinge index
+
+
+def test_physics_settings_reach_the_compiled_model():
+    body = vector_robot("spider").body
+    default = build_model(body, terrain=FLAT)
+    assert default.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON and default.opt.tolerance == 1e-8
+    assert not default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    settings = PhysicsSettings(solver="cg", tolerance=1e-6, cone="elliptic", condim=6, islands=False)
+    model = build_model(body, terrain=FLAT, physics=settings)
+    assert model.opt.solver == mujoco.mjtSolver.mjSOL_CG and model.opt.tolerance == 1e-6
+    assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    assert set(model.geom_condim[model.geom_contype + model.geom_conaffinity > 0]) == {6}
+    assert set(default.geom_condim) == {3}
+    with pytest.raises(ValueError, match="solver"):
+        PhysicsSettings(solver="gauss")
+    with pytest.raises(ValueError, match="condim"):
+        PhysicsSettings(condim=2)
+
+
+def _collides(model: mujoco.MjModel, a: int, b: int) -> bool:
+    return bool(model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a])
+
+
+def test_contact_switches_keep_ground_contacts():
+    body = vector_robot("spider").body
+    floor = 0
+    for physics, frames, others in [
+        (PhysicsSettings(), True, True),
+        (PhysicsSettings(hinge_frame_contacts=False), False, True),
+        (PhysicsSettings(self_contacts=False), True, False),
+    ]:
+        model = build_model(body, terrain=FLAT, physics=physics)
+        assert model.geom(floor).name == "floor"
+        parts = robot_geoms(model)
+        frame_ids = [g for g in parts if model.geom(g).name.endswith("_frame")]
+        rest = [g for g in parts if g not in frame_ids]
+        assert frame_ids and all(_collides(model, floor, g) == frames for g in frame_ids)
+        assert all(_collides(model, floor, g) for g in rest)  # the ground always holds the robot
+        assert _collides(model, rest[0], rest[-1]) == others
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "m0_core") >= 0
+
+
+def test_a_coarser_height_field_keeps_every_other_sample():
+    body = vector_robot("snake").body
+    fine = build_model(body, terrain=RUGGED)
+    coarse = build_model(body, terrain=RUGGED, physics=PhysicsSettings(terrain_stride=2))
+    assert (fine.hfield_nrow[0], coarse.hfield_nrow[0]) == (80, 40)
+    kept = fine.hfield_data.reshape(80, 80)[::2, ::2]
+    # MuJoCo scales a height field's data to a maximum of 1 (the field's top, 0.06 m).
+    np.testing.assert_allclose(coarse.hfield_data.reshape(40, 40), kept / kept.max(), rtol=1e-6)
+
+
+def test_torsional_and_rolling_friction_act_only_with_condim_4_or_6():
+    """With condim 3 (the default) MuJoCo's contacts have sliding friction only: the torsional
+    and rolling coefficients change nothing, bit for bit; with condim 6 they do."""
+    from sim.evaluator import Protocol, evaluate
+
+    robot = vector_robot("spider")
+    protocol = Protocol(3.0, ())
+
+    def trajectory(condim: int, friction: tuple[float, float, float]):
+        physics = PhysicsSettings(condim=condim, friction=friction)
+        return evaluate(robot, terrain=FLAT, protocol=protocol, physics=physics).trajectory
+
+    documented, tenfold = (1.0, 0.005, 0.0001), (1.0, 0.05, 0.001)
+    assert trajectory(3, documented) == trajectory(3, tenfold)
+    assert trajectory(6, documented) != trajectory(6, tenfold)

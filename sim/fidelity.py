@@ -1,0 +1,454 @@
+"""The fidelity study (``python -m sim.bench --fidelity``): which cheaper physics settings rank
+robots as the reference does.
+
+Evolution and RevDE only compare fitnesses, so a setting is good enough when it orders robots,
+and the candidates of one RevDE iteration, as the reference does and gives the same
+distribution of fitness and targets reached. The criterion, written down before the study was
+run, is in docs/physics.md ("Fidelity study"); :func:`passes` implements it.
+
+Samples (fixed seeds): ``robots`` random generation-0 robots (``random_body_genotype`` with at
+least 2 hinges, brain genotype uniform in [-1, 1]); on the first ``bodies`` of them, the 30
+candidates of one RevDE iteration (initial population scored with the reference on flat ground,
+told, one ``ask``). Flat ground, and rugged ground on terrain seeds 0-4: robot ``i`` on seed
+``i % 5``, the iteration of body ``b`` on seed ``b % 5`` (every candidate of an iteration on one
+terrain, as in evolution).
+
+Every (setting, sample, terrain) result is appended to a JSON-lines cache as soon as it is
+known, with the setting it was computed with, so an interrupted study resumes where it stopped
+and a changed setting is recomputed. CPU and wall seconds are measured around the evaluation in
+the worker process (the compile is not counted); speed ratios are taken against the reference
+rows of the same cache.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from shared_cpg import BrainParameters, Robot, robot_from_dict, robot_to_dict
+from sim import brain_genotype as bg
+from sim import revde
+from sim.body_genotype import develop, random_body_genotype
+
+from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
+from .model import LEGACY_PHYSICS, PhysicsSettings
+from .parallel import process_pool
+from .terrain import Terrain
+
+RUGGED_SEEDS = 5
+PERTURBATION = 1e-9
+#: The criterion of docs/physics.md.
+RHO_ROBOTS = 0.95
+RHO_ITERATION = 0.90
+TARGETS_AGREEMENT = 0.95
+MEAN_SHIFT_IN_SD = 0.1
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One row of the study. ``eligible`` is False for rows that cannot become the default
+    (the perturbed reference; a terrain that is not SPEC 6's)."""
+
+    label: str
+    physics: PhysicsSettings
+    perturbation: float = 0.0
+    eligible: bool = True
+
+
+def candidates() -> tuple[Candidate, ...]:
+    """The rows, in the order they are computed (the ones the decision hinges on first)."""
+    ref = LEGACY_PHYSICS
+    at2 = dataclasses.replace(ref, timestep_s=0.002)
+
+    def two(**changes) -> PhysicsSettings:
+        return dataclasses.replace(at2, **changes)
+
+    cheap = {"islands": False, "hinge_frame_contacts": False}
+    return (
+        Candidate("reference (implicitfast 1 ms)", ref),
+        Candidate("2 ms", at2),
+        Candidate("2.5 ms", dataclasses.replace(ref, timestep_s=0.0025)),
+        Candidate("4.17 ms (12 steps per tick)", dataclasses.replace(ref, timestep_s=0.05 / 12)),
+        Candidate("2 ms, no islands, no frame contacts", two(**cheap)),
+        Candidate("2.5 ms, no islands, no frame contacts", dataclasses.replace(ref, timestep_s=0.0025, **cheap)),
+        Candidate("reference, one weight +1e-9", ref, PERTURBATION, eligible=False),
+        Candidate("2 ms, no islands", two(islands=False)),
+        Candidate("2 ms, no hinge-frame contacts", two(hinge_frame_contacts=False)),
+        Candidate("2 ms, no self-contacts", two(self_contacts=False)),
+        Candidate(
+            "2 ms, Newton 10 / 5 iterations, tolerance 1e-5", two(iterations=10, ls_iterations=5, tolerance=1e-5)
+        ),
+        Candidate("2 ms, euler", two(integrator="euler")),
+        Candidate("2 ms, CG", two(solver="cg")),
+        Candidate("2 ms, PGS", two(solver="pgs")),
+        Candidate("2 ms, elliptic cones", two(cone="elliptic")),
+        Candidate("2 ms, condim 6 (torsional + rolling)", two(condim=6)),
+        Candidate("2 ms, height field 40 x 40 (not SPEC 6)", two(terrain_stride=2), eligible=False),
+    )
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One robot of the study: ``group`` is ``robots`` or ``iteration-<b>``."""
+
+    key: str
+    group: str
+    robot: Robot
+    rugged_seed: int
+
+
+def _random_robots(count: int, seed: int) -> list[tuple[Robot, np.ndarray]]:
+    """Generation-0 robots with at least 2 hinges, each with its brain parameter vector."""
+    rng = np.random.default_rng(seed)
+    robots: list[tuple[Robot, np.ndarray]] = []
+    while len(robots) < count:
+        body = develop(random_body_genotype(rng))
+        genotype = bg.random_brain_genotype(rng)
+        if len(body.hinges) >= 2:
+            vector = bg.brain_vector(genotype, bg.gene_slots(body))
+            robots.append(
+                (
+                    _with_vector(
+                        Robot(id="", body=body, brain=BrainParameters((), ())), vector, f"robot-{len(robots)}"
+                    ),
+                    vector,
+                )
+            )
+    return robots
+
+
+def _with_vector(robot: Robot, vector: np.ndarray, name: str) -> Robot:
+    brain = bg.brain_parameters(bg.gene_slots(robot.body), vector)
+    return Robot(id=name, body=robot.body, brain=brain)
+
+
+def _perturbed(robot: Robot, delta: float) -> Robot:
+    if not delta:
+        return robot
+    brain = robot.brain
+    weights = (brain.hinge_weights[0] + delta, *brain.hinge_weights[1:])
+    return dataclasses.replace(robot, brain=BrainParameters(weights, brain.connections))
+
+
+def _cpu_wall_evaluation(document: dict, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings) -> dict:
+    """One evaluation in a worker: the result and the CPU / wall seconds of the run alone."""
+    robot = robot_from_dict(document)
+    evaluator = BodyEvaluator(robot.body, terrain=terrain, protocol=protocol, physics=physics)
+    wall, cpu = time.perf_counter(), time.process_time()
+    result = evaluator.evaluate(robot.brain, control_hz=robot.control_hz)
+    return {
+        "fitness": result.fitness,
+        "targets_reached": result.targets_reached,
+        "unstable": result.unstable,
+        "cpu_s": time.process_time() - cpu,
+        "wall_s": time.perf_counter() - wall,
+    }
+
+
+class Cache:
+    """The study's JSON-lines file: one line per finished evaluation, appended and flushed."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.results: dict[str, dict] = {}
+        if path.exists():
+            for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+                try:
+                    entry = json.loads(line)
+                    self.results[entry["key"]] = entry
+                except (json.JSONDecodeError, KeyError, TypeError):
+                    if number < len(path.read_text(encoding="utf-8").splitlines()):
+                        raise ValueError(f"{path}: line {number}: expected a fidelity-study cache line") from None
+                    # A run killed mid-write leaves a partial last line: it is recomputed.
+        self._file = None
+
+    def get(self, key: str, stamp: str) -> dict | None:
+        entry = self.results.get(key)
+        return entry["result"] if entry is not None and entry["stamp"] == stamp else None
+
+    def put(self, key: str, stamp: str, result: dict) -> None:
+        if self._file is None:
+            if self.path.exists() and self.path.stat().st_size:
+                with open(self.path, "rb") as f:  # after a partial last line, start a new one
+                    f.seek(-1, os.SEEK_END)
+                    needs_newline = f.read(1) != b"\n"
+            else:
+                needs_newline = False
+            self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 (kept open while the study runs)
+            if needs_newline:
+                self._file.write("\n")
+        entry = {"key": key, "stamp": stamp, "result": result}
+        self._file.write(json.dumps(entry) + "\n")
+        self._file.flush()
+        self.results[key] = entry
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+
+
+def _stamp(physics: PhysicsSettings, perturbation: float, terrain: Terrain, protocol: Protocol, robot: Robot) -> str:
+    """What a cached result was computed from (a digest: the same inputs give the same stamp)."""
+    inputs = {
+        "physics": dataclasses.asdict(physics),
+        "perturbation": perturbation,
+        "terrain": terrain.name,
+        "protocol": dataclasses.asdict(protocol),
+        "robot": robot_to_dict(robot),
+    }
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:16]
+
+
+class _Runner:
+    """Evaluates what the cache lacks on a process pool, with a progress line."""
+
+    def __init__(self, cache: Cache, workers: int, protocol: Protocol):
+        self.cache, self.workers, self.protocol = cache, workers, protocol
+
+    def run(self, tasks: list[tuple[str, Robot, Terrain, PhysicsSettings, float]], what: str) -> dict[str, dict]:
+        out: dict[str, dict] = {}
+        todo = []
+        for key, robot, terrain, physics, delta in tasks:
+            stamp = _stamp(physics, delta, terrain, self.protocol, robot)
+            cached = self.cache.get(key, stamp)
+            if cached is None:
+                todo.append((key, stamp, robot, terrain, physics))
+            else:
+                out[key] = cached
+        if not todo:
+            return out
+        print(f"{what}: {len(todo)} evaluations to run ({len(tasks) - len(todo)} cached)", file=sys.stderr, flush=True)
+        started = time.monotonic()
+        with process_pool(self.workers) as pool:
+            futures = {
+                pool.submit(_cpu_wall_evaluation, robot_to_dict(robot), terrain, self.protocol, physics): (key, stamp)
+                for key, stamp, robot, terrain, physics in todo
+            }
+            for done, future in enumerate(as_completed(futures), 1):
+                key, stamp = futures[future]
+                result = future.result()
+                self.cache.put(key, stamp, result)
+                out[key] = result
+                if done % 25 == 0 or done == len(todo):
+                    elapsed = time.monotonic() - started
+                    eta = elapsed / done * (len(todo) - done)
+                    print(f"  {done}/{len(todo)} in {elapsed / 60:.1f} min ({done / elapsed:.2f} eval/s), "
+                          f"ETA {eta / 60:.1f} min; last: {key}", file=sys.stderr, flush=True)  # fmt: skip
+        return out
+
+
+def build_samples(
+    runner: _Runner, *, robots: int, bodies: int, seed: int, learning: revde.RevDEParameters
+) -> list[Sample]:
+    """The random robots and the candidates of one RevDE iteration on the first ``bodies``."""
+    population = _random_robots(robots, seed)
+    samples = [Sample(f"robot-{i}", "robots", r, i % RUGGED_SEEDS) for i, (r, _) in enumerate(population)]
+    flat = Terrain("flat")
+    states = []
+    for b in range(bodies):
+        robot, x0 = population[b]
+        rng = np.random.default_rng([seed, b])
+        state, initial = revde.ask(revde.init(x0, params=learning), rng)
+        states.append((robot, state, initial, rng))
+    tasks = [
+        (
+            f"init-{b}-{k}|{LEGACY_PHYSICS.timestep_s}",
+            _with_vector(robot, v, f"init-{b}-{k}"),
+            flat,
+            LEGACY_PHYSICS,
+            0.0,
+        )
+        for b, (robot, _, initial, _) in enumerate(states)
+        for k, v in enumerate(initial)
+    ]
+    scores = runner.run(tasks, "RevDE initial populations (reference, flat)")
+    for b, (robot, state, initial, rng) in enumerate(states):
+        rewards = [scores[f"init-{b}-{k}|{LEGACY_PHYSICS.timestep_s}"]["fitness"] for k in range(len(initial))]
+        state, batch = revde.ask(revde.tell(state, np.asarray(rewards)), rng)
+        samples += [
+            Sample(
+                f"iteration-{b}-{k}", f"iteration-{b}", _with_vector(robot, v, f"iteration-{b}-{k}"), b % RUGGED_SEEDS
+            )
+            for k, v in enumerate(batch)
+        ]
+    return samples
+
+
+def _terrain(kind: str, sample: Sample) -> Terrain:
+    return Terrain("flat") if kind == "flat" else Terrain("rugged", seed=sample.rugged_seed)
+
+
+@dataclass(frozen=True)
+class Row:
+    """A candidate's measures on one terrain."""
+
+    rho_robots: float
+    rho_iteration: float
+    rho_iteration_min: float
+    targets_agreement: float
+    mean: float
+    quantiles: tuple[float, float, float]
+    unstable: int
+    cpu_s: float
+    wall_s: float
+    mean_shift_sd: float
+
+
+def measure(results: dict[str, dict], reference: dict[str, dict], samples: Sequence[Sample]) -> Row:
+    """The measures of one candidate on one terrain (``results``/``reference`` keyed by sample)."""
+    robots = [s.key for s in samples if s.group == "robots"]
+    got = np.array([results[k]["fitness"] for k in robots])
+    ref = np.array([reference[k]["fitness"] for k in robots])
+    groups = sorted({s.group for s in samples if s.group != "robots"})
+    rhos = []
+    for group in groups:
+        keys = [s.key for s in samples if s.group == group]
+        rhos.append(_spearman([results[k]["fitness"] for k in keys], [reference[k]["fitness"] for k in keys]))
+    keys = [s.key for s in samples]
+    agree = np.mean([results[k]["targets_reached"] == reference[k]["targets_reached"] for k in keys])
+    sd = float(np.std(ref, ddof=1)) if len(ref) > 1 else 0.0
+    return Row(
+        rho_robots=_spearman(got, ref),
+        rho_iteration=float(np.mean(rhos)) if rhos else math.nan,
+        rho_iteration_min=float(np.min(rhos)) if rhos else math.nan,
+        targets_agreement=float(agree),
+        mean=float(np.mean(got)),
+        quantiles=tuple(float(q) for q in np.quantile(got, (0.1, 0.5, 0.9))),
+        unstable=int(sum(results[k]["unstable"] for k in keys)),
+        cpu_s=float(np.mean([results[k]["cpu_s"] for k in keys])),
+        wall_s=float(np.mean([results[k]["wall_s"] for k in keys])),
+        mean_shift_sd=abs(float(np.mean(got)) - float(np.mean(ref))) / sd if sd > 0 else math.inf,
+    )
+
+
+def _spearman(a: Sequence[float], b: Sequence[float]) -> float:
+    if len(a) < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return math.nan
+    return float(spearmanr(a, b).statistic)
+
+
+def passes(row: Row, reference: Row) -> bool:
+    """The criterion of docs/physics.md, on one terrain (NaN fails)."""
+    return (
+        row.rho_robots >= RHO_ROBOTS
+        and row.rho_iteration >= RHO_ITERATION
+        and row.targets_agreement >= TARGETS_AGREEMENT
+        and row.unstable <= reference.unstable
+        and row.mean_shift_sd <= MEAN_SHIFT_IN_SD
+    )
+
+
+def study(
+    *,
+    cache_path: Path,
+    robots: int = 60,
+    bodies: int = 3,
+    workers: int = 2,
+    duration_s: float = 60.0,
+    seed: int = 0,
+    learning: revde.RevDEParameters | None = None,
+    rows: Sequence[Candidate] | None = None,
+) -> tuple[str, Candidate | None]:
+    """Run (or resume) the study; returns the printed report and the chosen candidate."""
+    protocol = Protocol(duration_s, SIM_PROTOCOL.targets)
+    learning = learning or revde.RevDEParameters()
+    cache = Cache(cache_path)
+    runner = _Runner(cache, workers, protocol)
+    rows = tuple(rows if rows is not None else candidates())
+    try:
+        samples = build_samples(runner, robots=robots, bodies=bodies, seed=seed, learning=learning)
+        results: dict[tuple[int, str], dict[str, dict]] = {}
+        for r, candidate in enumerate(rows):
+            for kind in ("flat", "rugged"):
+                tasks = [
+                    (f"{candidate.label}|{kind}|{s.key}", _perturbed(s.robot, candidate.perturbation),
+                     _terrain(kind, s), candidate.physics, candidate.perturbation)
+                    for s in samples
+                ]  # fmt: skip
+                done = runner.run(tasks, f"[{r + 1}/{len(rows)}] {candidate.label}, {kind}")
+                results[(r, kind)] = {s.key: done[f"{candidate.label}|{kind}|{s.key}"] for s in samples}
+    finally:
+        cache.close()
+    return report(rows, results, samples, robots=robots, bodies=bodies, duration_s=duration_s)
+
+
+def report(
+    rows: Sequence[Candidate],
+    results: dict[tuple[int, str], dict[str, dict]],
+    samples: Sequence[Sample],
+    *,
+    robots: int,
+    bodies: int,
+    duration_s: float,
+) -> tuple[str, Candidate | None]:
+    n_iteration = sum(s.group != "robots" for s in samples)
+    lines = [
+        f"{robots} random robots + {n_iteration} RevDE candidates on {bodies} bodies, {duration_s:g} s each; "
+        f"flat, and rugged on seeds 0-{RUGGED_SEEDS - 1}; reference: {rows[0].label}",
+        "",
+        "| setting | terrain | rho robots | rho iteration (mean / min) | targets agree | mean fitness | "
+        "q10 / q50 / q90 | mean shift (SD) | unstable | CPU s / eval | wall s / eval | speed-up (CPU) | passes |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    measured = {(r, kind): measure(results[(r, kind)], results[(0, kind)], samples) for r, kind in results}
+    chosen: tuple[float, Candidate] | None = None
+    for r, candidate in enumerate(rows):
+        ok = all(passes(measured[(r, kind)], measured[(0, kind)]) for kind in ("flat", "rugged"))
+        for kind in ("flat", "rugged"):
+            m, ref = measured[(r, kind)], measured[(0, kind)]
+            verdict = ("yes" if ok else "no") if candidate.eligible else "(not eligible)"
+            q = " / ".join(f"{v:.3f}" for v in m.quantiles)
+            lines.append(
+                f"| {candidate.label} | {kind} | {m.rho_robots:.3f} | {m.rho_iteration:.3f} / {m.rho_iteration_min:.3f} | "
+                f"{m.targets_agreement:.0%} | {m.mean:.4f} | {q} | {m.mean_shift_sd:.3f} | {m.unstable} | "
+                f"{m.cpu_s:.3f} | {m.wall_s:.3f} | {ref.cpu_s / m.cpu_s:.2f}x | {verdict} |"
+            )
+        cost = measured[(r, "flat")].cpu_s + measured[(r, "rugged")].cpu_s
+        if r > 0 and candidate.eligible and ok and (chosen is None or cost < chosen[0]):
+            chosen = (cost, candidate)
+    lines.append("")
+    if chosen is None:
+        lines.append("no candidate passes on both terrains: the default stays")
+        return "\n".join(lines), None
+    best = chosen[1]
+    r = rows.index(best)
+    ratios = ", ".join(
+        f"{kind} {measured[(0, kind)].cpu_s / measured[(r, kind)].cpu_s:.2f}x" for kind in ("flat", "rugged")
+    )
+    lines.append(f"fastest setting that passes: {best.label} ({ratios} less CPU per evaluation than the reference)")
+    lines.append(f"  {best.physics}")
+    return "\n".join(lines), best
+
+
+def main(args) -> int:
+    """``python -m sim.bench --fidelity`` (options parsed by :mod:`sim.bench`)."""
+    quick = args.quick
+    cache_path = Path(args.cache or ("fidelity-quick.jsonl" if quick else "fidelity.jsonl"))
+    rows = candidates()[:3] if quick else candidates()
+    try:
+        text, _ = study(
+            cache_path=cache_path,
+            robots=4 if quick else args.robots,
+            bodies=1 if quick else 3,
+            workers=args.workers,
+            duration_s=4.0 if quick else args.duration,
+            learning=revde.RevDEParameters(population_size=3) if quick else revde.RevDEParameters(),
+            rows=rows,
+        )
+    except (ValueError, OSError) as error:
+        print(f"python -m sim.bench: error: --cache {cache_path}: {error}", file=sys.stderr)
+        return 2
+    print(text)
+    return 0

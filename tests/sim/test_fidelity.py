@@ -1,0 +1,88 @@
+"""The fidelity study (``python -m sim.bench --fidelity``): criterion, resumable cache, report."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import pytest
+
+from sim import revde
+from sim.bench import main as bench_main
+from sim.fidelity import Candidate, Row, measure, passes, study
+from sim.model import LEGACY_PHYSICS
+
+
+def _row(**changes) -> Row:
+    base = Row(
+        rho_robots=0.95, rho_iteration=0.90, rho_iteration_min=0.5, targets_agreement=0.95, mean=0.0,
+        quantiles=(0.0, 0.0, 0.0), unstable=0, cpu_s=1.0, wall_s=1.0, mean_shift_sd=0.1,
+    )  # fmt: skip
+    return dataclasses.replace(base, **changes)
+
+
+def test_the_criterion_of_docs_physics_md_at_its_boundaries():
+    reference = _row(rho_robots=1.0, rho_iteration=1.0, targets_agreement=1.0, mean_shift_sd=0.0)
+    assert passes(_row(), reference)  # every measure exactly at its bound passes
+    for failing in (
+        _row(rho_robots=0.949),
+        _row(rho_iteration=0.899),
+        _row(targets_agreement=0.94),
+        _row(unstable=1),
+        _row(mean_shift_sd=0.101),
+        _row(rho_robots=math.nan),
+    ):
+        assert not passes(failing, reference)
+    assert passes(_row(unstable=2), dataclasses.replace(reference, unstable=2))
+
+
+def test_measures_rank_agreement_per_group():
+    samples = [type("S", (), {"key": f"r{i}", "group": "robots"})() for i in range(5)]
+    samples += [type("S", (), {"key": f"c{i}", "group": "iteration-0"})() for i in range(4)]
+    ref = {s.key: {"fitness": float(i), "targets_reached": 0, "unstable": False, "cpu_s": 2.0, "wall_s": 2.0}
+           for i, s in enumerate(samples)}  # fmt: skip
+    flipped = {k: dict(v) for k, v in ref.items()}
+    flipped["c0"]["fitness"], flipped["c3"]["fitness"] = ref["c3"]["fitness"], ref["c0"]["fitness"]
+    flipped["r4"]["targets_reached"] = 1
+    row = measure(flipped, ref, samples)
+    assert row.rho_robots == pytest.approx(1.0)
+    assert row.rho_iteration == pytest.approx(-0.8)  # extremes swapped among 4: 1 - 6 * 18 / 60
+    assert row.targets_agreement == pytest.approx(8 / 9)
+    assert row.mean_shift_sd == 0.0 and row.cpu_s == 2.0
+
+
+def test_a_small_study_runs_resumes_from_its_cache_and_reports(tmp_path):
+    cache = tmp_path / "fidelity.jsonl"
+    rows = (
+        Candidate("reference", LEGACY_PHYSICS),
+        Candidate("2 ms", dataclasses.replace(LEGACY_PHYSICS, timestep_s=0.002)),
+    )
+    kwargs = dict(cache_path=cache, robots=3, bodies=1, workers=1, duration_s=0.5,
+                  learning=revde.RevDEParameters(population_size=3), rows=rows)  # fmt: skip
+    text, chosen = study(**kwargs)
+    lines = cache.read_text().splitlines()
+    # 3 initial RevDE members, then (3 robots + 9 candidates) x 2 settings x 2 terrains.
+    assert len(lines) == 3 + 12 * 2 * 2
+    assert "| reference | flat | 1.000 | 1.000 / 1.000 | 100% |" in text
+    assert "| 2 ms | rugged |" in text
+    # Resumed: nothing is evaluated again and the report is the same.
+    again, _ = study(**kwargs)
+    assert cache.read_text().splitlines() == lines and again == text
+    # A result whose setting changed is recomputed, not reused.
+    changed = (rows[0], Candidate("2 ms", dataclasses.replace(LEGACY_PHYSICS, timestep_s=0.0025)))
+    study(**{**kwargs, "rows": changed})
+    assert len(cache.read_text().splitlines()) == len(lines) + 12 * 2
+    # A partial last line (a killed run) is recomputed.
+    cache.write_text("\n".join(lines[:-1]) + '\n{"key": "trunc')
+    study(**kwargs)
+    assert json.loads(cache.read_text().splitlines()[-1])["key"] == json.loads(lines[-1])["key"]
+
+
+def test_a_file_that_is_not_a_cache_is_refused_in_one_line(tmp_path, capsys):
+    bad = tmp_path / "notes.txt"
+    bad.write_text("my notes\nmore notes\n")
+    assert bench_main(["--fidelity", "--quick", "--cache", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "notes.txt" in err[0] and "line 1" in err[0]
+    assert bad.read_text() == "my notes\nmore notes\n"
