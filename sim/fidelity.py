@@ -75,14 +75,20 @@ def candidates() -> tuple[Candidate, ...]:
     def two(**changes) -> PhysicsSettings:
         return dataclasses.replace(at2, **changes)
 
+    def at(timestep_s: float, **changes) -> PhysicsSettings:
+        return dataclasses.replace(ref, timestep_s=timestep_s, **changes)
+
     cheap = {"islands": False, "hinge_frame_contacts": False}
     return (
+        # Stage 1: what the decision rests on (timesteps, and them with the cheaper contacts).
         Candidate("reference (implicitfast 1 ms)", ref),
+        Candidate("2.5 ms", at(0.0025)),
+        Candidate("2.5 ms, no islands, no frame contacts", at(0.0025, **cheap)),
+        Candidate("4.17 ms (12 steps per tick)", at(0.05 / 12)),
+        Candidate("4.17 ms, no islands, no frame contacts", at(0.05 / 12, **cheap)),
         Candidate("2 ms", at2),
-        Candidate("2.5 ms", dataclasses.replace(ref, timestep_s=0.0025)),
-        Candidate("4.17 ms (12 steps per tick)", dataclasses.replace(ref, timestep_s=0.05 / 12)),
         Candidate("2 ms, no islands, no frame contacts", two(**cheap)),
-        Candidate("2.5 ms, no islands, no frame contacts", dataclasses.replace(ref, timestep_s=0.0025, **cheap)),
+        # Stage 2: one change at a time from 2 ms, and the chaos floor.
         Candidate("reference, one weight +1e-9", ref, PERTURBATION, eligible=False),
         Candidate("2 ms, no islands", two(islands=False)),
         Candidate("2 ms, no hinge-frame contacts", two(hinge_frame_contacts=False)),

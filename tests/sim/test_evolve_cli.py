@@ -18,7 +18,7 @@ from shared_cpg import load_robot
 from sim import storage
 from sim.evolution import PRESETS, ConfigError
 from sim.evolve import load_config, main
-from sim.model import LEGACY_PHYSICS, PhysicsSettings
+from sim.model import LEGACY_PHYSICS
 
 ROOT = Path(__file__).resolve().parents[2]
 MICRO = ["--preset", "micro", "--env", "flat_2", "--seed", "5"]
@@ -206,7 +206,9 @@ def test_a_database_without_recorded_physics_resumes_with_the_settings_it_was_ma
     connection.close()
     assert content(path)["runs"][0][6] == 1  # interrupted after generation 1 of 4
 
-    assert PhysicsSettings() != LEGACY_PHYSICS  # otherwise this test could not tell them apart
+    # Today's default differs from the legacy settings (made explicit, whatever the default is).
+    changed = dataclasses.replace(PRESETS["micro"], physics=dataclasses.replace(LEGACY_PHYSICS, timestep_s=0.0025))
+    monkeypatch.setitem(sim.evolve.PRESETS, "micro", changed)
     assert main([*args, "--no-plot", "--out", str(old), "--resume"]) == 0
     resumed, whole = content(path), content(tmp_path / "whole" / "flat_2-lamarckian.sqlite")
     strip_config = lambda tables: {**tables, "runs": [r[:4] + r[5:] for r in tables["runs"]]}  # noqa: E731
