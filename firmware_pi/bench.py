@@ -72,7 +72,7 @@ def bench_detector(width: int, height: int) -> float:
 
 
 def bench_log_tick(n_hinges: int) -> float:
-    from .mcap_log import McapLog
+    from mcap_log import McapLog
 
     with tempfile.TemporaryDirectory() as tmp:
         log = McapLog(Path(tmp) / "b.mcap")

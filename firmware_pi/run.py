@@ -53,6 +53,7 @@ from typing import Any
 from shared_cpg import Controller, Robot, RobotFileError, dumps_robot, load_robot
 from shared_cpg.cli import OneLineParser
 from shared_cpg.files import write_json_atomic
+from shared_cpg.terrains import TERRAIN_KINDS
 
 from .hardware import Hardware, HardwareFileError, check_robot_mapping, dumps_hardware, load_hardware
 from .loop import Clock, LoopStats, TickRecord, WallClock, WatchdogStop, run_control_loop
@@ -250,7 +251,7 @@ def run(
 
     log = None
     if log_path is not None:
-        from .mcap_log import McapLog
+        from mcap_log import McapLog
 
         log = McapLog(log_path)
     started = False
@@ -483,7 +484,7 @@ def _parser() -> argparse.ArgumentParser:
         help="fake/sim plants: write the fake PCA9685's registers and write log here at the end",
     )
     p.add_argument(
-        "--terrain", choices=("flat", "rugged"), default="flat", help="sim plant: the ground (default: %(default)s)"
+        "--terrain", choices=TERRAIN_KINDS, default="flat", help="sim plant: the ground (default: %(default)s)"
     )
     p.add_argument("--seed", type=int, default=0, help="sim plant: terrain seed (default: %(default)s)")
     p.add_argument(

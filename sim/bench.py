@@ -54,6 +54,7 @@ from shared_cpg import (
 )
 from shared_cpg.body import child_frame, core_module
 from shared_cpg.files import write_json_atomic
+from shared_cpg.terrains import TERRAIN_KINDS
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
 from .model import LEGACY_PHYSICS, PhysicsSettings
@@ -242,9 +243,7 @@ def _throughput_rows(
     return lines
 
 
-def speed(
-    *, repeats: int = 3, workers: int = 2, candidates: int = 30, terrains: Sequence[str] = ("flat", "rugged")
-) -> None:
+def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30, terrains: Sequence[str] = TERRAIN_KINDS) -> None:
     robot = bench_robot()
     print(f"robot: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges; protocol 60 s at 20 Hz control")
     print(f"physics: {PhysicsSettings()}")
@@ -433,7 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best taken (default: 3)")
     parser.add_argument(
         "--terrain",
-        choices=("flat", "rugged"),
+        choices=TERRAIN_KINDS,
         action="append",
         help="speed: only this terrain (repeatable; default: both)",
     )
@@ -457,7 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.convergence:
         convergence(robots=args.robots, workers=args.workers, duration_s=args.duration, save=args.save)
     else:
-        speed(repeats=args.repeats, workers=args.workers, terrains=args.terrain or ("flat", "rugged"))
+        speed(repeats=args.repeats, workers=args.workers, terrains=args.terrain or TERRAIN_KINDS)
     return 0
 
 

@@ -18,8 +18,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shared_cpg.terrains import TERRAIN_KINDS
+
 ENVIRONMENTS = ("flat_0", "rugged_0", "flat_2", "flat_5", "rugged_2", "rugged_5")
-TERRAIN_KINDS = ("flat", "rugged")
 
 
 @dataclass(frozen=True)
@@ -42,9 +43,24 @@ def environment(name: str) -> Environment:
         ValueError: for a name outside :data:`ENVIRONMENTS`' form ``flat|rugged _ N``.
     """
     start, _, changes = name.partition("_")
-    if start not in TERRAIN_KINDS or not changes.isdigit():
+    canonical = changes.isascii() and changes.isdigit() and changes == str(int(changes))  # one name each
+    if start not in TERRAIN_KINDS or not canonical:
         raise ValueError(f"environment {name!r}: expected one of {', '.join(ENVIRONMENTS)} (form flat_N or rugged_N)")
     return Environment(name, start, int(changes))
+
+
+def stream_key(name: str) -> int:
+    """The environment's entry in the key of every random stream of a run (:func:`sim.evolution.stream`).
+
+    The paper's six keep their place in :data:`ENVIRONMENTS` (0-5), so their databases resume
+    with the generators they were started with; any other ``flat_N`` / ``rugged_N`` gets
+    ``6 + 2 N`` (+1 when it starts rugged). Distinct names never share a key, so two experiments
+    in different environments never draw the same random numbers.
+    """
+    if name in ENVIRONMENTS:
+        return ENVIRONMENTS.index(name)
+    env = environment(name)
+    return len(ENVIRONMENTS) + 2 * env.changes + TERRAIN_KINDS.index(env.start)
 
 
 def block_length(changes: int, generations: int) -> int:

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 from shared_cpg.cli import USAGE_ERROR, OneLineParser
+from shared_cpg.terrains import TERRAIN_KINDS
 
 from .render import choose_gl_backend
 
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(SPEC 5: F = progress to the targets - 0.1 x path length).",
     )
     parser.add_argument("robot", type=Path, help="the robot.json file to evaluate")
-    parser.add_argument("--terrain", default="flat", choices=("flat", "rugged"), help="ground (default: flat)")
+    parser.add_argument("--terrain", default="flat", choices=TERRAIN_KINDS, help="ground (default: flat)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the rugged terrain's bumps (default: 0)")
     parser.add_argument(
         "--protocol",

@@ -63,7 +63,7 @@ from sim.body_genotype import (
     random_body_genotype,
 )
 from sim.body_genotype import mutate as mutate_body
-from sim.environments import ENVIRONMENTS, environment, terrain_schedule
+from sim.environments import environment, stream_key, terrain_schedule
 from sim.evaluator import EvaluationResult, Protocol
 from sim.model import LEGACY_PHYSICS, PhysicsSettings
 from sim.morphology import descriptors
@@ -258,7 +258,7 @@ _INIT, _SELECT, _BODY, _BRAIN, _LEARN, _RELEARN = range(6)
 
 def stream(seed: int, env: str, run_id: int, generation: int, slot: int, purpose: int) -> np.random.Generator:
     """The generator of one random choice, derived from where it happens (see module doc)."""
-    key = (ENVIRONMENTS.index(env) if env in ENVIRONMENTS else 99, run_id, generation, slot, purpose)
+    key = (stream_key(env), run_id, generation, slot, purpose)
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
 
 

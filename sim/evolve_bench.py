@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from shared_cpg.terrains import TERRAIN_KINDS
 from sim import revde
 from sim.body_genotype import develop, random_body_genotype
 from sim.brain_genotype import random_brain_genotype
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--offspring", type=int, default=6, help="learners in the benchmark generation")
     parser.add_argument("--iterations", type=int, default=2, help="RevDE iterations per learner (paper: 10)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per assessment (paper: 60)")
-    parser.add_argument("--terrain", choices=("flat", "rugged"), default="flat")
+    parser.add_argument("--terrain", choices=TERRAIN_KINDS, default="flat")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(

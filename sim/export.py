@@ -33,6 +33,7 @@ from typing import Any
 
 from shared_cpg import Robot, robot_from_dict, save_robot
 from shared_cpg.outputs import OutputError, OutputFolder
+from shared_cpg.terrains import TERRAIN_KINDS
 from sim import storage
 from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
 from sim.evolution import recorded_physics
@@ -120,7 +121,7 @@ def export_best(
     physics = recorded_physics(meta.get("config", {}))  # what the runs were evaluated with
     robots: list[Robot] = [robot_from_dict(best["robot_json"], source=str(database)) for _, best in chosen]
     fitness: list[dict[str, dict[str, Any]]] = [{} for _ in chosen]
-    for kind in ("flat", "rugged"):
+    for kind in TERRAIN_KINDS:
         terrain = Terrain(kind, seed=seed)
         for name, protocol in PROTOCOLS.items():
             results = evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)

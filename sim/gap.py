@@ -20,10 +20,8 @@ shows them offline. A malformed run or robot file is one line and exit code 2.
 
 from __future__ import annotations
 
-import csv
 import html
 import io
-import json
 import math
 import statistics
 import sys
@@ -32,26 +30,16 @@ from pathlib import Path
 
 from shared_cpg import Robot, RobotFileError, load_robot
 from shared_cpg.cli import OneLineParser
+from shared_cpg.terrains import TERRAIN_KINDS
+from shared_cpg.tracked_run import RealRun, TrackedRunError, load_tracked_run
 
-TERRAINS = ("flat", "rugged")
+TERRAINS = TERRAIN_KINDS
 #: Real runs per robot and terrain in the paper's validation (SPEC 9).
 RUNS_PER_ROBOT = 10
 
 
 class GapInputError(ValueError):
     """A real-runs folder that cannot be used; the message is one line."""
-
-
-@dataclass(frozen=True)
-class RealRun:
-    """One tracked run: its fitness and 5 Hz path (t_s, x_m, y_m) in the robot's start frame."""
-
-    path: Path
-    fitness: float
-    targets_reached: int
-    duration_s: float
-    targets: tuple[tuple[float, float], ...]
-    trajectory: tuple[tuple[float, float, float], ...]
 
 
 @dataclass(frozen=True)
@@ -104,51 +92,12 @@ class GapEntry:
         }
 
 
-def _fail(path: Path, field: str, message: str) -> GapInputError:
-    return GapInputError(f"{path}: {field}: {message}")
-
-
 def load_real_run(folder: Path) -> RealRun:
-    """Read one ``tracking.track`` output folder."""
-    doc_path = folder / "fitness.json"
+    """Read one ``tracking.track`` output folder (format: :mod:`shared_cpg.tracked_run`)."""
     try:
-        doc = json.loads(doc_path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise _fail(doc_path, "file", f"expected a readable fitness.json ({error.strerror})") from None
-    except json.JSONDecodeError as error:
-        raise _fail(
-            doc_path, f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})"
-        ) from None
-    if not isinstance(doc, dict) or doc.get("format") != "tracked-run":
-        got = doc.get("format") if isinstance(doc, dict) else None
-        raise _fail(doc_path, "format", f"expected 'tracked-run' (written by python -m tracking.track), got {got!r}")
-    for key in ("fitness", "duration_s"):
-        if isinstance(doc.get(key), bool) or not isinstance(doc.get(key), (int, float)) or not math.isfinite(doc[key]):
-            raise _fail(doc_path, key, f"expected a finite number, got {doc.get(key)!r}")
-    targets = doc.get("targets")
-    if not isinstance(targets, list) or not all(isinstance(t, list) and len(t) == 2 for t in targets):
-        raise _fail(doc_path, "targets", "expected a list of [x, y] targets")
-    traj_path = folder / "trajectory.csv"
-    try:
-        with open(traj_path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-        trajectory = tuple((float(r["t_s"]), float(r["x_m"]), float(r["y_m"])) for r in rows)
-    except OSError as error:
-        raise _fail(traj_path, "file", f"expected a readable trajectory.csv ({error.strerror})") from None
-    except (KeyError, TypeError, ValueError):
-        raise _fail(
-            traj_path, "columns", "expected numeric t_s, x_m and y_m columns (written by python -m tracking.track)"
-        ) from None
-    if not trajectory:
-        raise _fail(traj_path, "rows", "expected at least one sample")
-    return RealRun(
-        folder,
-        float(doc["fitness"]),
-        int(doc.get("targets_reached", 0)),
-        float(doc["duration_s"]),
-        tuple((float(t[0]), float(t[1])) for t in targets),
-        trajectory,
-    )
+        return load_tracked_run(folder)
+    except TrackedRunError as error:
+        raise GapInputError(str(error)) from None
 
 
 def find_real_runs(root: Path, robot_id: str, terrains: tuple[str, ...] | None) -> dict[str, list[RealRun]]:

@@ -53,11 +53,12 @@ from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
 from . import analysis, morphology, storage
 from .brain_genotype import gene_slots
+from .environments import ENVIRONMENTS
+from .evolution import SYSTEMS
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
-SYSTEMS = ("lamarckian", "darwinian")
 SYSTEM_COLOURS = {"lamarckian": "#e6761e", "darwinian": "#1f6fb4"}
-ENV_ORDER = ("flat_0", "rugged_0", "flat_2", "flat_5", "rugged_2", "rugged_5")
+ENV_ORDER = ENVIRONMENTS
 CHANGE_COLOURS = {analysis.EASY_TO_COMPLEX: "#d62728", analysis.COMPLEX_TO_EASY: "#222222"}
 N_TRAJECTORIES = 10
 RENDER_SIZE_PX = (360, 480)

@@ -19,7 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-KINDS = ("flat", "rugged")
+from shared_cpg.terrains import TERRAIN_KINDS
+
+KINDS = TERRAIN_KINDS
 #: Height field geometry (SPEC 6).
 FIELD_SIZE_M = 8.0
 FIELD_SAMPLES = 80

@@ -106,7 +106,7 @@ def make_twin_run(
 ) -> TwinVideo:
     """Render a twin video (simulated robot, or a scripted path when ``robot_path`` is None) and
     write ``camera.json`` / ``floor_layout.json`` beside it; returns the TwinVideo."""
-    from calibration.files import save_camera, save_layout
+    from tracking.calibration_files import save_camera, save_layout
     from tracking.twin import (
         Imaging,
         Pose,
@@ -175,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--blur", type=float, default=0.7, help="optical blur sigma, pixels (default 0.7)")
     args = parser.parse_args(argv)
 
-    from calibration.files import load_camera
-    from calibration.floor import calibrate_floor_from_source
+    from tracking.calibration_files import load_camera
+    from tracking.floor_calibration import calibrate_floor_from_source
     from tracking.source import FrameSource
     from tracking.track import TrackSettings, track_source
 
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         f"rendered in {render_s:.1f} s -> {video.path}"
     )
     camera = load_camera(folder / "camera.json")
-    from calibration.files import load_layout
+    from tracking.calibration_files import load_layout
 
     floor = calibrate_floor_from_source(str(video.path), camera, load_layout(folder / "floor_layout.json"))
     print(

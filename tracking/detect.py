@@ -5,7 +5,7 @@ Two conventions are fixed here, once, for the whole toolkit:
 * pixel coordinates have pixel centres at integers (OpenCV's convention); pupil-apriltags puts
   them at +0.5 (docs/field-notes.md, overhead camera), so 0.5 px is subtracted from its centres and corners;
 * corners are returned in the tag image's TL, TR, BR, BL order (OpenCV's ArUco order, and
-  :func:`calibration.files.tag_corners_m`'s); pupil-apriltags gives them as ``[TR, TL, BL, BR]``
+  :func:`tracking.calibration_files.tag_corners_m`'s); pupil-apriltags gives them as ``[TR, TL, BL, BR]``
   of that, i.e. ``opencv[[1, 0, 3, 2]]``. The tag's +x (the robot's forward when the tag is
   mounted with its image's columns along the robot's x) runs from the TL-BL edge to the TR-BR
   edge.

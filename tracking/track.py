@@ -35,17 +35,18 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from calibration.files import (
+from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness, tracked_run
+from shared_cpg.cli import OneLineParser
+from shared_cpg.terrains import TERRAIN_KINDS
+from shared_cpg.tracked_run import SAMPLE_HZ, trajectory_csv, write_tracked_run
+from tracking.calibration_files import (
     CalibrationFileError,
     CameraCalibration,
     FloorCalibration,
     load_camera,
     load_floor,
 )
-from calibration.geometry import plane_homography, rays_to_plane, undistort_normalized
-from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
-from shared_cpg.cli import OneLineParser
-from shared_cpg.files import write_bytes_atomic, write_json_atomic
+from tracking.geometry import plane_homography, rays_to_plane, undistort_normalized
 
 from .detect import RegionTracker, TagDetection
 from .source import FrameSource, SourceError
@@ -62,9 +63,6 @@ from .trajectory import (
     to_start_frame,
 )
 
-RUN_FORMAT = "tracked-run"
-RUN_VERSION = 1
-SAMPLE_HZ = 5.0
 START_MODES = ("motion", "key", "now")
 
 
@@ -273,15 +271,6 @@ def score_run(records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_
 # ---------------------------------------------------------------------------------------- outputs
 
 
-def trajectory_csv(run: TrackedRun) -> str:
-    lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
-    lines += [
-        f"{s.t_s:.3f},{s.x_m:.5f},{s.y_m:.5f},{s.heading_rad:.5f},{s.floor_x_m:.5f},{s.floor_y_m:.5f},{s.floor_heading_rad:.5f},{int(s.gap)}"
-        for s in run.samples
-    ]
-    return "\n".join(lines) + "\n"
-
-
 def frames_csv(run: TrackedRun) -> str:
     smoothed = {o.frame: o for o in run.smoothed}
     rejected = {o.frame for o in run.rejected}
@@ -299,8 +288,8 @@ def frames_csv(run: TrackedRun) -> str:
 def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
     s = run.settings
     return {
-        "format": RUN_FORMAT,
-        "version": RUN_VERSION,
+        "format": tracked_run.FORMAT,
+        "version": tracked_run.VERSION,
         "fitness": run.fitness,
         "targets_reached": run.targets_reached,
         "path_length_m": run.path_length_m,
@@ -361,7 +350,7 @@ def path_png(run: TrackedRun) -> bytes:
 
 
 def write_mcap(run: TrackedRun, path: Path, *, metadata: dict) -> None:
-    from firmware_pi.mcap_log import McapLog
+    from mcap_log import McapLog
 
     with McapLog(path) as log:
         log.metadata("tracking", {k: v for k, v in metadata.items() if v is not None})
@@ -412,10 +401,7 @@ def write_outputs(run: TrackedRun, out_dir: str | Path, *, provenance: dict) -> 
     png = path_png(run)
     doc = fitness_document(run, provenance=provenance)
     write_mcap(run, out / "track.mcap", metadata={**provenance, "fitness": run.fitness})
-    write_bytes_atomic(out / "trajectory.csv", trajectory_csv(run).encode())
-    write_bytes_atomic(out / "frames.csv", frames_csv(run).encode())
-    write_bytes_atomic(out / "path.png", png)
-    write_json_atomic(out / "fitness.json", doc)  # last: its presence marks a finished run
+    write_tracked_run(out, trajectory=trajectory_csv(run.samples), frames=frames_csv(run), path_png=png, fitness=doc)
     return [out / n for n in ("trajectory.csv", "frames.csv", "track.mcap", "path.png", "fitness.json")]
 
 
@@ -497,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         help="when the run starts: first motion (default), Enter key, or now",
     )
     parser.add_argument("--robot-id", help="robot id recorded in fitness.json (for sim.gap)")
-    parser.add_argument("--terrain", choices=("flat", "rugged"), help="terrain recorded in fitness.json (for sim.gap)")
+    parser.add_argument("--terrain", choices=TERRAIN_KINDS, help="terrain recorded in fitness.json (for sim.gap)")
     args = parser.parse_args(argv)
     try:
         targets = parse_targets(args.targets)

@@ -38,15 +38,17 @@ if TYPE_CHECKING:
     from shared_cpg import Robot
     from sim.terrain import Terrain
 
-from calibration.files import (
+from shared_cpg.cli import OneLineParser
+from shared_cpg.files import atomic_path, write_bytes_atomic
+from shared_cpg.terrains import TERRAIN_KINDS
+from shared_cpg.tracked_run import SAMPLE_HZ  # the scorer samples here: targets count at these instants
+from tracking.calibration_files import (
     CameraCalibration,
     FloorLayout,
     FloorTag,
     save_camera,
     save_layout,
 )
-from shared_cpg.cli import OneLineParser
-from shared_cpg.files import atomic_path, write_bytes_atomic
 
 TAG_DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-11)
@@ -56,8 +58,6 @@ BLACK = 25.0
 WHITE = 230.0
 #: Grey level of the room's floor around the mat.
 SURROUND = 95.0
-#: The scorer's sampling rate (SPEC 5): targets count as reached at these instants.
-SAMPLE_HZ = 5.0
 
 
 @dataclass(frozen=True)
@@ -312,7 +312,7 @@ class TwinRenderer:
 
     def robot_corners_px(self, pose: Pose, size_m: float) -> np.ndarray:
         """Distorted pixels of a square of ``size_m`` centred on the core at tag height: TL, TR, BR, BL."""
-        from calibration.files import tag_corners_m
+        from tracking.calibration_files import tag_corners_m
 
         pts = tag_corners_m((pose.x_m, pose.y_m), pose.heading_rad, size_m, height_m=self.arena.robot_tag_height_m)
         px, _ = cv2.projectPoints(
@@ -646,9 +646,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion (default 8)")
     parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
     parser.add_argument("--size", default="1280x720", help="image size WxH (default 1280x720)")
-    parser.add_argument(
-        "--terrain", choices=("flat", "rugged"), default="flat", help="simulated terrain (default flat)"
-    )
+    parser.add_argument("--terrain", choices=TERRAIN_KINDS, default="flat", help="simulated terrain (default flat)")
     parser.add_argument(
         "--start", default="-0.3,0.2,0.4", help="start pose x,y,heading_rad on the floor (default -0.3,0.2,0.4)"
     )

@@ -24,8 +24,8 @@ from firmware_pi.camera import (
 from firmware_pi.fake_bus import fake_servo_hat
 from firmware_pi.hardware import CameraSettings, hardware_from_dict
 from firmware_pi.loop import WallClock
-from firmware_pi.mcap_log import read_messages, read_schemas
 from firmware_pi.run import run
+from mcap_log import read_messages, read_schemas
 from tests.firmware_pi.helpers import hardware_dict, hinge_ids, vector_robot
 
 W, H = 160, 120

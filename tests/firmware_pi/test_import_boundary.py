@@ -43,7 +43,7 @@ def test_no_module_but_the_bridge_names_mujoco_or_sim():
 CHECK = """
 import json, sys
 sys.argv = ["run.py", *json.loads(sys.argv[1])]
-import firmware_pi.run, firmware_pi.camera, firmware_pi.mcap_log, firmware_pi.servos, firmware_pi.fake_bus, firmware_pi.loop
+import firmware_pi.run, firmware_pi.camera, mcap_log, firmware_pi.servos, firmware_pi.fake_bus, firmware_pi.loop
 import shared_cpg
 rc = firmware_pi.run.main(sys.argv[1:])
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("mujoco", "sim"))

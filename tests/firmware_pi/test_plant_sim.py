@@ -14,9 +14,9 @@ import pytest
 from gpiozero.pins.mock import MockFactory, MockPWMPin
 
 from firmware_pi.hardware import hardware_from_dict
-from firmware_pi.mcap_log import read_messages, read_metadata
 from firmware_pi.run import run
 from firmware_pi.servos import pwm_step_us
+from mcap_log import read_messages, read_metadata
 from shared_cpg import JOINT_RANGE_RAD, point_navigation_fitness
 from tests.firmware_pi.helpers import VECTORS, hardware_dict, hinge_ids, vector_robot, write_json
 

@@ -20,7 +20,7 @@ from firmware_pi import run as firmware_run
 from firmware_pi.fake_bus import fake_servo_hat
 from firmware_pi.hardware import hardware_from_dict
 from firmware_pi.loop import SteppedClock
-from firmware_pi.mcap_log import read_messages, read_metadata, read_schemas
+from mcap_log import read_messages, read_metadata, read_schemas
 from tests.firmware_pi.helpers import VECTORS, hardware_dict, hinge_ids, vector_robot, write_json
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from sim.environments import ENVIRONMENTS, block_length, change_generations, environment, terrain_schedule
+from sim.environments import (
+    ENVIRONMENTS,
+    block_length,
+    change_generations,
+    environment,
+    stream_key,
+    terrain_schedule,
+)
+from sim.evolution import stream
 
 
 def test_flat_2_is_flat_rugged_flat_in_blocks_of_ten():
@@ -80,3 +88,22 @@ def test_block_length_is_the_ceiling():
     # 31 generations, 2 changes: blocks of 11, the last one shorter.
     assert change_generations("flat_2", 31) == (11, 22)
     assert terrain_schedule("rugged_5", 7) == (R, R, F, F, R, R, F)
+
+
+def test_the_paper_s_environments_keep_their_stream_keys():
+    # Existing databases resume with the generators they started with.
+    assert [stream_key(name) for name in ENVIRONMENTS] == [0, 1, 2, 3, 4, 5]
+
+
+def test_two_different_environments_never_share_a_stream():
+    names = [f"{start}_{n}" for start in ("flat", "rugged") for n in range(200)]
+    keys = [stream_key(name) for name in names]
+    assert len(set(keys)) == len(names)
+    first = {name: stream(7, name, 0, 0, 0, 0).random() for name in ("flat_3", "rugged_7", "flat_2", "flat_4")}
+    assert len(set(first.values())) == 4
+
+
+@pytest.mark.parametrize("name", ["flat_02", "flat_²", "flat_-1", "flat_ 2"])
+def test_an_environment_has_one_spelling(name):
+    with pytest.raises(ValueError, match="flat_N or rugged_N"):
+        environment(name)

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from calibration.files import CameraCalibration, FloorCalibration, load_camera, load_layout, save_floor
-from calibration.floor import calibrate_floor_from_source
+from tracking.calibration_files import CameraCalibration, FloorCalibration, load_camera, load_layout, save_floor
+from tracking.floor_calibration import calibrate_floor_from_source
 from tracking.twin import Pose, TwinRenderer, default_arena, read_ground_truth, write_ground_truth
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,7 +76,7 @@ def twin_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
             floor = calibrate_floor_from_source(str(video.path), camera, load_layout(folder / "floor_layout.json"))
             save_floor(floor, folder / "floor.json")
             done.write_text(json.dumps({"video": video.path.name}))
-    from calibration.files import load_floor
+    from tracking.calibration_files import load_floor
 
     return TwinRun(
         folder,

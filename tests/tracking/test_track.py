@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from firmware_pi.mcap_log import read_messages, read_schemas
+from mcap_log import read_messages, read_schemas
 from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
 from tracking import track
 from tracking.bench import MAX_ERROR_MM, MAX_HEADING_ERROR_DEG, MAX_MEDIAN_ERROR_MM, accuracy
@@ -92,7 +92,7 @@ def test_heading_follows_the_tag_in_every_direction(renderer):
     # the robot spins on the spot once (9 degrees a frame) while drifting across the floor
     poses = [Pose(k / FPS, -0.5 + 0.004 * k, 0.3 - 0.002 * k, k * 2 * math.pi / 40 - math.pi) for k in range(40)]
     frames = [(p.t_s, renderer.render(p)) for p in poses]
-    from calibration.floor import fit_floor, observe_floor_tags
+    from tracking.floor_calibration import fit_floor, observe_floor_tags
 
     arena = renderer.arena
     floor = fit_floor(

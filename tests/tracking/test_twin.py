@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from calibration.files import load_camera, load_layout
 from tracking import twin
+from tracking.calibration_files import load_camera, load_layout
 from tracking.detect import detect_tags, make_detector
 from tracking.twin import Pose
 

@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration import camera as camera_cli
-from calibration.camera import BoardSpec
-from calibration.files import CameraCalibration, load_camera
+from tracking import camera_calibration as camera_cli
+from tracking.calibration_files import CameraCalibration, load_camera
+from tracking.camera_calibration import BoardSpec
 from tracking.twin import default_arena, render_board_views
 
 SIZE = (640, 360)

@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from calibration import floor as floor_cli
-from calibration.files import (
+from tracking import floor_calibration as floor_cli
+from tracking.calibration_files import (
     CalibrationFileError,
     load_camera,
     load_floor,
@@ -18,8 +18,8 @@ from calibration.files import (
     save_camera,
     save_layout,
 )
-from calibration.floor import fit_floor, observe_floor_tags
-from calibration.geometry import floor_to_pixels, pixels_to_floor
+from tracking.floor_calibration import fit_floor, observe_floor_tags
+from tracking.geometry import floor_to_pixels, pixels_to_floor
 from tracking.twin import Imaging, TwinRenderer, default_arena
 
 SIZE = (1280, 720)
@@ -50,7 +50,7 @@ def test_recovers_the_camera_pose_from_floor_tags(scene):
     # the fitted floor homography maps undistorted pixels to floor metres like the pose does
     pts = np.array([[0.3, -0.2, 0.0], [-1.2, 0.7, 0.0], [1.1, -0.8, 0.0]])
     px = floor_to_pixels(arena.camera, floor, pts)
-    from calibration.geometry import undistort_pixels
+    from tracking.geometry import undistort_pixels
 
     h = np.column_stack([undistort_pixels(arena.camera, px), np.ones(3)]) @ np.array(floor.homography).T
     assert np.abs(h[:, :2] / h[:, 2:] - pts[:, :2]).max() < 0.002

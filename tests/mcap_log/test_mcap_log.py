@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from firmware_pi.mcap_log import FOXGLOVE_SCHEMAS, McapLog, read_messages, read_metadata, read_schemas
+from mcap_log import FOXGLOVE_SCHEMAS, McapLog, read_messages, read_metadata, read_schemas
 
 
 def test_channels_schemas_and_metadata(tmp_path: Path):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .files import CameraCalibration, FloorCalibration
+from .calibration_files import CameraCalibration, FloorCalibration
 
 #: Undistortion iterates until the correction changes by less than this (normalised units).
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-12)

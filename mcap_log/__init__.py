@@ -152,7 +152,7 @@ class McapLog:
         self.part_path = self.path.with_name(self.path.name + ".part")
         self._file = open(self.part_path, "wb")  # noqa: SIM115 - closed in close()
         self._writer = Writer(self._file, compression=_COMPRESSION[compression])
-        self._writer.start(profile=profile, library="lamarck-robots firmware_pi.mcap_log")
+        self._writer.start(profile=profile, library="lamarck-robots mcap_log")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._lock = threading.Lock()

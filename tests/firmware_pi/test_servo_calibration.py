@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from calibration import servo as servo_cli
+from firmware_pi import servo_calibration as servo_cli
 from firmware_pi.fake_bus import fake_servo_hat
 from firmware_pi.hardware import load_hardware
 from firmware_pi.servos import pwm_step_us

@@ -1,0 +1,170 @@
+"""Floor calibration: where the overhead camera is, from tag36h11 tags at known floor places.
+
+The tags of a ``floor-layout`` file are found in a few frames (their corners averaged over the
+frames), and two things are fitted on the undistorted corners:
+
+* the camera's pose over the floor (``cv2.solvePnP``, planar IPPE then Levenberg-Marquardt),
+  which lets the tracker cut a pixel's ray with the plane of the robot's tag, h above the floor
+  (``tracking.geometry``). A homography fitted at floor height would be off by about
+  h * d / H for a point d from the image centre seen from height H (28 mm median for a tag
+  8 cm up, docs/field-notes.md);
+* the pixel -> floor-metres homography at floor height on undistorted pixels, kept in the file
+  for tools that only need the floor.
+
+The residuals (known corner place vs where the fitted pose puts its pixel) are reported and
+stored; a fit worse than ``--max-residual-mm`` is refused.
+
+    python -m calibration.floor --source floor.png --camera camera.json --layout floor_layout.json --out floor.json
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterable
+
+import cv2
+import numpy as np
+
+from shared_cpg.cli import OneLineParser
+
+from .calibration_files import (
+    CalibrationFileError,
+    CameraCalibration,
+    FloorCalibration,
+    FloorLayout,
+    load_camera,
+    load_layout,
+    save_floor,
+)
+from .detect import detect_tags, make_detector
+from .geometry import pixels_to_floor, undistort_pixels
+from .source import FrameSource, SourceError
+
+MIN_TAGS = 3
+
+
+class FloorCalibrationError(ValueError):
+    """The floor could not be calibrated from these frames; the message is one line."""
+
+
+def observe_floor_tags(frames: Iterable[np.ndarray], layout: FloorLayout) -> dict[int, np.ndarray]:
+    """Median corners (4, 2) of every layout tag seen in the frames, by tag id."""
+    wanted = {t.id for t in layout.tags}
+    detector = make_detector(decimate=1.0)
+    seen: dict[int, list[np.ndarray]] = {}
+    for frame in frames:
+        for d in detect_tags(frame, detector):
+            if d.tag_id in wanted:
+                seen.setdefault(d.tag_id, []).append(d.corners_px)
+    return {tag_id: np.median(np.stack(c), axis=0) for tag_id, c in sorted(seen.items())}
+
+
+def fit_floor(
+    camera: CameraCalibration, layout: FloorLayout, observed: dict[int, np.ndarray], *, image_size: tuple[int, int]
+) -> FloorCalibration:
+    """Fit the camera's floor pose and the floor homography to observed tag corners.
+
+    Raises:
+        FloorCalibrationError: fewer than :data:`MIN_TAGS` layout tags observed, or frames of
+            another size than the camera calibration's.
+    """
+    if tuple(image_size) != tuple(camera.image_size):
+        raise FloorCalibrationError(
+            f"frames are {image_size[0]}x{image_size[1]} but the camera calibration is for "
+            f"{camera.image_size[0]}x{camera.image_size[1]}; calibrate the camera at this resolution"
+        )
+    by_id = {t.id: t for t in layout.tags}
+    ids = [i for i in observed if i in by_id]
+    if len(ids) < MIN_TAGS:
+        expected = ", ".join(str(t.id) for t in layout.tags)
+        raise FloorCalibrationError(
+            f"expected at least {MIN_TAGS} of the floor tags ({expected}) in view, found {len(ids)}"
+            + (f" ({', '.join(map(str, ids))})" if ids else "")
+        )
+    object_points = np.concatenate([layout.corners_m(by_id[i]) for i in ids])
+    image_points = np.concatenate([observed[i] for i in ids])
+    ok, rvec, tvec = cv2.solvePnP(object_points, image_points, camera.K, camera.dist, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        raise FloorCalibrationError("solvePnP found no camera pose for the floor tags")
+    rvec, tvec = cv2.solvePnPRefineLM(object_points, image_points, camera.K, camera.dist, rvec, tvec)
+    H, _ = cv2.findHomography(undistort_pixels(camera, image_points), object_points[:, :2], 0)
+    draft = FloorCalibration(
+        image_size=tuple(image_size),  # type: ignore[arg-type]
+        rvec=tuple(float(v) for v in rvec.ravel()),  # type: ignore[arg-type]
+        tvec=tuple(float(v) for v in tvec.ravel()),  # type: ignore[arg-type]
+        homography=tuple(tuple(float(v) for v in row) for row in H / H[2, 2]),  # type: ignore[arg-type]
+        residual_mm_median=0.0,
+        residual_mm_max=0.0,
+        tags_used=tuple(ids),
+    )
+    residual = 1000 * np.linalg.norm(pixels_to_floor(camera, draft, image_points) - object_points[:, :2], axis=1)
+    return FloorCalibration(
+        draft.image_size,
+        draft.rvec,
+        draft.tvec,
+        draft.homography,
+        float(np.median(residual)),
+        float(residual.max()),
+        draft.tags_used,
+    )
+
+
+def calibrate_floor_from_source(
+    source: str, camera: CameraCalibration, layout: FloorLayout, *, frames: int = 10
+) -> FloorCalibration:
+    """Read up to ``frames`` frames from ``source`` and fit the floor."""
+    grabbed = []
+    with FrameSource(source) as src:
+        for _, frame in src:
+            grabbed.append(frame)
+            if len(grabbed) >= frames:
+                break
+    if not grabbed:
+        raise SourceError(f"{source}: source: expected at least one frame, got none")
+    h, w = grabbed[0].shape[:2]
+    return fit_floor(camera, layout, observe_floor_tags(grabbed, layout), image_size=(w, h))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineParser(
+        prog="python -m calibration.floor",
+        description="Find the floor tags and fit the camera's pose over the floor (pixel -> floor metres).",
+    )
+    parser.add_argument("--source", required=True, help="camera index, video file, image file or folder of images")
+    parser.add_argument("--camera", required=True, help="camera calibration (python -m calibration.camera)")
+    parser.add_argument("--layout", required=True, help="floor-layout JSON: the tags' ids, places and size")
+    parser.add_argument("--out", default="floor.json", help="floor calibration to write (default floor.json)")
+    parser.add_argument("--frames", type=int, default=10, help="frames to average the tag corners over (default 10)")
+    parser.add_argument(
+        "--max-residual-mm", type=float, default=10.0, help="refuse a fit worse than this (default 10 mm)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        camera = load_camera(args.camera)
+        layout = load_layout(args.layout)
+        floor = calibrate_floor_from_source(args.source, camera, layout, frames=max(args.frames, 1))
+    except (CalibrationFileError, SourceError) as error:
+        print(error, file=sys.stderr)
+        return 2
+    except FloorCalibrationError as error:
+        print(f"{args.source}: floor: {error}", file=sys.stderr)
+        return 2
+    height = floor.camera_position_m[2]
+    summary = (
+        f"{len(floor.tags_used)} tags ({', '.join(map(str, floor.tags_used))}), camera {height:.3f} m above the floor, "
+        f"corner residual median {floor.residual_mm_median:.2f} mm, max {floor.residual_mm_max:.2f} mm"
+    )
+    if floor.residual_mm_max > args.max_residual_mm:
+        print(
+            f"{args.source}: floor: residual {floor.residual_mm_max:.1f} mm exceeds --max-residual-mm {args.max_residual_mm}; "
+            f"check the layout file's tag places and size ({summary})",
+            file=sys.stderr,
+        )
+        return 2
+    save_floor(floor, args.out)
+    print(f"calibration.floor: {summary}; wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
