@@ -1,6 +1,6 @@
 """The Raspberry Pi firmware: run an exported robot's CPG brain on real servos.
 
-* :mod:`firmware_pi.run` - the command line and the control loop (``sudo python firmware_pi/run.py robot.json``);
+* :mod:`firmware_pi.run` - the command line and the control loop (``sudo python -m firmware_pi.run robot.json``);
 * :mod:`firmware_pi.hardware` - the ``hardware.json`` file: wiring and servo calibration;
 * :mod:`firmware_pi.servos` - calibrated angles -> PCA9685 pulses, slew limit, watchdog;
 * :mod:`firmware_pi.fake_bus` - a register-level fake I2C bus with PCA9685 chips (tests, simulation);

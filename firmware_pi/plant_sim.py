@@ -1,6 +1,6 @@
 """Software in the loop: the firmware's unchanged control loop against the MuJoCo simulation.
 
-``python firmware_pi/run.py robot.json --plant sim`` runs exactly the code the robot runs, with
+``python -m firmware_pi.run robot.json --plant sim`` runs exactly the code the robot runs, with
 only the world swapped at its lowest boundaries:
 
 * **Servos.** The loop writes pulses through the real Adafruit PCA9685 driver into the

@@ -305,3 +305,34 @@ def read_schemas(path: str | Path) -> dict[str, str]:
     if summary is None:
         return {}
     return {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+
+
+class NullLog:
+    """A log that keeps nothing: the methods of :class:`McapLog`, for a run without ``--log``
+    (so the code that logs never asks whether there is a log)."""
+
+    path = None
+
+    def channel(self, topic: str, *, schema_name: str, schema: dict[str, Any]) -> int:
+        return 0
+
+    def log(self, topic: str, message: dict[str, Any], *, time_ns: int, **_schema: Any) -> None:
+        pass
+
+    def pose(self, topic: str, **_fields: Any) -> None:
+        pass
+
+    def image(self, topic: str, **_fields: Any) -> None:
+        pass
+
+    def text(self, message: str, **_fields: Any) -> None:
+        pass
+
+    def metadata(self, name: str, data: dict[str, Any]) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def abandon(self) -> None:
+        pass

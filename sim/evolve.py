@@ -38,6 +38,7 @@ import numpy as np
 from shared_cpg.cli import OneLineParser
 from shared_cpg.files import atomic_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error, writer_lock
+from shared_cpg.provenance import git_version
 from sim import storage
 from sim.environments import ENVIRONMENTS
 from sim.evolution import (
@@ -53,7 +54,7 @@ from sim.evolution import (
     planned_evaluations,
     recorded_physics,
 )
-from sim.export import export_best, git_version
+from sim.export import export_best
 from sim.parallel import process_pool
 
 TOOL = "sim.evolve"
@@ -177,10 +178,7 @@ def plot_progress(databases: list[Path], path: Path) -> None:
     for ax, database in zip(axes[0], databases, strict=True):
         connection = storage.connect(database)
         try:
-            rows = connection.execute(
-                "SELECT run_id, generation, terrain, AVG(fitness_after), MAX(fitness_after) FROM population "
-                "GROUP BY run_id, generation ORDER BY run_id, generation"
-            ).fetchall()
+            rows = storage.generation_fitness(connection)
             schedule = (storage.runs(connection) or [{"schedule": []}])[0]["schedule"]
         finally:
             connection.close()
@@ -316,8 +314,7 @@ def _toolkit_version() -> str:
 
 
 def _committed_evaluations(connection, run_id: int) -> int:
-    a = connection.execute("SELECT COUNT(*) FROM learning_curves WHERE run_id = ?", (run_id,)).fetchone()[0]
-    return int(a)
+    return storage.learning_curve_count(connection, run_id)
 
 
 def _terminate(signum, frame) -> None:
@@ -463,17 +460,7 @@ def _remove_empty_databases(created: list[Path]) -> None:
     """A database this command created but never committed a generation to is removed, so that
     a failed start does not block the next command with 'exists; pass --resume'."""
     for path in created:
-        try:
-            connection = sqlite3.connect(path, timeout=5.0)
-            try:
-                committed = connection.execute("SELECT COUNT(*) FROM population").fetchone()[0]
-            finally:
-                connection.close()
-        except sqlite3.OperationalError as error:
-            committed = 0 if "no such table" in str(error) else 1  # a schema never written: ours, empty
-        except sqlite3.Error:
-            committed = 1  # unreadable now: keep it, the next command says what is wrong
-        if committed == 0:
+        if not storage.may_hold_results(path):
             for suffix in ("", "-wal", "-shm", "-journal"):
                 with contextlib.suppress(OSError):
                     Path(f"{path}{suffix}").unlink()

@@ -1,4 +1,4 @@
-"""Export the best robot of each run as a ``robot.json`` ready for ``firmware_pi/run.py``.
+"""Export the best robot of each run as a ``robot.json`` ready for ``python -m firmware_pi.run``.
 
 "Best" is the member of the run's **final population** with the highest fitness after
 learning (ties: the older robot). The final population is what evolution ends with in the last
@@ -24,8 +24,6 @@ Files are written atomically (temp + rename) as ``<env>-<system>-run<k>.robot.js
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 from concurrent.futures import Executor
 from pathlib import Path
@@ -33,6 +31,7 @@ from typing import Any
 
 from shared_cpg import Robot, robot_from_dict, save_robot
 from shared_cpg.outputs import OutputError, OutputFolder
+from shared_cpg.provenance import git_version
 from shared_cpg.terrains import TERRAIN_KINDS
 from sim import storage
 from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
@@ -45,21 +44,6 @@ TOOL = "sim.export"
 PROTOCOLS = {"sim": SIM_PROTOCOL, "physical": PHYSICAL_PROTOCOL}
 
 
-def git_version() -> str:
-    """``git describe --always --dirty`` of the toolkit's checkout, or ``unknown``."""
-    try:
-        result = subprocess.run(
-            ["git", "describe", "--always", "--dirty"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return result.stdout.strip() or "unknown"
-
-
 def best_of_run(connection, run_id: int) -> dict[str, Any]:
     """The best member of the run's final population: ``robot_id``, ``generation`` (born),
     ``fitness_before``/``fitness_after`` (as carried in the final generation) and
@@ -69,24 +53,15 @@ def best_of_run(connection, run_id: int) -> dict[str, Any]:
         raise storage.StorageError(f"run {run_id}: no committed generation to export")
     members = storage.population(connection, run_id, last)
     best = min(members, key=lambda m: (-m["fitness_after"], m["robot_id"]))
-    row = connection.execute(
-        "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ? ORDER BY generation DESC LIMIT 1",
-        (run_id, best["robot_id"]),
-    ).fetchone()
-    if row is None:
-        row = connection.execute(
-            "SELECT robot_json FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, best["robot_id"])
-        ).fetchone()
-    born = connection.execute(
-        "SELECT generation FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, best["robot_id"])
-    ).fetchone()[0]
+    robot_json = storage.latest_robot_json(connection, run_id, best["robot_id"])
+    born = storage.robot_genotypes(connection, run_id, best["robot_id"])["generation"]
     return {
         "robot_id": best["robot_id"],
         "generation": born,
         "final_generation": last,
         "fitness_before": best["fitness_before"],
         "fitness_after": best["fitness_after"],
-        "robot_json": json.loads(row[0]),
+        "robot_json": robot_json,
     }
 
 

@@ -221,6 +221,90 @@ def runs(connection: sqlite3.Connection) -> list[dict[str, Any]]:
     return out
 
 
+def run_row(connection: sqlite3.Connection, run_id: int) -> sqlite3.Row | None:
+    """The ``runs`` row of one run as stored (``config`` and ``schedule`` still JSON text), or None."""
+    return connection.execute("SELECT * FROM runs WHERE run_id = ?", (run_id,)).fetchone()
+
+
+def set_last_generation(connection: sqlite3.Connection, run_id: int, generation: int) -> None:
+    """Mark ``generation`` as the run's last committed one (call inside the generation's transaction)."""
+    connection.execute("UPDATE runs SET last_generation = ? WHERE run_id = ?", (generation, run_id))
+
+
+def mark_run_finished(connection: sqlite3.Connection, run_id: int, *, finished_utc: str) -> None:
+    """Mark a run finished; the first finishing time stays (a re-run of a finished run keeps it)."""
+    connection.execute(
+        "UPDATE runs SET finished = 1, finished_utc = COALESCE(finished_utc, ?) WHERE run_id = ?",
+        (finished_utc, run_id),
+    )
+
+
+def next_robot_id(connection: sqlite3.Connection, run_id: int) -> int:
+    """One more than the largest robot id of the run (0 for a run without robots)."""
+    r = connection.execute("SELECT MAX(robot_id) FROM robots WHERE run_id = ?", (run_id,)).fetchone()
+    return 0 if r[0] is None else int(r[0]) + 1
+
+
+def robot_genotypes(connection: sqlite3.Connection, run_id: int, robot_id: int) -> sqlite3.Row:
+    """``generation``, ``body_genotype`` (JSON text) and ``brain_inherited`` (blob) of one robot."""
+    row = connection.execute(
+        "SELECT generation, body_genotype, brain_inherited FROM robots WHERE run_id = ? AND robot_id = ?",
+        (run_id, robot_id),
+    ).fetchone()
+    if row is None:
+        raise KeyError((run_id, robot_id))
+    return row
+
+
+def generation_fitness(connection: sqlite3.Connection) -> list[tuple[int, int, str, float, float]]:
+    """``(run_id, generation, terrain, mean, max)`` of the fitness after learning of every
+    committed generation, in run and generation order (for progress plots)."""
+    return [
+        tuple(r)
+        for r in connection.execute(
+            "SELECT run_id, generation, terrain, AVG(fitness_after), MAX(fitness_after) FROM population "
+            "GROUP BY run_id, generation ORDER BY run_id, generation"
+        )
+    ]
+
+
+def learning_curve_count(connection: sqlite3.Connection, run_id: int) -> int:
+    """How many learning curves (one per learner: births and re-learning) a run has committed."""
+    return int(connection.execute("SELECT COUNT(*) FROM learning_curves WHERE run_id = ?", (run_id,)).fetchone()[0])
+
+
+def latest_robot_json(connection: sqlite3.Connection, run_id: int, robot_id: int) -> dict[str, Any]:
+    """A robot's ``robot.json`` document with its latest learned brain: from its last
+    re-evaluation if it had one, else from its birth."""
+    row = connection.execute(
+        "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ? ORDER BY generation DESC LIMIT 1",
+        (run_id, robot_id),
+    ).fetchone()
+    if row is None:
+        row = connection.execute(
+            "SELECT robot_json FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, robot_id)
+        ).fetchone()
+    if row is None:
+        raise KeyError((run_id, robot_id))
+    return json.loads(row[0])
+
+
+def may_hold_results(path: str | Path) -> bool:
+    """False only for a database known to hold no committed generation (no population row, or
+    no schema at all); an unreadable file counts as holding results, so nobody deletes it."""
+    try:
+        connection = sqlite3.connect(path, timeout=5.0)
+        try:
+            committed = connection.execute("SELECT COUNT(*) FROM population").fetchone()[0]
+        finally:
+            connection.close()
+    except sqlite3.OperationalError as error:
+        committed = 0 if "no such table" in str(error) else 1  # a schema never written: empty
+    except sqlite3.Error:
+        committed = 1  # unreadable now: keep it, the next command says what is wrong
+    return committed != 0
+
+
 def last_generation(connection: sqlite3.Connection, run_id: int) -> int:
     """The last fully committed generation of a run; -1 if none (or no such run)."""
     row = connection.execute("SELECT last_generation FROM runs WHERE run_id = ?", (run_id,)).fetchone()
@@ -249,6 +333,12 @@ def robots(connection: sqlite3.Connection, run_id: int | None = None) -> list[di
         row["learning_delta"] = row["fitness_after"] - row["fitness_before"]
         out.append(row)
     return out
+
+
+def robot_jsons(connection: sqlite3.Connection, run_id: int) -> dict[int, dict[str, Any]]:
+    """The stored ``robot.json`` document of every robot of a run, by robot id."""
+    rows = connection.execute("SELECT robot_id, robot_json FROM robots WHERE run_id = ?", (run_id,)).fetchall()
+    return {int(robot_id): json.loads(text) for robot_id, text in rows}
 
 
 def robot(connection: sqlite3.Connection, run_id: int, robot_id: int) -> dict[str, Any]:

@@ -19,11 +19,14 @@ ALLOWED: dict[str, set[str]] = {
     "mcap_log": set(),
     "sim": {"shared_cpg"},
     "firmware_pi": {"shared_cpg", "mcap_log", "sim"},  # sim: only the SIL bridge, below
-    "tracking": {"shared_cpg", "mcap_log", "sim"},
+    "tracking": {"shared_cpg", "mcap_log", "sim"},  # sim: only the twin, below
     "calibration": {"tracking", "firmware_pi"},  # the documented commands, nothing else
 }
-#: The one module of a package allowed to reach a package its siblings must not.
-BRIDGES = {("firmware_pi", "sim"): "firmware_pi/plant_sim.py"}
+#: Edges only one place of a package may make (a file, or a folder ending in "/").
+BRIDGES = {
+    ("firmware_pi", "sim"): "firmware_pi/plant_sim.py",  # --plant sim: software in the loop
+    ("tracking", "sim"): "tracking/twin/",  # the digital twin simulates the runs it renders
+}
 PACKAGES = set(ALLOWED)
 
 
@@ -71,6 +74,10 @@ def package_edges(root: Path = ROOT) -> dict[tuple[str, str], set[str]]:
     return edges
 
 
+def _within(path: str, place: str) -> bool:
+    return path.startswith(place) if place.endswith("/") else path == place
+
+
 def test_every_package_is_listed():
     found = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests"}
     assert found == PACKAGES
@@ -80,7 +87,7 @@ def test_no_upward_import():
     upward = {
         f"{a} -> {b}": sorted(files)
         for (a, b), files in package_edges().items()
-        if b not in ALLOWED[a] or ((a, b) in BRIDGES and files != {BRIDGES[(a, b)]})
+        if b not in ALLOWED[a] or ((a, b) in BRIDGES and not all(_within(f, BRIDGES[(a, b)]) for f in files))
     }
     assert upward == {}
 

@@ -1,0 +1,211 @@
+"""What decides a run besides its seed (SPEC 7 and 8): :class:`EvolutionConfig`, the presets, validation."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from shared_cpg import SIM_TARGETS
+from sim import revde
+from sim.body_genotype import (
+    NeatParameters,
+)
+from sim.environments import terrain_schedule
+from sim.evaluator import Protocol
+from sim.model import LEGACY_PHYSICS, PhysicsSettings
+
+SYSTEMS = ("lamarckian", "darwinian")
+
+
+@dataclass(frozen=True)
+class EvolutionConfig:
+    """Everything that decides a run besides its seed (SPEC 7 and 8 numbers by default).
+
+    Attributes:
+        preset: the preset this config started from (informational).
+        population_size: mu.
+        offspring_size: lambda; mu - lambda survive each generation.
+        generations: including the initial one.
+        tournament_size: contestants per tournament (binary = 2), drawn with replacement.
+        body_crossover_probability: chance a child's body is a crossover (else a copy).
+        body_mutation_probability: chance the child's body is then mutated.
+        brain_mutation_probability: per-gene chance of N(0, brain_mutation_sigma) noise.
+        brain_mutation_sigma: standard deviation of that noise.
+        initial_brain_scale: generation 0 brain genes are U(-scale, scale).
+        learning: RevDE settings; ``learning.budget`` assessments per learner.
+        evaluation_duration_s: simulated seconds per assessment.
+        sample_hz: trajectory sampling rate for the fitness.
+        targets: the navigation targets P1..PN.
+        control_hz: CPG/controller rate.
+        terrain_seed: seed of the rugged height field.
+        neat: body genotype mutation settings.
+        physics: the MuJoCo settings of every assessment (recorded with the run; a database
+            whose config has none was made with :data:`sim.model.LEGACY_PHYSICS`).
+    """
+
+    preset: str = "paper"
+    population_size: int = 50
+    offspring_size: int = 25
+    generations: int = 30
+    tournament_size: int = 2
+    body_crossover_probability: float = 0.8
+    body_mutation_probability: float = 0.8
+    brain_mutation_probability: float = 0.8
+    brain_mutation_sigma: float = 0.5
+    initial_brain_scale: float = 1.0
+    learning: revde.RevDEParameters = field(default_factory=revde.RevDEParameters)
+    evaluation_duration_s: float = 60.0
+    sample_hz: float = 5.0
+    targets: tuple[tuple[float, float], ...] = SIM_TARGETS
+    control_hz: float = 20.0
+    terrain_seed: int = 0
+    neat: NeatParameters = field(default_factory=NeatParameters)
+    physics: PhysicsSettings = field(default_factory=PhysicsSettings)
+
+    @property
+    def protocol(self) -> Protocol:
+        return Protocol(duration_s=self.evaluation_duration_s, targets=self.targets, sample_hz=self.sample_hz)
+
+    @property
+    def survivors(self) -> int:
+        return self.population_size - self.offspring_size
+
+
+PRESETS: dict[str, EvolutionConfig] = {
+    # SPEC 7-8: 50 + 25, 30 generations, 280 assessments of 60 s per learner.
+    "paper": EvolutionConfig(),
+    # Smoke scale: both systems on one dynamic environment in minutes on 2 cores. Not science.
+    "quick": EvolutionConfig(
+        preset="quick",
+        population_size=8,
+        offspring_size=4,
+        generations=6,
+        learning=revde.RevDEParameters(population_size=5, iterations=3),
+        evaluation_duration_s=8.0,
+    ),
+    # Tests: seconds.
+    "micro": EvolutionConfig(
+        preset="micro",
+        population_size=4,
+        offspring_size=2,
+        generations=4,
+        learning=revde.RevDEParameters(population_size=3, iterations=2),
+        evaluation_duration_s=0.6,
+    ),
+}
+
+
+class ConfigError(ValueError):
+    """A configuration document or override that does not fit :class:`EvolutionConfig`."""
+
+
+def config_to_dict(config: EvolutionConfig) -> dict[str, Any]:
+    data = dataclasses.asdict(config)
+    data["targets"] = [list(t) for t in config.targets]
+    return data
+
+
+def config_from_dict(
+    data: dict[str, Any], *, base: EvolutionConfig | None = None, source: str = "config"
+) -> EvolutionConfig:
+    """Build a config from ``base`` (default: the preset named in ``data`` or paper) with the
+    fields of ``data`` replaced; nested ``learning`` and ``neat`` may be partial.
+
+    Raises:
+        ConfigError: naming the unknown field or the value of the wrong type.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a JSON object")
+    if base is None:
+        base = PRESETS.get(data.get("preset", "paper"), PRESETS["paper"])
+    fields = {f.name: f for f in dataclasses.fields(EvolutionConfig)}
+    changes: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in fields:
+            raise ConfigError(f"{source}: {key}: unknown field; expected one of {', '.join(fields)}")
+        current = getattr(base, key)
+        if key in ("learning", "neat", "physics"):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{source}: {key}: expected an object")
+            sub = {f.name for f in dataclasses.fields(current)}
+            values = {}
+            for k, v in value.items():
+                if k not in sub:
+                    raise ConfigError(f"{source}: {key}.{k}: unknown field; expected one of {', '.join(sorted(sub))}")
+                if isinstance(getattr(current, k), tuple) and isinstance(v, list):
+                    v = tuple(v)  # JSON and TOML arrays
+                _check_type(f"{source}: {key}.{k}", getattr(current, k), v)
+                values[k] = v
+            try:
+                changes[key] = dataclasses.replace(current, **values)
+            except ValueError as error:  # PhysicsSettings checks its own values
+                raise ConfigError(f"{source}: {key}.{error}") from None
+        elif key == "targets":
+            try:
+                changes[key] = tuple((float(x), float(y)) for x, y in value)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{source}: targets: expected a list of [x, y] pairs") from None
+        else:
+            _check_type(f"{source}: {key}", current, value)
+            changes[key] = type(current)(value)
+    config = dataclasses.replace(base, **changes)
+    validate_config(config, source=source)
+    return config
+
+
+def recorded_physics(config: dict[str, Any]) -> PhysicsSettings:
+    """The physics a stored run's config (``runs.config`` or the metadata's ``config``) was
+    evaluated with: its ``physics`` object, or :data:`~sim.model.LEGACY_PHYSICS` for a database
+    made before the config recorded physics."""
+    if "physics" not in config:
+        return LEGACY_PHYSICS
+    return config_from_dict({"physics": config["physics"]}, base=EvolutionConfig(), source="stored config").physics
+
+
+def normalised_config(config: dict[str, Any]) -> str:
+    """A stored config as JSON, with the physics it implies written out (see recorded_physics)."""
+    full = dict(config)
+    full["physics"] = json.loads(json.dumps(dataclasses.asdict(recorded_physics(config))))
+    return json.dumps(full, sort_keys=True)
+
+
+def _check_type(where: str, current: Any, value: Any) -> None:
+    if isinstance(current, bool) or isinstance(value, bool):
+        ok = isinstance(value, type(current))
+    elif isinstance(current, int):
+        ok = isinstance(value, int)
+    elif isinstance(current, float):
+        ok = isinstance(value, (int, float))
+    else:
+        ok = isinstance(value, type(current))
+    if not ok:
+        raise ConfigError(f"{where}: expected {type(current).__name__}, got {value!r}")
+
+
+def validate_config(config: EvolutionConfig, *, source: str = "config") -> None:
+    if not 0 < config.offspring_size <= config.population_size:
+        raise ConfigError(f"{source}: offspring_size: expected 1..population_size, got {config.offspring_size}")
+    if config.generations < 1:
+        raise ConfigError(f"{source}: generations: expected at least 1, got {config.generations}")
+    if config.learning.population_size < 3 or config.learning.iterations < 1:
+        raise ConfigError(f"{source}: learning: expected population_size >= 3 and iterations >= 1")
+    if config.evaluation_duration_s <= 0:
+        raise ConfigError(f"{source}: evaluation_duration_s: expected a positive duration")
+    if config.tournament_size < 1:
+        raise ConfigError(f"{source}: tournament_size: expected at least 1")
+
+
+def planned_evaluations(config: EvolutionConfig, env: str) -> int:
+    """Assessments one run spends (zero-hinge bodies count their full budget)."""
+    schedule = terrain_schedule(env, config.generations)
+    changes = sum(1 for g in range(1, len(schedule)) if schedule[g] != schedule[g - 1])
+    learners = config.population_size + (config.generations - 1) * config.offspring_size + changes * config.survivors
+    return learners * config.learning.budget
+
+
+def database_path(out_dir: str | Path, env: str, system: str) -> Path:
+    """Where an experiment's database lives: ``OUT/<env>-<system>.sqlite``."""
+    return Path(out_dir) / f"{env}-{system}.sqlite"

@@ -1,0 +1,7 @@
+"""``python -m sim.report``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

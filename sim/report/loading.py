@@ -1,0 +1,252 @@
+"""Reading experiment databases into :class:`Experiment` records (the report's only input)."""
+
+from __future__ import annotations
+
+import sqlite3
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from shared_cpg import SIM_TARGETS, Body, RobotFileError, robot_from_dict
+
+from .. import analysis, storage
+from .lineage import NO_PARENT, TreeDistances, similarity_to_parent
+
+DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
+
+
+class ReportInputError(ValueError):
+    """Input the report cannot use; ``str()`` is one line ``<path>: <what is wrong>``."""
+
+    def __init__(self, path: str | Path, message: str):
+        super().__init__(f"{path}: {message}")
+        self.path = str(path)
+        self.message = message
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.path, self.message))
+
+
+@dataclass(frozen=True)
+class FinalRobot:
+    """A member of a run's last generation, with what the figures of the best robots need."""
+
+    run: str
+    robot_id: int
+    generation: int
+    terrain: str
+    fitness: float
+    trajectory: np.ndarray  # (k, 3): t, x, y
+    robot_json: dict
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One database: one system in one environment, all its runs.
+
+    ``robots`` holds one dict per robot born (the scalar columns of ``sim.storage.robots`` plus
+    ``run`` (a label unique across databases), ``controller_similarity``, ``descriptor_distance``
+    and ``tree_distance`` to its fitter parent; NaN distances in generation 0). ``population``
+    and ``reevaluations`` are the rows of those tables with ``run`` added. ``final`` is the last
+    generation of every run, best first.
+    """
+
+    path: Path
+    system: str
+    env: str
+    metadata: dict
+    runs: tuple[dict, ...]
+    robots: tuple[dict, ...]
+    population: tuple[dict, ...]
+    reevaluations: tuple[dict, ...]
+    final: tuple[FinalRobot, ...]
+    schedule: tuple[str, ...]
+    targets: tuple[tuple[float, float], ...] = field(default=SIM_TARGETS)
+
+    @property
+    def label(self) -> str:
+        return f"{self.env} {self.system}"
+
+
+def find_databases(results_dir: Path) -> list[Path]:
+    """Every database file under ``results_dir`` (recursively), sorted.
+
+    Raises:
+        ReportInputError: the folder does not exist or holds no database.
+    """
+    if not results_dir.is_dir():
+        raise ReportInputError(results_dir, "expected a folder of experiment databases, found no such folder")
+    found = sorted(p for p in results_dir.rglob("*") if p.suffix in DATABASE_SUFFIXES and p.is_file())
+    if not found:
+        raise ReportInputError(
+            results_dir, f"expected experiment databases ({', '.join('*' + s for s in DATABASE_SUFFIXES)}), found none"
+        )
+    return found
+
+
+def robot_body(robot_json: dict, where: str) -> Body:
+    try:
+        return robot_from_dict(robot_json, source=where).body
+    except RobotFileError as error:
+        raise ReportInputError(
+            where, f"stored robot_json is not a valid robot ({error.field}: {error.message})"
+        ) from None
+
+
+def _targets_from_config(config: dict) -> tuple[tuple[float, float], ...]:
+    """The targets the run navigated to, wherever the config keeps them (SPEC 5 default)."""
+    for key in ("targets", "protocol_targets"):
+        value = config.get(key)
+        if value:
+            return tuple((float(t[0]), float(t[1])) for t in value)
+    protocol = config.get("protocol")
+    if isinstance(protocol, dict) and protocol.get("targets"):
+        return tuple((float(t[0]), float(t[1])) for t in protocol["targets"])
+    if protocol == "physical":
+        from shared_cpg import PHYSICAL_TARGETS
+
+        return PHYSICAL_TARGETS
+    return SIM_TARGETS
+
+
+def load_experiment(path: Path, *, progress=None) -> Experiment:
+    """Read one experiment database and compute the parent-child similarities.
+
+    Raises:
+        ReportInputError: the file is not an experiment database of this toolkit, is corrupt,
+            or holds no committed generation.
+    """
+    try:
+        connection = storage.connect(path)
+    except storage.StorageError as error:
+        raise ReportInputError(path, str(error).removeprefix(f"{path}: ")) from None
+    try:
+        return _load(connection, path, progress)
+    except (sqlite3.DatabaseError, zlib.error) as error:
+        raise ReportInputError(path, f"unreadable database ({error})") from None
+    except (KeyError, ValueError, TypeError) as error:
+        if isinstance(error, ReportInputError):
+            raise
+        raise ReportInputError(path, f"inconsistent database ({error.__class__.__name__}: {error})") from None
+    finally:
+        connection.close()
+
+
+def load_experiments(paths: Sequence[Path], *, workers: int = 1, progress=None) -> list[Experiment]:
+    """:func:`load_experiment` for every path, in order; ``workers`` > 1 spreads the databases
+    over that many processes (the first error found, in path order, is raised)."""
+    say = progress or (lambda _line: None)
+    if workers <= 1 or len(paths) <= 1:
+        loaded = []
+        for path in paths:
+            say(f"loading {path}")
+            loaded.append(load_experiment(path, progress=say))
+        return loaded
+    from ..parallel import process_pool
+
+    say(f"loading {len(paths)} databases with {min(workers, len(paths))} processes")
+    with process_pool(min(workers, len(paths))) as pool:
+        futures = [pool.submit(load_experiment, path) for path in paths]
+        loaded = []
+        for path, future in zip(paths, futures, strict=True):
+            loaded.append(future.result())
+            say(f"loaded {path}")
+        return loaded
+
+
+def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
+    meta = storage.metadata(connection)
+    runs = storage.runs(connection)
+    if not runs:
+        raise ReportInputError(path, "expected at least one run, the runs table is empty")
+    systems = {r["system"] for r in runs}
+    envs = {r["env"] for r in runs}
+    if len(systems) != 1 or len(envs) != 1:
+        raise ReportInputError(
+            path, f"expected one system and one environment per database, found {sorted(systems)} x {sorted(envs)}"
+        )
+    system, env = systems.pop(), envs.pop()
+    for run in runs:
+        unknown = sorted(set(run["schedule"]) - {analysis.FLAT, analysis.RUGGED})
+        if unknown:
+            raise ReportInputError(
+                path, f"runs.schedule of run {run['run_id']}: expected flat or rugged terrains, got {unknown[0]!r}"
+            )
+    tag = path.stem
+    robots: list[dict] = []
+    population: list[dict] = []
+    reevaluations: list[dict] = []
+    final: list[FinalRobot] = []
+    trees = TreeDistances()
+    for run in runs:
+        run_id = run["run_id"]
+        label = f"{tag}#{run_id}"
+        rows = storage.robots(connection, run_id)
+        if not rows:
+            continue
+        if progress:
+            progress(f"  {path.name} run {run_id}: {len(rows)} robots")
+        by_id = {r["robot_id"]: r for r in rows}
+        robot_json = storage.robot_jsons(connection, run_id)
+        bodies = {rid: robot_body(data, f"{path} run {run_id} robot {rid}") for rid, data in robot_json.items()}
+        for row in rows:
+            row = dict(row)
+            row["run"] = label
+            parent = row.get("fitter_parent_id")
+            if parent is None or parent not in by_id:
+                row.update(NO_PARENT)  # initial population (paper: similarity 0)
+            else:
+                row.update(
+                    similarity_to_parent(
+                        connection, run_id, row, by_id[parent], bodies[row["robot_id"]], bodies[parent], trees
+                    )
+                )
+            robots.append(row)
+        members = storage.population(connection, run_id)
+        for m in members:
+            population.append({**m, "run": label})
+        reevals = storage.reevaluations(connection, run_id, arrays=True)
+        for r in reevals:
+            reevaluations.append(
+                {k: v for k, v in r.items() if k not in ("brain_start", "brain_learned", "trajectory", "robot_json")}
+                | {"run": label}
+            )
+        if members:
+            last = max(m["generation"] for m in members)
+            latest_reeval = {}
+            for r in reevals:
+                if r["generation"] <= last:
+                    latest_reeval[r["robot_id"]] = r
+            for m in members:
+                if m["generation"] != last:
+                    continue
+                if m["robot_id"] in latest_reeval:
+                    source = latest_reeval[m["robot_id"]]
+                    traj, rj = source["trajectory"], source["robot_json"]
+                else:
+                    traj, rj = storage.trajectory(connection, run_id, m["robot_id"]), robot_json[m["robot_id"]]
+                final.append(
+                    FinalRobot(
+                        label, m["robot_id"], last, m["terrain"], float(m["fitness_after"]), np.asarray(traj), rj
+                    )
+                )
+    if not robots:
+        raise ReportInputError(path, "expected at least one committed generation, found no robots")
+    final.sort(key=lambda f: -f.fitness)
+    first = runs[0]
+    return Experiment(
+        path=path,
+        system=system,
+        env=env,
+        metadata=meta,
+        runs=tuple(runs),
+        robots=tuple(robots),
+        population=tuple(population),
+        reevaluations=tuple(reevaluations),
+        final=tuple(final),
+        schedule=tuple(first["schedule"]),
+        targets=_targets_from_config(first["config"]),
+    )
