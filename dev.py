@@ -3,6 +3,7 @@
 
     python3 dev.py run [ARGS...]    # install the simulator and run ``python -m sim.evolve ARGS``
     python3 dev.py test [ARGS...]   # install everything and run the whole test suite (pytest ARGS)
+    python3 dev.py lint             # ruff check and ruff format --check, as CI runs them
 
 Needs only Python 3.11+. The virtual environment is made once and reused; it is refreshed when
 ``pyproject.toml`` changes.
@@ -19,7 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
-EXTRAS = {"run": "sim", "test": "all"}
+EXTRAS = {"run": "sim", "test": "all", "lint": "all"}
 
 
 def python_in_venv() -> Path:
@@ -58,6 +59,13 @@ def main(argv: list[str]) -> int:
     python = ensure_environment(EXTRAS[command])
     if command == "run":
         args = [str(python), "-m", "sim.evolve", *rest]
+    elif command == "lint":
+        ruff = [str(python), "-m", "ruff"]
+        for check in (["check", "."], ["format", "--check", "."]):
+            code = subprocess.run(ruff + check, cwd=ROOT).returncode
+            if code != 0:
+                return code
+        return 0
     else:
         args = [str(python), "-m", "pytest", *rest]
     return subprocess.run(args, cwd=ROOT).returncode
