@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from mcap_log import NullLog
 from shared_cpg import Robot, point_navigation_fitness
 from shared_cpg.files import atomic_path
 from shared_cpg.fitness import REACH_RADIUS_M
@@ -186,8 +187,8 @@ class SimPlant:
         self.samples: list[tuple[float, float, float]] = []
         self.reached = 0
         self.unstable = ""
-        self.log = None
-        self._at: Callable[[float], int] | None = None
+        self.log: Any = NullLog()  # the session's log, once attach_log gives it one
+        self._at: Callable[[float], int] = lambda _t_s: 0
         self._next_sample_s = 0.0
         self.frame_period_s = 1.0 / cam.fps
         self._next_frame_s = 0.0
@@ -255,8 +256,7 @@ class SimPlant:
                 self.reached += 1
                 self.say(f"t {t:5.1f} s  target {self.reached} reached")
                 self._show_current_target()
-        if self.log is not None and self._at is not None:
-            self.log.pose("/sim/core_pose", time_ns=self._at(t), x=x, y=y, yaw_rad=heading)
+        self.log.pose("/sim/core_pose", time_ns=self._at(t), x=x, y=y, yaw_rad=heading)
 
     def _frame(self) -> None:
         self._next_frame_s += self.frame_period_s
