@@ -17,14 +17,8 @@ from ..evolution import SYSTEMS
 from .loading import Experiment
 
 SYSTEM_COLOURS = {"lamarckian": "#e6761e", "darwinian": "#1f6fb4"}
-
-
 ENV_ORDER = ENVIRONMENTS
-
-
 CHANGE_COLOURS = {analysis.EASY_TO_COMPLEX: "#d62728", analysis.COMPLEX_TO_EASY: "#222222"}
-
-
 N_TRAJECTORIES = 10
 
 

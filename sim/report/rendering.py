@@ -17,8 +17,6 @@ from .common import Section, Setups, save_figure, write_csv
 from .loading import robot_body
 
 RENDER_SIZE_PX = (360, 480)
-
-
 WORKER_FLAG = "--render-worker"
 
 
@@ -100,8 +98,6 @@ def render_worker(job_file: str) -> int:
 
 
 _MODULE_COLOURS = {"core": "#f2c80f", "brick": "#4a78c2", "hinge": "#d9462b"}
-
-
 _MODULE_SIDE = {"core": 0.9, "brick": 0.7, "hinge": 0.55}
 
 

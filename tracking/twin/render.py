@@ -19,8 +19,6 @@ from tracking.calibration_files import (
 from .scene import BLACK, SURROUND, WHITE, Arena, Imaging, Pose
 
 TAG_DICTIONARY = cv2.aruco.DICT_APRILTAG_36h11
-
-
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-11)
 
 

@@ -20,11 +20,7 @@ from tracking.calibration_files import (
 
 #: Grey levels of the printed tags and the robot's label.
 BLACK = 25.0
-
-
 WHITE = 230.0
-
-
 #: Grey level of the room's floor around the mat.
 SURROUND = 95.0
 
@@ -52,8 +48,6 @@ class Pose:
 
 #: Grey levels of the drawn modules: black servos, light printed parts.
 SERVO_GREY = 45.0
-
-
 PRINTED_GREY = 185.0
 
 
