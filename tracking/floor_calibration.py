@@ -19,8 +19,10 @@ stored; a fit worse than ``--max-residual-mm`` is refused.
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Iterable
+import threading
+from collections.abc import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -38,6 +40,7 @@ from .calibration_files import (
 )
 from .detect import detect_tags, make_detector
 from .geometry import pixels_to_floor, undistort_pixels
+from .live import DEFAULT_PORT, FloorScenes, LiveView, ViewError
 from .source import FrameSource, SourceError
 
 MIN_TAGS = 3
@@ -47,13 +50,20 @@ class FloorCalibrationError(ValueError):
     """The floor could not be calibrated from these frames; the message is one line."""
 
 
-def observe_floor_tags(frames: Iterable[np.ndarray], layout: FloorLayout) -> dict[int, np.ndarray]:
-    """Median corners (4, 2) of every layout tag seen in the frames, by tag id."""
+def observe_floor_tags(
+    frames: Iterable[np.ndarray], layout: FloorLayout, *, on_frame: Callable[[np.ndarray, list], None] | None = None
+) -> dict[int, np.ndarray]:
+    """Median corners (4, 2) of every layout tag seen in the frames, by tag id.
+
+    ``on_frame(frame, detections)`` is called for every frame (the live view)."""
     wanted = {t.id for t in layout.tags}
     detector = make_detector(decimate=1.0)
     seen: dict[int, list[np.ndarray]] = {}
     for frame in frames:
-        for d in detect_tags(frame, detector):
+        found = detect_tags(frame, detector)
+        if on_frame is not None:
+            on_frame(frame, found)
+        for d in found:
             if d.tag_id in wanted:
                 seen.setdefault(d.tag_id, []).append(d.corners_px)
     return {tag_id: np.median(np.stack(c), axis=0) for tag_id, c in sorted(seen.items())}
@@ -110,11 +120,24 @@ def fit_floor(
 
 
 def calibrate_floor_from_source(
-    source: str, camera: CameraCalibration, layout: FloorLayout, *, frames: int = 10
+    source: str, camera: CameraCalibration, layout: FloorLayout, *, frames: int = 10, view: LiveView | None = None
 ) -> FloorCalibration:
-    """Read up to ``frames`` frames from ``source`` and fit the floor."""
+    """Read up to ``frames`` frames from ``source`` and fit the floor.
+
+    With a ``view`` and a live camera, frames are shown with the tags found until Enter is
+    pressed (to aim the camera), then the calibration frames are taken; the fitted floor is
+    shown at the end.
+    """
+    scenes = FloorScenes(camera, layout) if view is not None else None
     grabbed = []
     with FrameSource(source) as src:
+        if scenes is not None and src.live:
+            _preview(src, view, scenes)
+
+        def show(frame: np.ndarray, detections: list) -> None:
+            if scenes is not None:
+                view.show(scenes.scene(frame, detections, phase="taking the calibration frames"))
+
         for _, frame in src:
             grabbed.append(frame)
             if len(grabbed) >= frames:
@@ -122,7 +145,31 @@ def calibrate_floor_from_source(
     if not grabbed:
         raise SourceError(f"{source}: source: expected at least one frame, got none")
     h, w = grabbed[0].shape[:2]
-    return fit_floor(camera, layout, observe_floor_tags(grabbed, layout), image_size=(w, h))
+    last: list = []
+    observed = observe_floor_tags(grabbed, layout, on_frame=lambda f, d: (last.clear(), last.append(d), show(f, d)))
+    floor = fit_floor(camera, layout, observed, image_size=(w, h))
+    if scenes is not None:
+        view.show(scenes.scene(grabbed[-1], last[0] if last else [], phase="fitted", floor=floor))
+    return floor
+
+
+def _preview(src: FrameSource, view: LiveView, scenes: FloorScenes) -> None:
+    """Show the live camera with the tags found until Enter is pressed."""
+    pressed = threading.Event()
+
+    def wait() -> None:
+        try:
+            input("calibration.floor: aim the camera (live view), then press Enter to calibrate\n")
+        except EOFError:
+            pass
+        pressed.set()
+
+    threading.Thread(target=wait, daemon=True).start()
+    detector = make_detector(decimate=2.0)
+    for _, frame in src:
+        view.show(scenes.scene(frame, detect_tags(frame, detector), phase="aiming: press Enter to calibrate"))
+        if pressed.is_set():
+            return
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -138,12 +185,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--max-residual-mm", type=float, default=10.0, help="refuse a fit worse than this (default 10 mm)"
     )
+    parser.add_argument(
+        "--view",
+        action="store_true",
+        help="serve a live view on http://127.0.0.1:PORT/ (the floor tags found, then the fitted floor); "
+        "with a camera, aim it there and press Enter to calibrate",
+    )
+    parser.add_argument(
+        "--view-port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
+    )
     args = parser.parse_args(argv)
     try:
         camera = load_camera(args.camera)
         layout = load_layout(args.layout)
-        floor = calibrate_floor_from_source(args.source, camera, layout, frames=max(args.frames, 1))
-    except (CalibrationFileError, SourceError) as error:
+        with contextlib.ExitStack() as stack:
+            view = None
+            if args.view:
+                view = stack.enter_context(LiveView("calibration.floor", port=args.view_port))
+                print(f"calibration.floor: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
+            floor = calibrate_floor_from_source(args.source, camera, layout, frames=max(args.frames, 1), view=view)
+            if view is not None and sys.stdin.isatty():
+                input("calibration.floor: the fitted floor is on the live view; press Enter to finish\n")
+    except (CalibrationFileError, SourceError, ViewError) as error:
         print(error, file=sys.stderr)
         return 2
     except FloorCalibrationError as error:

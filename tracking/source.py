@@ -49,10 +49,15 @@ def _grey(frame: np.ndarray) -> np.ndarray:
 
 
 class FrameSource:
-    """Iterate ``(t_s, grey_frame)``. ``fps`` is the nominal rate (0 when unknown)."""
+    """Iterate ``(t_s, grey_frame)``. ``fps`` is the nominal rate (0 when unknown).
 
-    def __init__(self, spec: str):
+    ``realtime=True`` plays a video file at its recorded rate (frame k no earlier than k / fps
+    seconds after the first), as a camera would deliver it; its times stay k / fps.
+    """
+
+    def __init__(self, spec: str, *, realtime: bool = False):
         self.spec = spec
+        self.realtime = realtime
         self.live = spec.isdigit()
         self._images: list[Path] = []
         self._capture: cv2.VideoCapture | None = None
@@ -114,6 +119,10 @@ class FrameSource:
             if not ok:
                 return
             t = time.monotonic() - start if self.live else k / self.fps
+            if self.realtime and not self.live:  # play a video at its recorded rate
+                ahead = start + t - time.monotonic()
+                if ahead > 0:
+                    time.sleep(ahead)
             yield t, _grey(frame)
             k += 1
 

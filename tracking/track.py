@@ -24,6 +24,7 @@ line and exit with code 2.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import threading
@@ -48,6 +49,7 @@ from tracking.calibration_files import (
 from tracking.geometry import plane_homography, rays_to_plane, undistort_normalized
 
 from .detect import RegionTracker, TagDetection
+from .live import DEFAULT_PORT, LiveView, TrackingScenes, TrackMoment, ViewError
 from .run_files import write_outputs
 from .source import FrameSource, SourceError
 from .trajectory import (
@@ -158,12 +160,18 @@ def track_frames(
     *,
     start_event: threading.Event | None = None,
     key_time: list[float] | None = None,
+    view: LiveView | None = None,
 ) -> tuple[list[FrameRecord], list[tuple[float, bytes]], float]:
     """Detect and locate the tag in every frame until the run is over.
+
+    ``view`` (a :class:`tracking.live.LiveView`) is offered every frame; offering costs a few
+    references, the drawing happens on the view's own thread.
 
     Returns:
         (frame records, downscaled JPEGs with their times, tracker throughput in frames/s).
     """
+    scenes = TrackingScenes(camera, floor, settings) if view is not None else None
+    live_start: tuple[float, float, float] | None = None
     tracker = RegionTracker(settings.tag_id)
     locator = TagLocator(camera, floor, height_m=settings.tag_height_m, yaw_rad=settings.tag_yaw_rad)
     records: list[FrameRecord] = []
@@ -203,12 +211,49 @@ def track_frames(
                     if beyond >= 3:
                         stop_at = t + settings.duration_s
                     rest.pop()
+            if stop_at < math.inf:
+                live_start = _live_start(settings, rest, observation, records)
             if stop_at == math.inf and t > settings.max_wait_s:
                 break
+        if scenes is not None:
+            moment = TrackMoment(
+                frame,
+                None if detection is None else detection.corners_px,
+                records,
+                len(records),
+                t,
+                time.monotonic(),
+                live_start,
+                None if stop_at == math.inf else stop_at - settings.duration_s,
+                _phase(settings, stop_at, t),
+            )
+            view.show_lazy(lambda moment=moment: scenes.scene(moment))
         if t > stop_at + 1.0:
             break
     fps = len(records) / busy_s if busy_s > 0 else 0.0
     return records, images, fps
+
+
+def _live_start(settings: TrackSettings, rest: list[Observation], observation: Observation | None, records) -> tuple:
+    """The start pose as known the moment the run starts (the scored one is refined afterwards)."""
+    if settings.start == "motion" and rest:
+        return (
+            float(np.median([o.x_m for o in rest])),
+            float(np.median([o.y_m for o in rest])),
+            float(np.angle(np.mean(np.exp(1j * np.array([o.heading_rad for o in rest]))))),
+        )
+    last = observation or next((r.observation for r in reversed(records) if r.observation is not None), None)
+    return (last.x_m, last.y_m, last.heading_rad) if last is not None else None
+
+
+def _phase(settings: TrackSettings, stop_at: float, t: float) -> str:
+    if stop_at == math.inf:
+        return {
+            "motion": "waiting for the robot to move",
+            "key": "waiting for Enter in the tracker's terminal",
+            "now": "waiting for the robot's tag",
+        }[settings.start]
+    return "running" if t <= stop_at else "run over, finishing"
 
 
 def score_run(records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_s: float | None = None) -> TrackedRun:
@@ -282,10 +327,19 @@ def parse_targets(values: Sequence[str]) -> tuple[tuple[float, float], ...]:
 
 
 def track_source(
-    source: str, camera: CameraCalibration, floor: FloorCalibration, settings: TrackSettings
+    source: str,
+    camera: CameraCalibration,
+    floor: FloorCalibration,
+    settings: TrackSettings,
+    *,
+    view: LiveView | None = None,
 ) -> TrackedRun:
-    """Open ``source``, track it and score the run (no files written)."""
-    with FrameSource(source) as frames:
+    """Open ``source``, track it and score the run (no files written).
+
+    With a ``view``, a video file plays at its recorded frame rate (as a camera would deliver
+    it), so a person watching the page sees the run as it happened.
+    """
+    with FrameSource(source, realtime=view is not None) as frames:
         event: threading.Event | None = None
         key_time: list[float] = []
         if settings.start == "key":
@@ -300,7 +354,9 @@ def track_source(
                 event.set()
 
             threading.Thread(target=wait_key, daemon=True).start()
-        records, images, fps = track_frames(frames, camera, floor, settings, start_event=event, key_time=key_time)
+        records, images, fps = track_frames(
+            frames, camera, floor, settings, start_event=event, key_time=key_time, view=view
+        )
     if not records:
         raise SourceError(f"{source}: source: expected frames, got none")
     run = score_run(records, settings, key_t_s=key_time[0] if key_time else None)
@@ -345,6 +401,18 @@ def main(argv: list[str] | None = None) -> int:
         default="motion",
         help="when the run starts: first motion (default), Enter key, or now",
     )
+    parser.add_argument(
+        "--view",
+        action="store_true",
+        help="serve a live view on http://127.0.0.1:PORT/ (camera image, tags, targets, trajectory, status); "
+        "a video file then plays at its frame rate",
+    )
+    parser.add_argument(
+        "--view-port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
+    )
     parser.add_argument("--robot-id", help="robot id recorded in fitness.json (for sim.gap)")
     parser.add_argument("--terrain", choices=TERRAIN_KINDS, help="terrain recorded in fitness.json (for sim.gap)")
     args = parser.parse_args(argv)
@@ -371,8 +439,13 @@ def main(argv: list[str] | None = None) -> int:
             raise TrackingError(
                 f"--tag-id: tag {settings.tag_id} is one of the floor tags of {args.floor}; expected the robot's own tag id"
             )
-        run = track_source(args.source, camera, floor, settings)
-    except (CalibrationFileError, SourceError) as error:
+        with contextlib.ExitStack() as stack:
+            view = None
+            if args.view:
+                view = stack.enter_context(LiveView("tracking.track", port=args.view_port))
+                print(f"tracking.track: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
+            run = track_source(args.source, camera, floor, settings, view=view)
+    except (CalibrationFileError, SourceError, ViewError) as error:
         print(error, file=sys.stderr)
         return 2
     except TrackingError as error:
