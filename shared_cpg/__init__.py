@@ -30,7 +30,16 @@ from .fitness import (
     point_navigation_fitness,
 )
 from .robot import Robot
-from .robot_json import RobotFileError, dumps_robot, load_robot, loads_robot, robot_from_dict, robot_to_dict, save_robot
+from .robot_json import (
+    RobotFileError,
+    dumps_robot,
+    load_robot,
+    loads_robot,
+    robot_from_dict,
+    robot_sha256,
+    robot_to_dict,
+    save_robot,
+)
 from .steering import heading_error, slowdown, steer, wrap_angle
 
 __all__ = [
@@ -63,6 +72,7 @@ __all__ = [
     "path_length",
     "point_navigation_fitness",
     "robot_from_dict",
+    "robot_sha256",
     "robot_to_dict",
     "save_robot",
     "slowdown",

@@ -9,6 +9,7 @@ root on the Pi and must never build objects from data.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -174,6 +175,17 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
 
 def dumps_robot(robot: Robot) -> str:
     return json.dumps(robot_to_dict(robot), indent=2, allow_nan=False) + "\n"
+
+
+def robot_sha256(robot: Robot) -> str:
+    """The SHA-256 (hex) of the robot's canonical description without ``meta``: its id, body,
+    brain and control rate. Two files of one robot hash alike whatever their spacing, key order
+    or notes; another brain or body hashes differently. Tracked runs record it (``sim.gap``
+    pairs runs with robot files by it)."""
+    data = robot_to_dict(robot)
+    data.pop("meta", None)
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def loads_robot(text: str, *, source: str = "<robot>") -> Robot:

@@ -27,6 +27,7 @@ from typing import Any, Protocol
 from .files import write_bytes_atomic, write_json_atomic
 
 __all__ = [
+    "CLOCK",
     "FORMAT",
     "SAMPLE_HZ",
     "TRAJECTORY_COLUMNS",
@@ -42,6 +43,11 @@ FORMAT = "tracked-run"
 VERSION = 1
 #: Rate of the scored trajectory (the simulator samples its trajectory at the same rate).
 SAMPLE_HZ = 5.0
+#: The one time base of a tracked run's files (``fitness.json`` carries it as ``clock``).
+CLOCK = (
+    "t_s, after_s and before_s in trajectory.csv, frames.csv and fitness.json are seconds from the run's start; "
+    "source_t_s is the source's own clock (a video's frame / fps, a camera's seconds since it was opened)"
+)
 TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "heading_rad", "floor_x_m", "floor_y_m", "floor_heading_rad", "gap")
 
 
@@ -62,7 +68,9 @@ class TrajectorySample(Protocol):
 
 @dataclass(frozen=True)
 class RealRun:
-    """One tracked run as read back: its fitness and 5 Hz path (t_s, x_m, y_m) in the start frame."""
+    """One tracked run as read back: its fitness and 5 Hz path (t_s, x_m, y_m) in the start frame,
+    and what ties it to a robot: the robot's id and the hash of its robot file
+    (``shared_cpg.robot_sha256``), and the terrain (None in runs tracked without them)."""
 
     path: Path
     fitness: float
@@ -70,6 +78,9 @@ class RealRun:
     duration_s: float
     targets: tuple[tuple[float, float], ...]
     trajectory: tuple[tuple[float, float, float], ...]
+    robot_id: str | None = None
+    robot_sha256: str | None = None
+    terrain: str | None = None
 
 
 # ---------------------------------------------------------------------------------------- writing
@@ -142,6 +153,9 @@ def load_tracked_run(folder: str | Path) -> RealRun:
         ) from None
     if not trajectory:
         raise _fail(traj_path, "rows", "expected at least one sample")
+    for key in ("robot_id", "robot_sha256", "terrain"):
+        if doc.get(key) is not None and not (isinstance(doc[key], str) and doc[key]):
+            raise _fail(doc_path, key, f"expected a non-empty string, got {doc[key]!r}")
     return RealRun(
         folder,
         float(doc["fitness"]),
@@ -149,4 +163,7 @@ def load_tracked_run(folder: str | Path) -> RealRun:
         float(doc["duration_s"]),
         tuple((float(t[0]), float(t[1])) for t in targets),
         trajectory,
+        robot_id=doc.get("robot_id"),
+        robot_sha256=doc.get("robot_sha256"),
+        terrain=doc.get("terrain"),
     )

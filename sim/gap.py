@@ -3,9 +3,15 @@
     python -m sim.gap --robot best_flat.robot.json --robot best_rugged.robot.json --real runs/ --out gap_report
 
 Real runs are the output folders of ``python -m tracking.track`` (``fitness.json`` +
-``trajectory.csv``), grouped by robot id and terrain::
+``trajectory.csv``) anywhere under ``--real``, tied to a robot and a terrain by what each run
+records: the robot's id, the SHA-256 of its robot file (``shared_cpg.robot_sha256``) and the
+terrain. The usual filing is::
 
     runs/<robot id>/<terrain>/<run name>/fitness.json      (terrain: flat or rugged)
+
+A run of a robot's id made with another robot file (another brain or body), a run without the
+record, or a run filed under another robot's or terrain's folder than it records, is refused
+with one line.
 
 For each robot and terrain, the robot is simulated once (MuJoCo is deterministic) under the
 physical protocol: the runs' duration and targets (24 s, (0.4, 0), (0, -0.4) by default), on
@@ -28,7 +34,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from shared_cpg import Robot, RobotFileError, load_robot
+from shared_cpg import Robot, RobotFileError, load_robot, robot_sha256
 from shared_cpg.cli import OneLineParser
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import RealRun, TrackedRunError, load_tracked_run
@@ -100,29 +106,59 @@ def load_real_run(folder: Path) -> RealRun:
         raise GapInputError(str(error)) from None
 
 
-def find_real_runs(root: Path, robot_id: str, terrains: tuple[str, ...] | None) -> dict[str, list[RealRun]]:
-    """Runs of one robot by terrain, from ``root/<robot id>/<terrain>/<run>/``."""
-    robot_dir = root / robot_id
-    if not robot_dir.is_dir():
-        raise GapInputError(
-            f"{root}: {robot_id}: expected a folder {robot_dir} of tracked runs (runs/<robot id>/<terrain>/<run>/)"
-        )
-    wanted = terrains or tuple(t for t in TERRAINS if (robot_dir / t).is_dir())
+def find_real_runs(
+    root: Path, robot: Robot, terrains: tuple[str, ...] | None, *, robot_path: str = "--robot"
+) -> dict[str, list[RealRun]]:
+    """The runs of one robot by terrain: every ``fitness.json`` under ``root`` whose recorded robot
+    id is the robot's. A run of that id tracked with another robot file (another hash), one
+    without the record, or one filed under another terrain's or robot's folder than it records,
+    is refused (:class:`GapInputError`, one line)."""
+    if not root.is_dir():
+        raise GapInputError(f"{root}: --real: expected a folder of tracked runs (runs/<robot id>/<terrain>/<run>/)")
+    digest = robot_sha256(robot)
     found: dict[str, list[RealRun]] = {}
-    for terrain in wanted:
-        folders = (
-            sorted(p for p in (robot_dir / terrain).glob("*") if (p / "fitness.json").exists())
-            if (robot_dir / terrain).is_dir()
-            else []
-        )
-        if not folders:
+    for doc in sorted(root.rglob("fitness.json")):
+        run = load_real_run(doc.parent)
+        missing = next((k for k in ("robot_id", "robot_sha256", "terrain") if getattr(run, k) is None), None)
+        if missing is not None:
             raise GapInputError(
-                f"{robot_dir / terrain}: runs: expected tracked runs (folders with fitness.json), found none"
+                f"{doc}: {missing}: expected the run's robot id, robot file hash and terrain (python -m tracking.track "
+                "--robot ROBOT.json --terrain T records them); this run has none, so it cannot be tied to a robot"
             )
-        found[terrain] = [load_real_run(p) for p in folders]
+        folder_terrain, folder_robot = doc.parent.parent.name, doc.parent.parent.parent.name
+        filed = folder_terrain in TERRAINS
+        if run.robot_id != robot.id:
+            if filed and folder_robot == robot.id:
+                raise GapInputError(
+                    f"{doc}: robot_id: expected a run of {robot.id} in {doc.parent.parent.parent}, "
+                    f"got a run of {run.robot_id}"
+                )
+            continue
+        if run.robot_sha256 != digest:
+            raise GapInputError(
+                f"{doc}: robot_sha256: expected a run of {robot_path} (sha256 {digest[:12]}...), got one tracked with "
+                f"another robot file of id {robot.id} (sha256 {run.robot_sha256[:12]}...): another body or brain"
+            )
+        if filed and folder_terrain != run.terrain:
+            raise GapInputError(
+                f"{doc}: terrain: expected a run on {folder_terrain} (it lies in a {folder_terrain}/ folder), "
+                f"got one tracked on {run.terrain}"
+            )
+        if run.terrain not in TERRAINS:
+            raise GapInputError(f"{doc}: terrain: expected one of {', '.join(TERRAINS)}, got {run.terrain!r}")
+        if terrains is None or run.terrain in terrains:
+            found.setdefault(run.terrain, []).append(run)
+    for terrain in terrains or ():
+        if terrain not in found:
+            raise GapInputError(
+                f"{root}: runs: expected tracked runs of {robot.id} on {terrain} (fitness.json with robot_id "
+                f"{robot.id!r}, terrain {terrain!r}), found none"
+            )
     if not found:
-        raise GapInputError(f"{robot_dir}: terrain: expected a flat/ or rugged/ folder of runs, found neither")
-    return found
+        raise GapInputError(
+            f"{root}: runs: expected tracked runs of {robot.id} (fitness.json with robot_id {robot.id!r}), found none"
+        )
+    return {t: found[t] for t in TERRAINS if t in found}
 
 
 def compare(robot: Robot, terrain: str, runs: list[RealRun], *, seed: int = 0) -> GapEntry:
@@ -278,9 +314,9 @@ def main(argv: list[str] | None = None) -> int:
     terrains = tuple(dict.fromkeys(args.terrain)) if args.terrain else None
     entries: list[GapEntry] = []
     try:
-        robots = [load_robot(p) for p in args.robot]
-        for robot in robots:
-            for terrain, runs in find_real_runs(Path(args.real), robot.id, terrains).items():
+        robots = [(load_robot(p), p) for p in args.robot]
+        for robot, path in robots:
+            for terrain, runs in find_real_runs(Path(args.real), robot, terrains, robot_path=path).items():
                 entries.append(compare(robot, terrain, runs, seed=args.seed))
     except (RobotFileError, GapInputError) as error:
         print(error, file=sys.stderr)

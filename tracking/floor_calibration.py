@@ -20,6 +20,7 @@ stored; a fit worse than ``--max-residual-mm`` is refused.
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 import threading
 from collections.abc import Callable, Iterable
@@ -119,10 +120,61 @@ def fit_floor(
     )
 
 
+def likely_cause(camera: CameraCalibration, layout: FloorLayout, observed: dict[int, np.ndarray]) -> str | None:
+    """Why the layout's tags do not fit the image, when one reason explains it; else None.
+
+    The tags' centres do not depend on their yaws or their size, so a floor homography fitted on
+    the centres alone (RANSAC, 2 cm: a misplaced tag is an outlier) measures, for every tag,
+    where it lies, how it is turned and how big it is, to compare with the layout.
+    """
+    by_id = {t.id: t for t in layout.tags}
+    ids = [i for i in observed if i in by_id]
+    if len(ids) < 4:
+        return None
+    centres_px = undistort_pixels(camera, np.array([observed[i].mean(axis=0) for i in ids]))
+    centres_m = np.array([(by_id[i].x_m, by_id[i].y_m) for i in ids])
+    H, inliers = cv2.findHomography(centres_px, centres_m, cv2.RANSAC, 0.02)
+    if H is None or int(inliers.sum()) < 4:
+        return None
+    causes = []
+    sizes = []
+    for i, inlier in zip(ids, inliers.ravel(), strict=True):
+        tag = by_id[i]
+        corners = cv2.perspectiveTransform(undistort_pixels(camera, observed[i]).reshape(-1, 1, 2), H).reshape(-1, 2)
+        centre = corners.mean(axis=0)
+        if not inlier:
+            causes.append(
+                f"tag {i} lies {100 * np.hypot(*(centre - (tag.x_m, tag.y_m))):.0f} cm from its layout place "
+                f"(seen near x_m {centre[0]:.2f}, y_m {centre[1]:.2f}; layout {tag.x_m:g}, {tag.y_m:g})"
+            )
+            continue
+        forward = (corners[1] + corners[2] - corners[0] - corners[3]) / 2
+        seen_yaw = math.atan2(forward[1], forward[0])
+        off = math.remainder(seen_yaw - tag.yaw_rad, 2 * math.pi)
+        if abs(off) > math.radians(5):
+            causes.append(
+                f"tag {i}'s corners fit turned by {math.degrees(off):+.0f} degrees: its yaw_rad is probably "
+                f"{round(math.remainder(seen_yaw, 2 * math.pi), 3) + 0.0:.3f}, not {tag.yaw_rad:g}"
+            )
+        sizes.append(float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1))))
+    if not causes and sizes:
+        seen = float(np.median(sizes))
+        if abs(seen / layout.tag_size_m - 1) > 0.03:
+            causes.append(f"the tags' black squares measure about {seen:.3f} m, not tag_size_m {layout.tag_size_m:g}")
+    return "; ".join(causes) if causes else None
+
+
 def calibrate_floor_from_source(
-    source: str, camera: CameraCalibration, layout: FloorLayout, *, frames: int = 10, view: LiveView | None = None
+    source: str,
+    camera: CameraCalibration,
+    layout: FloorLayout,
+    *,
+    frames: int = 10,
+    view: LiveView | None = None,
+    cause: list[str | None] | None = None,
 ) -> FloorCalibration:
-    """Read up to ``frames`` frames from ``source`` and fit the floor.
+    """Read up to ``frames`` frames from ``source`` and fit the floor; ``cause`` (a list) gets
+    :func:`likely_cause` of the fit appended.
 
     With a ``view`` and a live camera, frames are shown with the tags found until Enter is
     pressed (to aim the camera), then the calibration frames are taken; the fitted floor is
@@ -148,6 +200,8 @@ def calibrate_floor_from_source(
     last: list = []
     observed = observe_floor_tags(grabbed, layout, on_frame=lambda f, d: (last.clear(), last.append(d), show(f, d)))
     floor = fit_floor(camera, layout, observed, image_size=(w, h))
+    if cause is not None:
+        cause.append(likely_cause(camera, layout, observed))
     if scenes is not None:
         view.show(scenes.scene(grabbed[-1], last[0] if last else [], phase="fitted", floor=floor))
     return floor
@@ -206,7 +260,10 @@ def main(argv: list[str] | None = None) -> int:
             if args.view:
                 view = stack.enter_context(LiveView("calibration.floor", port=args.view_port))
                 print(f"calibration.floor: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
-            floor = calibrate_floor_from_source(args.source, camera, layout, frames=max(args.frames, 1), view=view)
+            floor_cause: list[str | None] = []
+            floor = calibrate_floor_from_source(
+                args.source, camera, layout, frames=max(args.frames, 1), view=view, cause=floor_cause
+            )
             if view is not None and sys.stdin.isatty():
                 input("calibration.floor: the fitted floor is on the live view; press Enter to finish\n")
     except (CalibrationFileError, SourceError, ViewError) as error:
@@ -221,9 +278,11 @@ def main(argv: list[str] | None = None) -> int:
         f"corner residual median {floor.residual_mm_median:.2f} mm, max {floor.residual_mm_max:.2f} mm"
     )
     if floor.residual_mm_max > args.max_residual_mm:
+        cause = floor_cause[0] if floor_cause else None
+        advice = f"likely cause: {cause}" if cause else "check the layout file's tag places, yaws and size"
         print(
             f"{args.source}: floor: residual {floor.residual_mm_max:.1f} mm exceeds --max-residual-mm {args.max_residual_mm}; "
-            f"check the layout file's tag places and size ({summary})",
+            f"{advice} ({summary})",
             file=sys.stderr,
         )
         return 2

@@ -450,12 +450,14 @@ class TrackingScenes:
     Args:
         camera, floor: the calibrations (to project floor points into the image).
         settings: the run's :class:`tracking.track.TrackSettings`.
+        warnings: the tracker's warnings so far (shown in the status; appended to by the tracker).
     """
 
-    def __init__(self, camera: Any, floor: Any, settings: Any):
+    def __init__(self, camera: Any, floor: Any, settings: Any, *, warnings: list[str] | None = None):
         self.camera = camera
         self.floor = floor
         self.settings = settings
+        self.warnings = warnings if warnings is not None else []
         self._rate: list[tuple[float, int]] = []
 
     def _project(self, points: np.ndarray) -> np.ndarray:
@@ -530,6 +532,8 @@ class TrackingScenes:
             "frames_with_tag": len(observations),
             "source_time_s": finite(moment.t_s, 2),
         }
+        if self.warnings:
+            scene.status["warnings"] = " | ".join(self.warnings)
         step = max(1, len(observations) // 600)
         scene.plan = {
             "trajectory": [[round(o.x_m, 4), round(o.y_m, 4)] for o in observations[::step]],

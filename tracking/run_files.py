@@ -20,15 +20,18 @@ if TYPE_CHECKING:
 
 
 def frames_csv(run: TrackedRun) -> str:
+    """Every frame: ``t_s`` from the run's start (the clock of the run's other files), ``source_t_s``
+    on the source's own clock, detection, outlier flag, raw and smoothed floor pose."""
     smoothed = {o.frame: o for o in run.smoothed}
     rejected = {o.frame for o in run.rejected}
-    lines = ["frame,t_s,detected,outlier,raw_x_m,raw_y_m,raw_heading_rad,x_m,y_m,heading_rad,detect_ms"]
+    lines = ["frame,t_s,source_t_s,detected,outlier,raw_x_m,raw_y_m,raw_heading_rad,x_m,y_m,heading_rad,detect_ms"]
     for r in run.frames:
         o, s = r.observation, smoothed.get(r.frame)
         raw = f"{o.x_m:.5f},{o.y_m:.5f},{o.heading_rad:.5f}" if o else ",,"
         smooth_txt = f"{s.x_m:.5f},{s.y_m:.5f},{s.heading_rad:.5f}" if s else ",,"
         lines.append(
-            f"{r.frame},{r.t_s:.4f},{int(o is not None)},{int(r.frame in rejected)},{raw},{smooth_txt},{r.detect_ms:.2f}"
+            f"{r.frame},{r.t_s - run.t0_s:.4f},{r.t_s:.4f},{int(o is not None)},{int(r.frame in rejected)},"
+            f"{raw},{smooth_txt},{r.detect_ms:.2f}"
         )
     return "\n".join(lines) + "\n"
 
@@ -45,9 +48,10 @@ def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
         "duration_s": s.duration_s,
         "sample_hz": SAMPLE_HZ,
         "complete": run.complete,
+        "clock": tracked_run.CLOCK,
         "start": {
             "mode": s.start,
-            "t_s": run.t0_s,
+            "source_t_s": run.t0_s,
             "floor_x_m": run.start[0],
             "floor_y_m": run.start[1],
             "floor_heading_rad": run.start[2],

@@ -60,6 +60,7 @@ class FrameSource:
         self.realtime = realtime
         self.live = spec.isdigit()
         self._images: list[Path] = []
+        self.frame_count = 0
         self._capture: cv2.VideoCapture | None = None
         path = Path(spec)
         if self.live:

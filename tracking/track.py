@@ -1,12 +1,16 @@
 """Track a robot's tag with the overhead camera and score the run (SPEC 9, physical protocol).
 
-    python -m tracking.track --source video.mp4 --camera camera.json --floor floor.json --out runs/r1/flat/run01
+    python -m tracking.track --source video.mp4 --camera camera.json --floor floor.json \
+        --robot best.robot.json --robot-tag best.tag.json --terrain flat --out runs/best/flat/run01
 
 Per frame, the robot's tag36h11 tag is found with pupil-apriltags in a window around its last
 place (the whole frame only when it was lost), its corners are undistorted and their rays cut
-with the plane of the tag, ``--tag-height`` above the floor, using the camera pose of the floor
+with the plane of the tag, its height above the floor, using the camera pose of the floor
 calibration. The centre of the four floor corners is the robot's position, the direction from
-the tag's left edge to its right edge its heading (plus ``--tag-yaw``).
+the tag's left edge to its right edge plus the mounting yaw its heading. The tag's id, height
+and mounting yaw come from the robot's ``robot-tag`` file (``--robot-tag``, measured once per
+robot by ``python -m calibration.robot_tag``); a run without one is refused with the command
+that makes it.
 
 The run starts (``--start``) when the robot first moves (``motion``: 1 cm from where it stood),
 when Enter is pressed (``key``, live cameras), or at the first detection (``now``); it lasts
@@ -15,11 +19,17 @@ when Enter is pressed (``key``, live cameras), or at the first detection (``now`
 heading, +y to its left, as the simulation's spawn) and scored with
 ``shared_cpg.point_navigation_fitness`` on ``--targets``.
 
+Settings that look wrong are warned about as soon as that is known: a video too short for a
+complete run (at its first frame, or when the run starts), and after the run a heading that
+disagrees with the direction of travel for the whole run (a wrong mounting yaw).
+
 Written into ``--out`` (all at the end, each atomically, nothing if the run fails):
 ``trajectory.csv`` (5 Hz scored samples), ``frames.csv`` (every frame's raw and smoothed pose),
-``fitness.json``, ``track.mcap`` (Foxglove: poses, detections, downscaled frames, metadata) and
-``path.png``. Failures (unreadable video, wrong calibration file, tag never seen) print one
-line and exit with code 2.
+``fitness.json`` (with the robot's id, the hash of its robot file and the terrain, which
+``sim.gap`` ties runs to robots by), ``track.mcap`` (Foxglove: poses, detections, downscaled
+frames, metadata) and ``path.png``. Times in the three text files share one clock: seconds
+from the run's start (``source_t_s`` is the source's own). Failures (unreadable video, wrong
+calibration file, tag never seen) print one line and exit with code 2.
 """
 
 from __future__ import annotations
@@ -29,13 +39,13 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
-from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
+from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
 from shared_cpg.cli import OneLineParser
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import SAMPLE_HZ
@@ -50,6 +60,8 @@ from tracking.geometry import plane_homography, rays_to_plane, undistort_normali
 
 from .detect import RegionTracker, TagDetection
 from .live import DEFAULT_PORT, LiveView, TrackingScenes, TrackMoment, ViewError
+from .robot_tag import COMMAND as ROBOT_TAG_COMMAND
+from .robot_tag import RobotTagError, load_robot_tag
 from .run_files import write_outputs
 from .source import FrameSource, SourceError
 from .trajectory import (
@@ -57,6 +69,7 @@ from .trajectory import (
     Observation,
     Sample,
     find_gaps,
+    heading_travel_offset,
     interpolate_pose,
     motion_start,
     reject_outliers,
@@ -161,16 +174,27 @@ def track_frames(
     start_event: threading.Event | None = None,
     key_time: list[float] | None = None,
     view: LiveView | None = None,
+    last_frame_s: float | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> tuple[list[FrameRecord], list[tuple[float, bytes]], float]:
     """Detect and locate the tag in every frame until the run is over.
 
     ``view`` (a :class:`tracking.live.LiveView`) is offered every frame; offering costs a few
-    references, the drawing happens on the view's own thread.
+    references, the drawing happens on the view's own thread. ``last_frame_s`` (a video's last
+    frame time) lets a run that cannot be complete be told through ``warn`` as soon as that is
+    known: at the first frame when the video is shorter than a run, else when the run starts.
 
     Returns:
         (frame records, downscaled JPEGs with their times, tracker throughput in frames/s).
     """
-    scenes = TrackingScenes(camera, floor, settings) if view is not None else None
+    told: list[str] = []
+
+    def say(line: str) -> None:
+        told.append(line)
+        if warn is not None:
+            warn(line)
+
+    scenes = TrackingScenes(camera, floor, settings, warnings=told) if view is not None else None
     live_start: tuple[float, float, float] | None = None
     tracker = RegionTracker(settings.tag_id)
     locator = TagLocator(camera, floor, height_m=settings.tag_height_m, yaw_rad=settings.tag_yaw_rad)
@@ -184,6 +208,16 @@ def track_frames(
     for k, (t, frame) in enumerate(frames):
         if k == 0:
             _check_sizes(camera, floor, frame)
+            if last_frame_s is not None and last_frame_s - t < settings.duration_s - 1e-6:
+                say(
+                    f"the video holds {last_frame_s - t:.2f} s of frames, less than a {settings.duration_s:g} s run: "
+                    "the run cannot be complete (record the whole run"
+                    + (
+                        " and a few seconds of the robot standing still before it moves)"
+                        if settings.start == "motion"
+                        else ")"
+                    )
+                )
         started = time.perf_counter()
         detection = tracker.update(frame)
         observation = None
@@ -213,6 +247,22 @@ def track_frames(
                     rest.pop()
             if stop_at < math.inf:
                 live_start = _live_start(settings, rest, observation, records)
+                t0 = stop_at - settings.duration_s
+                if settings.start == "motion":
+                    seen = [r.observation for r in records if r.observation is not None]
+                    t0 = motion_start(seen, threshold_m=settings.motion_threshold_m) or t0
+                if last_frame_s is not None and settings.duration_s - 1e-6 <= last_frame_s - records[0].t_s:
+                    if last_frame_s < t0 + settings.duration_s - 1e-6:
+                        say(
+                            f"the run starts at {t0:.2f} s of the video and the video ends at {last_frame_s:.2f} s: "
+                            f"only {max(0.0, last_frame_s - t0):.2f} of the run's {settings.duration_s:g} s are in it, "
+                            "so it will be incomplete"
+                            + (
+                                " (the robot must stand still for a moment first: record longer before it moves)"
+                                if settings.start == "motion"
+                                else ""
+                            )
+                        )
             if stop_at == math.inf and t > settings.max_wait_s:
                 break
         if scenes is not None:
@@ -333,8 +383,10 @@ def track_source(
     settings: TrackSettings,
     *,
     view: LiveView | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> TrackedRun:
-    """Open ``source``, track it and score the run (no files written).
+    """Open ``source``, track it and score the run (no files written); ``warn`` is told of
+    settings that look wrong as soon as they are known.
 
     With a ``view``, a video file plays at its recorded frame rate (as a camera would deliver
     it), so a person watching the page sees the run as it happened.
@@ -354,15 +406,47 @@ def track_source(
                 event.set()
 
             threading.Thread(target=wait_key, daemon=True).start()
+        last_frame_s = (frames.frame_count - 1) / frames.fps if not frames.live and frames.frame_count > 0 else None
         records, images, fps = track_frames(
-            frames, camera, floor, settings, start_event=event, key_time=key_time, view=view
+            frames,
+            camera,
+            floor,
+            settings,
+            start_event=event,
+            key_time=key_time,
+            view=view,
+            last_frame_s=last_frame_s,
+            warn=warn,
         )
     if not records:
         raise SourceError(f"{source}: source: expected frames, got none")
     run = score_run(records, settings, key_t_s=key_time[0] if key_time else None)
     run.images = images
     run.tracker_fps = fps
+    if warn is not None:
+        for line in heading_warnings(run):
+            warn(line)
     return run
+
+
+#: A heading this far from the direction of travel, consistently over the run, looks like a
+#: wrong mounting yaw (robots that walk sideways exist: it is a warning, not a refusal).
+HEADING_WARNING_RAD = math.radians(45)
+HEADING_CONSISTENCY = 0.7
+
+
+def heading_warnings(run: TrackedRun) -> list[str]:
+    """A warning when the tracked heading disagrees with the direction of travel for the whole run."""
+    during = [o for o in run.smoothed if run.t0_s <= o.t_s <= run.t0_s + run.settings.duration_s]
+    offset, consistency, count = heading_travel_offset(during)
+    if count < 10 or consistency < HEADING_CONSISTENCY or abs(offset) < HEADING_WARNING_RAD:
+        return []
+    return [
+        f"the robot moved {math.degrees(offset):+.0f} degrees off its tracked heading for the whole run "
+        f"({count} steps, consistency {consistency:.2f}); unless it walks that way, the robot tag's mounting yaw "
+        f"({math.degrees(run.settings.tag_yaw_rad):+.1f} degrees) is wrong: measure it again with "
+        "python -m calibration.robot_tag"
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -374,19 +458,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", required=True, help="camera calibration JSON (python -m calibration.camera)")
     parser.add_argument("--floor", required=True, help="floor calibration JSON (python -m calibration.floor)")
     parser.add_argument("--out", required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png")
-    parser.add_argument("--tag-id", type=int, default=0, help="id of the robot's tag36h11 tag (default 0)")
+    parser.add_argument("--robot", help="robot.json of the robot on the floor (its id and hash go into fitness.json)")
     parser.add_argument(
-        "--tag-height",
-        type=float,
-        default=0.0603,
-        help="height of the tag's face above the floor, m (default 0.0603, the core's top)",
+        "--robot-tag",
+        help="the robot's robot-tag file: tag id, mounting yaw and height, measured once (python -m calibration.robot_tag)",
     )
-    parser.add_argument(
-        "--tag-yaw",
-        type=float,
-        default=0.0,
-        help="robot heading minus tag heading, degrees (default 0: tag x along robot x)",
-    )
+    parser.add_argument("--terrain", choices=TERRAIN_KINDS, help="the floor the run is on (recorded for sim.gap)")
     parser.add_argument("--duration", type=float, default=24.0, help="run length in seconds (default 24, SPEC 9)")
     parser.add_argument(
         "--targets",
@@ -413,9 +490,19 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_PORT,
         help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
     )
-    parser.add_argument("--robot-id", help="robot id recorded in fitness.json (for sim.gap)")
-    parser.add_argument("--terrain", choices=TERRAIN_KINDS, help="terrain recorded in fitness.json (for sim.gap)")
     args = parser.parse_args(argv)
+    for option, value, what in (
+        ("--robot", args.robot, "the robot.json of the robot on the floor"),
+        ("--terrain", args.terrain, f"the floor the run is on ({' or '.join(TERRAIN_KINDS)})"),
+        (
+            "--robot-tag",
+            args.robot_tag,
+            f"the robot's tag mounting (tag id, yaw on the robot, height above the floor), measured once with: {ROBOT_TAG_COMMAND}",
+        ),
+    ):
+        if value is None:
+            print(f"{option}: expected {what}", file=sys.stderr)
+            return 2
     try:
         targets = parse_targets(args.targets)
     except ValueError:
@@ -424,39 +511,63 @@ def main(argv: list[str] | None = None) -> int:
     if args.duration <= 0:
         print(f"--duration: expected a positive number of seconds, got {args.duration}", file=sys.stderr)
         return 2
-    settings = TrackSettings(
-        tag_id=args.tag_id,
-        tag_height_m=args.tag_height,
-        tag_yaw_rad=math.radians(args.tag_yaw),
-        duration_s=args.duration,
-        targets=targets,
-        start=args.start,
-    )
+    warnings: list[str] = []
+
+    def warn(line: str) -> None:
+        warnings.append(line)
+        print(f"tracking.track: warning: {line}", file=sys.stderr, flush=True)
+
     try:
+        robot = load_robot(args.robot)
+        mounting = load_robot_tag(args.robot_tag)
+        if mounting.robot_id != robot.id:
+            raise RobotTagError(
+                args.robot_tag,
+                "robot_id",
+                f"expected the mounting of robot {robot.id!r} (--robot {args.robot}), got robot {mounting.robot_id!r}'s",
+            )
+        settings = TrackSettings(
+            tag_id=mounting.tag_id,
+            tag_height_m=mounting.height_m,
+            tag_yaw_rad=mounting.yaw_rad,
+            duration_s=args.duration,
+            targets=targets,
+            start=args.start,
+        )
         camera = load_camera(args.camera)
         floor = load_floor(args.floor)
         if settings.tag_id in floor.tags_used:
             raise TrackingError(
-                f"--tag-id: tag {settings.tag_id} is one of the floor tags of {args.floor}; expected the robot's own tag id"
+                f"--robot-tag: tag {settings.tag_id} of {args.robot_tag} is one of the floor tags of {args.floor}; "
+                "expected the robot's own tag id"
             )
         with contextlib.ExitStack() as stack:
             view = None
             if args.view:
                 view = stack.enter_context(LiveView("tracking.track", port=args.view_port))
                 print(f"tracking.track: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
-            run = track_source(args.source, camera, floor, settings, view=view)
-    except (CalibrationFileError, SourceError, ViewError) as error:
+            run = track_source(args.source, camera, floor, settings, view=view, warn=warn)
+    except (CalibrationFileError, SourceError, ViewError, RobotFileError, RobotTagError) as error:
         print(error, file=sys.stderr)
         return 2
     except TrackingError as error:
         print(f"{args.source}: {error}", file=sys.stderr)
         return 2
     provenance = {
+        "robot_id": robot.id,
+        "robot_sha256": robot_sha256(robot),
+        "robot_file": args.robot,
+        "terrain": args.terrain,
+        "robot_tag": {
+            "file": args.robot_tag,
+            "tag_id": mounting.tag_id,
+            "tag_yaw_rad": mounting.yaw_rad,
+            "tag_height_m": mounting.height_m,
+        },
         "source": args.source,
         "camera": args.camera,
         "floor": args.floor,
-        "robot_id": args.robot_id,
-        "terrain": args.terrain,
+        "warnings": warnings,
     }
     write_outputs(run, args.out, provenance=provenance)
     detected = sum(r.observation is not None for r in run.frames)

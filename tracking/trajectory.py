@@ -240,3 +240,35 @@ def motion_start(
     first = moved[0]
     still = np.nonzero((distance[:first] <= threshold_m / 4) & (turn[:first] <= threshold_rad / 4))[0]
     return observations[still[-1] if len(still) else 0].t_s
+
+
+def heading_travel_offset(
+    observations: Sequence[Observation], *, window_s: float = 0.5, min_step_m: float = 0.01
+) -> tuple[float, float, int]:
+    """How the tracked heading sits against the direction of travel over a track.
+
+    For every pose, the displacement over the next ``window_s`` (when at least ``min_step_m``)
+    gives a direction of travel; its angle from the mean heading over the same window is one
+    offset. Returns (circular mean offset in radians, its consistency in [0, 1]: the mean
+    resultant length, 1 when every offset is the same, number of offsets). A robot that walks
+    forwards has offsets near 0; one whose tag's mounting yaw is wrong by a has offsets near a
+    for the whole run, with a consistency near 1 (a wriggling snake's are spread: near 0).
+    """
+    t = np.array([o.t_s for o in observations])
+    if len(t) < 2:
+        return 0.0, 0.0, 0
+    xy = np.array([(o.x_m, o.y_m) for o in observations])
+    heading = np.unwrap([o.heading_rad for o in observations])
+    later = np.searchsorted(t, t + window_s)
+    offsets = []
+    for i, j in enumerate(later):
+        if j >= len(t):
+            break
+        step = xy[j] - xy[i]
+        if np.hypot(*step) < min_step_m:
+            continue
+        offsets.append(math.atan2(step[1], step[0]) - (heading[i] + heading[j]) / 2)
+    if not offsets:
+        return 0.0, 0.0, 0
+    mean = np.mean(np.exp(1j * np.array(offsets)))
+    return float(np.angle(mean)), float(abs(mean)), len(offsets)

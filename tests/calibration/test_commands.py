@@ -11,7 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("name", ["camera", "floor", "servo"])
+@pytest.mark.parametrize("name", ["camera", "floor", "servo", "robot_tag"])
 def test_python_m_calibration_command_runs(name):
     result = subprocess.run(
         [sys.executable, "-m", f"calibration.{name}", "--help"], capture_output=True, text=True, cwd=ROOT, timeout=120

@@ -331,9 +331,10 @@ def test_log_directory_gets_one_file_per_run(files, capsys, tmp_path):
 
 
 def test_readme_one_liner_works_once_the_hardware_file_exists(tmp_path, monkeypatch, capsys):
-    """``sudo python firmware_pi/run.py robot.json`` in a working folder with only the robot: the
-    missing hardware file names the command that creates it; that command creates it; then the
-    one-liner runs as printed (the Pi's I2C bus, pins and camera faked at the lowest boundary)."""
+    """The README's ``sudo python -m firmware_pi.run robot.json`` in a working folder with only the
+    robot: the missing hardware file names the command that creates it; that command creates it;
+    then the one-liner runs as printed (the Pi's I2C bus, pins and camera faked at the lowest
+    boundary)."""
     import shlex
 
     import cv2
@@ -343,7 +344,15 @@ def test_readme_one_liner_works_once_the_hardware_file_exists(tmp_path, monkeypa
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "robot.json").write_text((VECTORS / "spider.robot.json").read_text())
-    proc = subprocess.run([sys.executable, str(RUN_PY), "robot.json"], capture_output=True, text=True, timeout=60)
+    readme = (ROOT / "README.md").read_text()
+    assert "| `sudo python -m firmware_pi.run robot.json` |" in readme  # the one-liner tested here
+    proc = subprocess.run(
+        [sys.executable, "-m", "firmware_pi.run", "robot.json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert proc.stderr.startswith("error: hardware.json: file: expected an existing hardware file (not found)")
     command = proc.stderr.split("servos: ")[1].split(" (docs/")[0]

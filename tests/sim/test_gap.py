@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from shared_cpg import PHYSICAL_TARGETS, load_robot, point_navigation_fitness
+from shared_cpg import PHYSICAL_TARGETS, load_robot, point_navigation_fitness, robot_sha256
 from sim import gap
 from sim.evaluator import PHYSICAL_PROTOCOL, evaluate
 from sim.terrain import Terrain
@@ -17,16 +17,25 @@ SNAKE = ROOT / "examples" / "snake.robot.json"
 
 
 def _write_run(
-    folder: Path, path: list[tuple[float, float, float]], *, targets=PHYSICAL_TARGETS, duration_s=24.0
+    folder: Path,
+    path: list[tuple[float, float, float]],
+    *,
+    targets=PHYSICAL_TARGETS,
+    duration_s=24.0,
+    robot_id: str | None = None,
+    terrain: str | None = None,
+    sha256: str | None = None,
 ) -> float:
-    """A run folder in tracking.track's format; returns its fitness."""
+    """A run folder in tracking.track's format (robot and terrain from its place unless given); returns its fitness."""
     folder.mkdir(parents=True)
     score = point_navigation_fitness([(x, y) for _, x, y in path], targets)
     lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
     lines += [f"{t},{x},{y},0,{x},{y},0,0" for t, x, y in path]
     (folder / "trajectory.csv").write_text("\n".join(lines) + "\n")
     doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness, "targets_reached": score.targets_reached,
-           "targets": [list(t) for t in targets], "duration_s": duration_s}  # fmt: skip
+           "targets": [list(t) for t in targets], "duration_s": duration_s,
+           "robot_id": robot_id or folder.parent.parent.name, "terrain": terrain or folder.parent.name,
+           "robot_sha256": sha256 or robot_sha256(load_robot(SNAKE))}  # fmt: skip
     (folder / "fitness.json").write_text(json.dumps(doc))
     return score.fitness
 
@@ -92,5 +101,54 @@ def test_malformed_run_and_missing_robot_folder_are_one_line_exit_2(tmp_path, ca
     assert len(err.splitlines()) == 1 and "fitness.json: format" in err and "tracked-run" in err
     assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "elsewhere"), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and robot.id in err
+    assert len(err.splitlines()) == 1 and "elsewhere: --real: expected a folder of tracked runs" in err
+    (tmp_path / "empty").mkdir()
+    assert gap.main(["--robot", str(SNAKE), "--real", str(tmp_path / "empty"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"expected tracked runs of {robot.id}" in err and "found none" in err
     assert not out.exists()
+
+
+def test_runs_are_tied_to_robots_by_what_they_record_and_a_mismatch_is_one_line(tmp_path, capsys):
+    robot = load_robot(SNAKE)
+    path = [(k / 5, 0.01 * k, 0.0) for k in range(121)]
+    runs = tmp_path / "runs"
+    out = tmp_path / "report"
+    # filed anywhere: the record ties it (one run of the snake on rugged, one of another robot)
+    _write_run(runs / "monday" / "a", path, robot_id=robot.id, terrain="rugged")
+    _write_run(runs / "monday" / "b", path, robot_id="gecko", terrain="flat", sha256="0" * 64)
+    assert gap.main(["--robot", str(SNAKE), "--real", str(runs), "--out", str(out)]) == 0
+    assert [
+        (e["robot_id"], e["terrain"], e["runs"]) for e in json.loads((out / "gap.json").read_text())["entries"]
+    ] == [(robot.id, "rugged", 1)]
+    capsys.readouterr()
+    cases = [
+        (  # the same id, another robot file (another brain): refused, naming both hashes
+            lambda root: _write_run(root / "snake" / "flat" / "r", path, sha256="ab" * 32),
+            f"robot_sha256: expected a run of {SNAKE} (sha256 {robot_sha256(robot)[:12]}...), got one tracked with "
+            "another robot file of id snake (sha256 abababababab...)",
+        ),
+        (
+            lambda root: _write_run(root / "snake" / "flat" / "r", path, terrain="rugged"),
+            "terrain: expected a run on flat (it lies in a flat/ folder), got one tracked on rugged",
+        ),
+        (
+            lambda root: _write_run(root / "snake" / "flat" / "r", path, robot_id="gecko"),
+            "robot_id: expected a run of snake in",
+        ),
+    ]
+    for k, (make, words) in enumerate(cases):
+        root = tmp_path / f"case{k}"
+        make(root)
+        assert gap.main(["--robot", str(SNAKE), "--real", str(root), "--out", str(out / str(k))]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and words in err, err
+        assert not (out / str(k)).exists()
+    old = tmp_path / "old"
+    _write_run(old / "snake" / "flat" / "r", path)
+    doc = json.loads((old / "snake" / "flat" / "r" / "fitness.json").read_text())
+    del doc["robot_sha256"]
+    (old / "snake" / "flat" / "r" / "fitness.json").write_text(json.dumps(doc))
+    assert gap.main(["--robot", str(SNAKE), "--real", str(old), "--out", str(out / "old")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "fitness.json: robot_sha256: expected the run's robot id, robot file hash and terrain" in err

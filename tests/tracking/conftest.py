@@ -14,8 +14,10 @@ from pathlib import Path
 
 import pytest
 
+from shared_cpg import load_robot
 from tracking.calibration_files import CameraCalibration, FloorCalibration, load_camera, load_layout, save_floor
 from tracking.floor_calibration import calibrate_floor_from_source
+from tracking.robot_tag import RobotTag, save_robot_tag
 from tracking.twin import Pose, TwinRenderer, default_arena, read_ground_truth, write_ground_truth
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,6 +45,10 @@ class TwinRun:
     @property
     def floor_path(self) -> Path:
         return self.folder / "floor.json"
+
+    @property
+    def robot_tag_path(self) -> Path:
+        return self.folder / "robot.tag.json"
 
 
 def _shared_folder(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -75,6 +81,9 @@ def twin_run(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
             camera = load_camera(folder / "camera.json")
             floor = calibrate_floor_from_source(str(video.path), camera, load_layout(folder / "floor_layout.json"))
             save_floor(floor, folder / "floor.json")
+            # the twin's mounting is known exactly: its tag is drawn along the core's x, 0.0603 m up
+            tag = RobotTag(load_robot(ROBOT).id, 0, 0.0, 0.0603, measured={"height_from": "the twin's true mounting"})
+            save_robot_tag(tag, folder / "robot.tag.json")
             done.write_text(json.dumps({"video": video.path.name}))
     from tracking.calibration_files import load_floor
 

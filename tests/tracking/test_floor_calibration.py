@@ -160,3 +160,39 @@ def test_layout_needs_four_unique_tags(tmp_path):
     )
     with pytest.raises(CalibrationFileError, match="at least 4 tags"):
         load_layout(path)
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (  # the issue's case: a tag laid turned, the layout saying 0
+            lambda layout: layout["tags"][3].update(yaw_rad=0.0),
+            "likely cause: tag 4's corners fit turned by +90 degrees: its yaw_rad is probably 1.571, not 0",
+        ),
+        (
+            lambda layout: layout["tags"][0].update(yaw_rad=math.pi),
+            "likely cause: tag 1's corners fit turned by +180 degrees: its yaw_rad is probably 0.000, not 3.14159",
+        ),
+        (
+            lambda layout: layout["tags"][5].update(x_m=0.3),
+            "likely cause: tag 6 lies 30 cm from its layout place (seen near x_m -0.00, y_m -0.85; layout 0.3, -0.85)",
+        ),
+        (
+            lambda layout: layout.update(tag_size_m=0.15),
+            "likely cause: the tags' black squares measure about 0.120 m, not tag_size_m 0.15",
+        ),
+    ],
+    ids=["yaw-90", "yaw-180", "place", "size"],
+)
+def test_a_refused_fit_names_the_likely_cause(scene, tmp_path, capsys, change, words):
+    arena, _, folder = scene
+    layout = json.loads((folder / "floor_layout.json").read_text())
+    change(layout)
+    (tmp_path / "layout.json").write_text(json.dumps(layout))
+    out = tmp_path / "floor.json"
+    args = ["--source", str(folder / "floor.png"), "--camera", str(folder / "camera.json")]
+    assert floor_cli.main([*args, "--layout", str(tmp_path / "layout.json"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "exceeds --max-residual-mm" in err
+    assert words in err, err
+    assert not out.exists()

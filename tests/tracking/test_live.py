@@ -10,7 +10,6 @@ import sys
 import threading
 import time
 import urllib.request
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -23,7 +22,7 @@ from tracking.live import LiveView, Scene
 from tracking.source import FrameSource
 from tracking.track import TrackSettings, track_frames, track_source
 
-ROOT = Path(__file__).resolve().parents[2]
+from .conftest import ROBOT, ROOT
 
 
 def _chromium() -> str:
@@ -65,6 +64,7 @@ def test_tracker_live_view_in_a_headless_browser(twin_run, tmp_path):
             [
                 sys.executable, "-m", "tracking.track", "--source", str(twin_run.video),
                 "--camera", str(twin_run.camera_path), "--floor", str(twin_run.floor_path), "--out", str(out),
+                "--robot", str(ROBOT), "--robot-tag", str(twin_run.robot_tag_path), "--terrain", "flat",
                 "--view", "--view-port", "0",
             ],
             cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from mcap_log import read_messages, read_schemas
-from shared_cpg import PHYSICAL_TARGETS, point_navigation_fitness
+from shared_cpg import PHYSICAL_TARGETS, load_robot, point_navigation_fitness, robot_sha256
 from tracking import track
 from tracking.bench import MAX_ERROR_MM, MAX_HEADING_ERROR_DEG, MAX_MEDIAN_ERROR_MM, accuracy
 from tracking.track import TrackSettings, score_run, track_frames, track_source
 from tracking.twin import Pose
 
-from .conftest import FPS, HIDDEN, LEAD_IN_S, MOTION_S, ROOT
+from .conftest import FPS, HIDDEN, LEAD_IN_S, MOTION_S, ROBOT, ROOT
 
 DURATION_S = MOTION_S - 0.5
 
@@ -112,7 +112,7 @@ def test_heading_follows_the_tag_in_every_direction(renderer):
     assert run.t0_s == 0.0 and not run.rejected and not run.gaps
 
 
-def _run_cli(twin_run, out, *extra, camera=None, floor=None, source=None):
+def _run_cli(twin_run, out, *extra, camera=None, floor=None, source=None, robot_tag=None, terrain="flat"):
     return track.main(
         [
             "--source", str(source or twin_run.video),
@@ -120,17 +120,42 @@ def _run_cli(twin_run, out, *extra, camera=None, floor=None, source=None):
             "--floor", str(floor or twin_run.floor_path),
             "--out", str(out),
             "--duration", str(DURATION_S),
+            "--robot", str(ROBOT),
+            "--robot-tag", str(robot_tag or twin_run.robot_tag_path),
+            "--terrain", terrain,
             *extra,
         ]
     )  # fmt: skip
 
 
+def _robot_tag(tmp_path, name="robot.tag.json", **change):
+    doc = {
+        "format": "robot-tag",
+        "version": 1,
+        "robot_id": "snake",
+        "tag_id": 0,
+        "tag_yaw_rad": 0.0,
+        "tag_height_m": 0.0603,
+    }
+    doc.update(change)
+    path = tmp_path / name
+    path.write_text(json.dumps(doc))
+    return path
+
+
 def test_cli_writes_trajectory_fitness_mcap_and_plot(twin_run, tmp_path, capsys):
     out = tmp_path / "runs" / "snake" / "flat" / "run01"
-    assert _run_cli(twin_run, out, "--robot-id", "snake", "--terrain", "flat") == 0
+    assert _run_cli(twin_run, out) == 0
     assert "fitness" in capsys.readouterr().out
     doc = json.loads((out / "fitness.json").read_text())
     assert doc["format"] == "tracked-run" and doc["robot_id"] == "snake" and doc["terrain"] == "flat"
+    assert doc["robot_sha256"] == robot_sha256(load_robot(ROBOT)) and doc["robot_file"] == str(ROBOT)
+    assert doc["robot_tag"] == {
+        "file": str(twin_run.robot_tag_path),
+        "tag_id": 0,
+        "tag_yaw_rad": 0.0,
+        "tag_height_m": 0.0603,
+    }
     with open(out / "trajectory.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == round(DURATION_S * 5) + 1
@@ -171,6 +196,12 @@ def test_unreadable_video_is_one_line_exit_2(twin_run, tmp_path):
         str(twin_run.floor_path),
         "--out",
         str(out),
+        "--robot",
+        str(ROBOT),
+        "--robot-tag",
+        str(twin_run.robot_tag_path),
+        "--terrain",
+        "flat",
     ]
     done = subprocess.run([sys.executable, "-m", "tracking.track", *args], capture_output=True, text=True, cwd=ROOT)
     assert done.returncode == 2
@@ -187,9 +218,9 @@ def test_calibration_file_of_the_wrong_kind_is_one_line_exit_2(twin_run, tmp_pat
 
 def test_tag_never_seen_is_one_line_exit_2(twin_run, tmp_path, capsys):
     out = tmp_path / "out"
-    assert _run_cli(twin_run, out, "--tag-id", "42") == 2
+    assert _run_cli(twin_run, out, robot_tag=_robot_tag(tmp_path, tag_id=42)) == 2
     _assert_one_line_and_nothing_written(capsys, out, "tag 42", "never seen")
-    assert _run_cli(twin_run, out, "--tag-id", "3") == 2  # a floor tag is not the robot
+    assert _run_cli(twin_run, out, robot_tag=_robot_tag(tmp_path, tag_id=3)) == 2  # a floor tag is not the robot
     _assert_one_line_and_nothing_written(capsys, out, "tag 3", "floor tags")
 
 
@@ -208,7 +239,7 @@ def test_reality_gap_of_the_twin_is_close_to_zero(twin_run, tmp_path):
     from .conftest import ROBOT
 
     runs = tmp_path / "runs"
-    assert _run_cli(twin_run, runs / "snake" / "flat" / "run01", "--robot-id", "snake", "--terrain", "flat") == 0
+    assert _run_cli(twin_run, runs / "snake" / "flat" / "run01") == 0
     out = tmp_path / "gap"
     assert gap.main(["--robot", str(ROBOT), "--real", str(runs), "--out", str(out)]) == 0
     (entry,) = json.loads((out / "gap.json").read_text())["entries"]
@@ -222,3 +253,90 @@ def test_unknown_option_is_one_line_exit_2(twin_run, tmp_path, capsys):
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--colour" in err
+
+
+def test_one_clock_across_frames_csv_fitness_json_and_trajectory_csv(twin_run, tmp_path):
+    out = tmp_path / "run"
+    assert _run_cli(twin_run, out) == 0
+    doc = json.loads((out / "fitness.json").read_text())
+    with open(out / "frames.csv", newline="") as f:
+        frames = list(csv.DictReader(f))
+    t0 = doc["start"]["source_t_s"]
+    assert t0 == pytest.approx(LEAD_IN_S, abs=0.15) and "seconds from the run's start" in doc["clock"]
+    for row in frames:
+        assert float(row["t_s"]) == pytest.approx(float(row["source_t_s"]) - t0, abs=2e-4)
+        assert float(row["source_t_s"]) == pytest.approx(int(row["frame"]) / FPS, abs=1e-4)
+    hidden = [float(r["t_s"]) for r in frames if r["detected"] == "0"]
+    (gap,) = doc["gaps"]
+    assert len(hidden) == len(HIDDEN) and all(gap["after_s"] < t < gap["before_s"] for t in hidden)
+    still = [float(r["t_s"]) for r in frames if float(r["t_s"]) < 0]  # the lead-in, before the start
+    assert still and max(still) < 0 <= min(float(r["t_s"]) for r in frames if float(r["t_s"]) >= 0) < 1 / FPS + 1e-9
+
+
+def test_a_run_without_the_robots_setup_is_refused_with_the_command_that_makes_it(twin_run, tmp_path, capsys):
+    out = tmp_path / "out"
+    base = ["--source", str(twin_run.video), "--camera", str(twin_run.camera_path), "--floor", str(twin_run.floor_path)]
+    base += ["--out", str(out)]
+    assert track.main([*base, "--robot", str(ROBOT), "--terrain", "flat"]) == 2
+    _assert_one_line_and_nothing_written(
+        capsys, out, "--robot-tag: expected the robot's tag mounting", "python -m calibration.robot_tag --robot"
+    )
+    assert _run_cli(twin_run, out, robot_tag=tmp_path / "missing.tag.json") == 2
+    _assert_one_line_and_nothing_written(capsys, out, "missing.tag.json: file:", "python -m calibration.robot_tag")
+    assert _run_cli(twin_run, out, robot_tag=_robot_tag(tmp_path, robot_id="gecko")) == 2
+    _assert_one_line_and_nothing_written(capsys, out, "robot_id: expected the mounting of robot 'snake'", "'gecko'")
+    assert track.main([*base, "--robot", str(ROBOT), "--robot-tag", str(twin_run.robot_tag_path)]) == 2
+    _assert_one_line_and_nothing_written(capsys, out, "--terrain: expected the floor the run is on (flat or rugged)")
+
+
+def _track_telling(twin_run, duration_s):
+    """Track the twin video; each warning comes with the number of frames read when it was given."""
+    from tracking.source import FrameSource
+
+    yielded, told = [0], []
+
+    def counted(source):
+        for item in source:
+            yielded[0] += 1
+            yield item
+
+    with FrameSource(str(twin_run.video)) as source:
+        records, _, _ = track_frames(
+            counted(source), twin_run.camera, twin_run.floor, TrackSettings(duration_s=duration_s),
+            last_frame_s=(source.frame_count - 1) / source.fps, warn=lambda line: told.append((yielded[0], line)),
+        )  # fmt: skip
+    return told, records
+
+
+def test_a_lead_in_too_short_for_a_complete_run_is_told_when_the_run_starts(twin_run):
+    """The 6 s video: a 5.5 s run starting on motion at about 1 s cannot be complete; the warning
+    comes when the run starts, not at the end; a 7 s run is told at the first frame."""
+    for duration, when_s, words in [
+        (5.5, LEAD_IN_S + 0.3, "the run starts at 1."),
+        (7.0, 1 / FPS, "less than a 7 s run"),
+    ]:
+        told, records = _track_telling(twin_run, duration)
+        (at, line), *_ = told
+        assert words in line and ("will be incomplete" in line or "cannot be complete" in line), line
+        assert at / FPS <= when_s  # told at the start, with most of the video still to come
+        assert at < len(records) - 100
+        assert not score_run(records, TrackSettings(duration_s=duration)).complete
+    told, records = _track_telling(twin_run, DURATION_S)
+    assert told == []  # 1 s standing + 4.5 s fit in the 6 s video
+    assert score_run(records, TrackSettings(duration_s=DURATION_S)).complete
+
+
+def test_a_heading_that_disagrees_with_the_travel_for_the_whole_run_is_warned():
+    from tracking.track import FrameRecord, heading_warnings
+    from tracking.trajectory import Observation
+
+    def run(heading):  # walking along +x at 5 cm/s, the tag saying `heading`
+        records = [
+            FrameRecord(k, k / 30, None, Observation(k, k / 30, 0.05 * k / 30, 0.0, heading), 1.0) for k in range(200)
+        ]
+        return score_run(records, TrackSettings(start="now", duration_s=6.0))
+
+    (line,) = heading_warnings(run(math.radians(90)))
+    assert "moved -90 degrees off its tracked heading for the whole run" in line
+    assert "mounting yaw" in line and "python -m calibration.robot_tag" in line
+    assert heading_warnings(run(math.radians(10))) == []

@@ -11,6 +11,7 @@ from scipy.signal import savgol_filter
 from tracking.trajectory import (
     Observation,
     find_gaps,
+    heading_travel_offset,
     motion_start,
     reject_outliers,
     resample,
@@ -99,3 +100,28 @@ def test_motion_start_is_when_it_leaves_its_place():
     turning = [Observation(30 + k, (30 + k) / 30, 0.5, 0.5, 0.02 * k) for k in range(30)]
     assert motion_start(still + turning) == pytest.approx(31 / 30)
     assert motion_start(still) is None
+
+
+@pytest.mark.parametrize("mount_error_deg", [0.0, 90.0, -150.0])
+def test_heading_against_the_direction_of_travel(mount_error_deg):
+    """A robot walking forwards along a curve: offset 0; the same robot tracked with a mounting yaw
+    off by a: offset a for the whole run, consistently. A wriggle (heading swinging +-60 deg about
+    a straight path) is offset by nothing on average."""
+    rng = np.random.default_rng(1)
+    err = math.radians(mount_error_deg)
+    obs = []
+    for k in range(300):
+        t = k / 30
+        h = 0.2 * t  # turning gently, walking along its heading at 5 cm/s
+        x, y = (0.25 / 0.2) * math.sin(h), (0.25 / 0.2) * (1 - math.cos(h))
+        obs.append(Observation(k, t, x + rng.normal(0, 0.001), y + rng.normal(0, 0.001), h - err))
+    offset, consistency, n = heading_travel_offset(obs)
+    assert n > 200 and consistency > 0.95
+    assert math.degrees(math.remainder(offset - err, 2 * math.pi)) == pytest.approx(0.0, abs=3.0)
+    wriggle = [
+        Observation(k, k / 30, 0.05 * k / 30, 0.0, math.radians(60) * math.sin(2 * math.pi * k / 30 * 1.5))
+        for k in range(300)
+    ]
+    assert abs(math.degrees(heading_travel_offset(wriggle)[0])) < 5  # swings about its direction of travel
+    still = [Observation(k, k / 30, 0.0, 0.0, 0.0) for k in range(60)]
+    assert heading_travel_offset(still) == (0.0, 0.0, 0)

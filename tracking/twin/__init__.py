@@ -18,7 +18,8 @@ rendered once; per frame only the small region around the robot is. Rendering kn
 the tracker: ground truth is the pose that drew the frame.
 
 ``python -m tracking.twin --robot robot.json --out DIR`` writes ``video.mp4`` (or ``.avi``),
-``ground_truth.csv``, ``camera.json`` (the twin's true intrinsics) and ``floor_layout.json``.
+``ground_truth.csv``, ``camera.json`` (the twin's true intrinsics), ``floor_layout.json`` and, for
+a simulated robot, ``robot.tag.json`` (its tag's true mounting).
 
 The package: :mod:`~tracking.twin.scene` (poses, arena, imaging), :mod:`~tracking.twin.render`
 (the camera's view), :mod:`~tracking.twin.motion` (scripted or simulated paths; with the CLI,

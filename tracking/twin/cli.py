@@ -85,7 +85,19 @@ def main(argv: list[str] | None = None) -> int:
     write_ground_truth(video, out / "ground_truth.csv")
     save_camera(arena.camera, out / "camera.json")
     save_layout(arena.layout, out / "floor_layout.json")
+    if args.robot:  # the twin's mounting is known exactly (on the floor it is measured: calibration.robot_tag)
+        from tracking.robot_tag import RobotTag, save_robot_tag
+
+        mounting = RobotTag(
+            robot.id,
+            arena.robot_tag_id,
+            arena.robot_tag_yaw_rad,
+            arena.robot_tag_height_m,
+            measured={"height_from": "the twin's true mounting"},
+        )
+        save_robot_tag(mounting, out / "robot.tag.json")
     print(
-        f"tracking.twin: wrote {video.path} ({len(video.poses)} frames), ground_truth.csv, camera.json, floor_layout.json in {out}"
+        f"tracking.twin: wrote {video.path} ({len(video.poses)} frames), ground_truth.csv, camera.json, floor_layout.json"
+        f"{', robot.tag.json' if args.robot else ''} in {out}"
     )
     return 0

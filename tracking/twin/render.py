@@ -207,7 +207,8 @@ class TwinRenderer:
         u, v = _supersample_grid(x0, y0, x1 - x0, y1 - y0, ss)
         xy = _cut_plane(_pixel_rays(self.arena.camera, u, v), self.R, self.t, self.arena.robot_tag_height_m)
         dx, dy = xy[..., 0] - pose.x_m, xy[..., 1] - pose.y_m
-        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+        label_heading = pose.heading_rad - self.arena.robot_tag_yaw_rad
+        c, s = math.cos(label_heading), math.sin(label_heading)
         lx, ly = c * dx + s * dy, -s * dx + c * dy  # into the label's frame
         half = self.arena.label_size_m / 2
         col = (lx + half) / self.label_res_m - 0.5

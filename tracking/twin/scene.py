@@ -63,6 +63,8 @@ class Arena:
         robot_tag_id: id of the tag on the robot's core.
         robot_tag_size_m: edge of that tag's black square.
         robot_tag_height_m: height of the tag's face above the floor (core height, label on top).
+        robot_tag_yaw_rad: how the label is turned on the core: robot heading minus tag heading
+            (the tracker's mounting yaw; 0: the tag's x along the robot's forward axis).
         label_size_m: edge of the white label (the core's top face) around the tag.
     """
 
@@ -75,6 +77,7 @@ class Arena:
     robot_tag_size_m: float = 0.072
     robot_tag_height_m: float = 0.0603
     label_size_m: float = 0.089
+    robot_tag_yaw_rad: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,111 @@
+"""The robot tag's mounting: measured once from the robot facing a floor tag, in a file the tracker needs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+
+import cv2
+import pytest
+
+from tracking import robot_tag as robot_tag_cli
+from tracking.calibration_files import save_camera, save_floor, save_layout
+from tracking.detect import detect_tags, make_detector
+from tracking.floor_calibration import fit_floor, observe_floor_tags
+from tracking.robot_tag import RobotTagError, load_robot_tag, measure_mounting
+from tracking.twin import Pose, TwinRenderer, default_arena
+
+from .conftest import ROBOT
+
+YAW = math.radians(-70.0)  # the tag stuck on turned: robot heading minus tag heading
+HEIGHT = 0.08
+
+
+@pytest.fixture(scope="module")
+def facing(tmp_path_factory):
+    """Five frames of the robot at (-0.5, 0.3), facing floor tag 4 at (1.35, 0), its tag turned by YAW
+    and 8 cm up; plus the floor calibration made from them."""
+    folder = tmp_path_factory.mktemp("facing")
+    arena = dataclasses.replace(default_arena(), robot_tag_yaw_rad=YAW, robot_tag_height_m=HEIGHT)
+    renderer = TwinRenderer(arena)
+    heading = math.atan2(0.0 - 0.3, 1.35 - (-0.5))
+    frames = [renderer.render(Pose(0.0, -0.5, 0.3, heading)) for _ in range(5)]
+    for k, frame in enumerate(frames):
+        cv2.imwrite(str(folder / f"facing_{k}.png"), frame)
+    floor = fit_floor(arena.camera, arena.layout, observe_floor_tags(frames, arena.layout), image_size=(1280, 720))
+    save_camera(arena.camera, folder / "camera.json")
+    save_floor(floor, folder / "floor.json")
+    save_layout(arena.layout, folder / "floor_layout.json")
+    detector = make_detector()
+    return folder, arena, floor, [detect_tags(f, detector) for f in frames]
+
+
+def test_mounting_yaw_and_height_are_measured_from_the_robot_facing_a_floor_tag(facing):
+    folder, arena, floor, detections = facing
+    by_size = measure_mounting(
+        arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_size_m=arena.robot_tag_size_m
+    )
+    assert by_size.tag_id == 0 and by_size.robot_id == "snake"
+    assert math.degrees(by_size.yaw_rad) == pytest.approx(math.degrees(YAW), abs=0.5)
+    assert by_size.height_m == pytest.approx(HEIGHT, abs=0.004)
+    given = measure_mounting(
+        arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_height_m=HEIGHT
+    )
+    assert given.height_m == HEIGHT and math.degrees(given.yaw_rad) == pytest.approx(math.degrees(YAW), abs=0.5)
+    # facing another tag than the one it faces gives another yaw: the measurement uses --facing
+    wrong = measure_mounting(
+        arena.camera, floor, arena.layout, detections, facing=2, robot_id="snake", tag_height_m=HEIGHT
+    )
+    assert abs(math.degrees(math.remainder(wrong.yaw_rad - YAW, 2 * math.pi))) > 20
+
+
+def test_cli_writes_the_robot_tag_file_and_refuses_bad_input(facing, tmp_path, capsys):
+    folder, arena, _, _ = facing
+    out = tmp_path / "snake.tag.json"
+    args = ["--robot", str(ROBOT), "--source", str(folder), "--camera", str(folder / "camera.json")]
+    args += ["--floor", str(folder / "floor.json"), "--layout", str(folder / "floor_layout.json"), "--facing", "4"]
+    assert robot_tag_cli.main([*args, "--tag-size", "0.072", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert re.search(r"mounting yaw -(69\.[5-9]|70\.[0-5]) deg", printed), printed
+    assert "towards floor tag 4" in printed and str(out) in printed
+    tag = load_robot_tag(out)
+    assert tag.robot_id == json.loads(ROBOT.read_text())["id"]
+    assert math.degrees(tag.yaw_rad) == pytest.approx(-70.0, abs=0.5)
+    assert tag.height_m == pytest.approx(HEIGHT, abs=0.004)
+    for extra, words in [
+        ([], "--tag-height / --tag-size: expected exactly one"),
+        (["--tag-size", "0.072", "--tag-height", "0.06"], "expected exactly one"),
+        (["--tag-size", "0.072", "--facing", "9"], "--facing: expected one of the layout's floor tags (1, 2, 3"),
+        (["--tag-size", "0.072", "--tag-id", "3"], "--tag-id: tag 3 is a floor tag"),
+        (["--tag-size", "0.072", "--tag-id", "5000"], None),
+        (["--tag-size", "-1"], "--tag-size: expected metres between 0 and 1"),
+    ]:
+        bad = tmp_path / "bad.tag.json"
+        rc = robot_tag_cli.main([*args, *extra, "--out", str(bad)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and not bad.exists(), (extra, err)
+        if words:
+            assert words in err, err
+
+
+def test_a_missing_or_malformed_robot_tag_file_names_the_command(tmp_path):
+    with pytest.raises(
+        RobotTagError, match=r"file: expected the robot's tag mounting .* python -m calibration.robot_tag"
+    ):
+        load_robot_tag(tmp_path / "none.tag.json")
+    path = tmp_path / "t.json"
+    good = {"format": "robot-tag", "version": 1, "robot_id": "a", "tag_id": 0, "tag_yaw_rad": 0.1, "tag_height_m": 0.06}
+    for change, field in [
+        ({"format": "floor-layout"}, "format"),
+        ({"tag_height_m": "high"}, "tag_height_m"),
+        ({"tag_yaw_rad": None}, "tag_yaw_rad"),
+        ({"robot_id": ""}, "robot_id"),
+        ({"extra": 1}, "extra"),
+    ]:
+        path.write_text(json.dumps({**good, **change}))
+        with pytest.raises(RobotTagError, match=rf"t.json: {field}: "):
+            load_robot_tag(path)
+    path.write_text(json.dumps(good))
+    assert load_robot_tag(path).yaw_rad == 0.1
