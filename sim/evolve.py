@@ -55,6 +55,7 @@ from sim.evolution import (
     recorded_physics,
 )
 from sim.export import export_best
+from sim.learners import DEFAULT_LEARNER, LEARNERS
 from sim.parallel import process_pool
 
 TOOL = "sim.evolve"
@@ -77,8 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="inheritance: lamarckian writes learned weights back into the genotype, darwinian does not",
     )  # fmt: skip
     parser.add_argument(
-        "--env", choices=(*ENVIRONMENTS, "all"), default="flat_2",
-        help="environment: start terrain and number of terrain changes (flat_2 = flat, rugged, flat); all = the six of the paper",
+        "--env", type=_environments, default="flat_2", metavar="ENV[,ENV...]",
+        help=f"environment(s): start terrain and number of terrain changes (flat_2 = flat, rugged, flat), one of "
+        f"{', '.join(ENVIRONMENTS)}, several comma-separated (run k of each before run k + 1 of any), "
+        "or all = the six of the paper",
     )  # fmt: skip
     parser.add_argument("--runs", type=int, default=1, help="repetitions per environment and system (the paper: 10)")
     parser.add_argument(
@@ -114,6 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", action="store_true",
         help="continue the experiments in --out after their last committed generation (same options needed)",
     )  # fmt: skip
+    parser.add_argument(
+        "--learner", choices=LEARNERS, default=None,
+        help="lifetime learner: revde (the paper's, default), random (random search, the control) or cma (CMA-ES); "
+        "all spend the same assessments. Recorded in the database; --resume uses the recorded one",
+    )  # fmt: skip
     parser.add_argument("--no-export", action="store_true", help="do not export the best robots at the end")
     parser.add_argument(
         "--no-plot", action="store_true",
@@ -122,15 +130,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _environments(text: str) -> tuple[str, ...]:
+    """``all`` or a comma-separated list of the paper's environments, in the order given."""
+    if text == "all":
+        return ENVIRONMENTS
+    names = tuple(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
+    unknown = [n for n in names if n not in ENVIRONMENTS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(
+            f"{unknown[0] if unknown else text!r}: expected one of {', '.join(ENVIRONMENTS)} or all (comma-separated)"
+        )
+    return names
+
+
 class Progress:
     """Prints a line per generation (and a refreshing counter on a TTY) to stderr."""
 
-    def __init__(self, total_evaluations: int, *, stream=sys.stderr):
+    def __init__(self, total_evaluations: int, *, stream=None):
         self.total = total_evaluations
         self.done = 0
         self.started = time.monotonic()
-        self.stream = stream
-        self.tty = stream.isatty()
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = self.stream.isatty()
 
     def rate(self) -> float:
         elapsed = time.monotonic() - self.started
@@ -246,6 +267,22 @@ def resumed_config(
     return dataclasses.replace(config, physics=physics)
 
 
+def resumed_learner(
+    config: EvolutionConfig, recorded: dict[str, Any], *, explicit: bool, path: Path
+) -> EvolutionConfig:
+    """The learner to continue a database with: the recorded one (RevDE for a database made
+    before the learner was a choice); an explicit --learner that differs is refused."""
+    learner = str(recorded.get("learner", DEFAULT_LEARNER))
+    if learner == config.learner:
+        return config
+    if explicit:
+        raise ConfigError(
+            f"{path}: learner: the database was made with learner {learner}; expected --learner {learner} "
+            "to resume (or use another --out)"
+        )
+    return dataclasses.replace(config, learner=learner)
+
+
 class SchedulerError(RuntimeError):
     """The dask scheduler named on the command line cannot be used."""
 
@@ -337,7 +374,9 @@ def main(argv: list[str] | None = None) -> int:
         config = load_config(args.preset, args.config)
     except ConfigError as error:
         return _fail(str(error))
-    envs = ENVIRONMENTS if args.env == "all" else (args.env,)
+    if args.learner is not None:
+        config = dataclasses.replace(config, learner=args.learner)
+    envs = args.env
     systems = SYSTEMS if args.system == "both" else (args.system,)
     experiments = [(env, system) for env in envs for system in systems]
     folder = OutputFolder(args.out, tool=TOOL)
@@ -376,9 +415,10 @@ def _evolve(
                 finally:
                     connection.close()
                 if recorded is not None:
-                    configs[(env, system)] = resumed_config(
-                        config, recorded, explicit_physics=explicit_physics, path=path
-                    )
+                    configs[(env, system)] = resumed_learner(
+                        resumed_config(config, recorded, explicit_physics=explicit_physics, path=path),
+                        recorded, explicit=args.learner is not None, path=path,
+                    )  # fmt: skip
             except (storage.StorageError, ConfigError) as error:
                 return _fail(str(error))
     if not args.no_plot:
@@ -397,33 +437,38 @@ def _evolve(
         with ExitStack() as stack:
             executor = make_executor(stack, kind=args.executor, workers=args.workers, scheduler=args.scheduler)
             print(
-                f"sim.evolve: preset {config.preset}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
+                f"sim.evolve: preset {config.preset}, learner {config.learner}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
                 f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}",
                 file=sys.stderr,
             )
             progress.started = time.monotonic()  # the rate counts evaluations, not worker start-up
+            connections = {}
             for (env, system), path in zip(experiments, paths, strict=True):
                 if not path.exists():
                     created.append(path)
                 connection = storage.connect(path, create=True)
                 stack.callback(connection.close)
                 folder.record([path.name])
-                experiment_config = configs[(env, system)]
                 if not storage.metadata(connection):
                     storage.write_metadata(
                         connection,
                         experiment_metadata(
-                            env=env, system=system, config=experiment_config, seed=args.seed, args=args
+                            env=env, system=system, config=configs[(env, system)], seed=args.seed, args=args
                         ),
                     )
+                connections[(env, system)] = connection
                 for run_id in range(args.first_run, args.first_run + args.runs):
-                    done = _committed_evaluations(connection, run_id) * config.learning.budget
-                    progress.skip(done)
+                    progress.skip(_committed_evaluations(connection, run_id) * config.learning.budget)
+            # Run k of every experiment before run k + 1 of any: whole (environment, system)
+            # comparisons finish early; a run's result does not depend on the order.
+            for run_id in range(args.first_run, args.first_run + args.runs):
+                for env, system in experiments:
                     Run(
-                        connection, system=system, env=env, run_id=run_id, seed=args.seed, config=experiment_config,
-                        executor=executor, progress=on_generation, on_evaluations=progress.evaluations,
+                        connections[(env, system)], system=system, env=env, run_id=run_id, seed=args.seed,
+                        config=configs[(env, system)], executor=executor, progress=on_generation,
+                        on_evaluations=progress.evaluations,
                     ).run()  # fmt: skip
-                databases.append(path)
+            databases = list(paths)
             if not args.no_plot and databases:
                 plot_progress(databases, args.out / PROGRESS_PNG)
                 folder.record([PROGRESS_PNG])

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from shared_cpg import SIM_TARGETS
-from sim import revde
+from sim import learners, revde
 from sim.body_genotype import (
     NeatParameters,
 )
@@ -35,7 +35,9 @@ class EvolutionConfig:
         brain_mutation_probability: per-gene chance of N(0, brain_mutation_sigma) noise.
         brain_mutation_sigma: standard deviation of that noise.
         initial_brain_scale: generation 0 brain genes are U(-scale, scale).
-        learning: RevDE settings; ``learning.budget`` assessments per learner.
+        learning: RevDE settings; ``learning.budget`` assessments per learner, in the same
+            rounds whatever the learner (:mod:`sim.learners`).
+        learner: ``revde`` (SPEC 7), ``random`` (the control) or ``cma`` (CMA-ES).
         evaluation_duration_s: simulated seconds per assessment.
         sample_hz: trajectory sampling rate for the fitness.
         targets: the navigation targets P1..PN.
@@ -57,6 +59,7 @@ class EvolutionConfig:
     brain_mutation_sigma: float = 0.5
     initial_brain_scale: float = 1.0
     learning: revde.RevDEParameters = field(default_factory=revde.RevDEParameters)
+    learner: str = learners.DEFAULT_LEARNER
     evaluation_duration_s: float = 60.0
     sample_hz: float = 5.0
     targets: tuple[tuple[float, float], ...] = SIM_TARGETS
@@ -85,6 +88,20 @@ PRESETS: dict[str, EvolutionConfig] = {
         generations=6,
         learning=revde.RevDEParameters(population_size=5, iterations=3),
         evaluation_duration_s=8.0,
+    ),
+    # The reproduction study (docs/reproduction.md): 3 environments x 2 systems x 5 runs in at most
+    # 6 CPU-hours on 2 cores (sized from the measured cost per assessment: 28 per learner).
+    # Selection, inheritance, re-evaluation at changes and the shape of the terrain schedules are
+    # the paper's; the scale shrinks. 24 s assessments (the physical protocol's length) with
+    # SPEC 5's targets scaled by 24 / 60 (the same speed is needed).
+    "study": EvolutionConfig(
+        preset="study",
+        population_size=10,
+        offspring_size=5,
+        generations=12,
+        learning=revde.RevDEParameters(population_size=4, iterations=3),
+        evaluation_duration_s=24.0,
+        targets=tuple((x * 0.4, y * 0.4) for x, y in SIM_TARGETS),
     ),
     # Tests: seconds.
     "micro": EvolutionConfig(
@@ -166,9 +183,11 @@ def recorded_physics(config: dict[str, Any]) -> PhysicsSettings:
 
 
 def normalised_config(config: dict[str, Any]) -> str:
-    """A stored config as JSON, with the physics it implies written out (see recorded_physics)."""
+    """A stored config as JSON, with the physics it implies written out (see recorded_physics)
+    and the learner of a database made before the learner was a choice (RevDE)."""
     full = dict(config)
     full["physics"] = json.loads(json.dumps(dataclasses.asdict(recorded_physics(config))))
+    full.setdefault("learner", learners.DEFAULT_LEARNER)
     return json.dumps(full, sort_keys=True)
 
 
@@ -194,6 +213,8 @@ def validate_config(config: EvolutionConfig, *, source: str = "config") -> None:
         raise ConfigError(f"{source}: learning: expected population_size >= 3 and iterations >= 1")
     if config.evaluation_duration_s <= 0:
         raise ConfigError(f"{source}: evaluation_duration_s: expected a positive duration")
+    if config.learner not in learners.LEARNERS:
+        raise ConfigError(f"{source}: learner: expected one of {', '.join(learners.LEARNERS)}, got {config.learner!r}")
     if config.tournament_size < 1:
         raise ConfigError(f"{source}: tournament_size: expected at least 1")
 

@@ -1,4 +1,4 @@
-"""Lifetime learning in lock-step: every learner's RevDE asks, all candidates are evaluated at once, each is told."""
+"""Lifetime learning in lock-step: every learner (RevDE by default, :mod:`sim.learners`) asks, all candidates are evaluated at once, each is told."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim import brain_genotype as bg
-from sim import revde
+from sim import learners
 from sim.body_genotype import (
     BodyGenotype,
     develop,
@@ -67,7 +67,13 @@ def learn_all(
     bodies = [develop(job.body_genotype) for job in jobs]
     slots = [bg.gene_slots(body) for body in bodies]
     states = [
-        revde.init(bg.brain_vector(job.start_genotype, s), params=config.learning)
+        learners.make_learner(
+            config.learner,
+            bg.brain_vector(job.start_genotype, s),
+            params=config.learning,
+            rng=job.rng,
+            scale=config.initial_brain_scale,
+        )
         for job, s in zip(jobs, slots, strict=True)
     ]
     best: list[tuple[float, np.ndarray, EvaluationResult] | None] = [None] * len(jobs)
@@ -93,7 +99,7 @@ def learn_all(
             histories[i] = (results[0].fitness,) * budget
             evaluations[i] = 1
             return
-        states[i] = revde.tell(states[i], np.array([r.fitness for r in results]))
+        states[i].tell(np.array([r.fitness for r in results]))
         evaluations[i] += len(results)
         for v, r in zip(vectors, results, strict=True):
             if best[i] is None or r.fitness > best[i][0]:
@@ -103,7 +109,7 @@ def learn_all(
     while active or first_round:
         batches = [(i, np.zeros((1, 0))) for i in static] if first_round else []
         for i in active:
-            states[i], candidates = revde.ask(states[i], jobs[i].rng)
+            candidates = states[i].ask()
             batches.append((i, candidates))
         _dispatch(batches, run_batch, executor, settle)
         if on_evaluations:
