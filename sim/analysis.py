@@ -335,3 +335,39 @@ def ratio_of_means(a: Sequence[float], b: Sequence[float]) -> float:
         return math.nan
     mb = float(xb.mean())
     return float(xa.mean()) / mb if mb != 0 else math.nan
+
+
+def vargha_delaney_a(a: Sequence[float], b: Sequence[float]) -> float:
+    """Vargha and Delaney's A: the probability that a value of ``a`` exceeds one of ``b`` (ties
+    count half). 0.5 = no effect; 0.71 / 0.64 / 0.56 are the usual large / medium / small
+    thresholds (and their mirror images below 0.5). NaN values are dropped; NaN if a side is empty.
+    """
+    xa = np.asarray(a, dtype=float)
+    xb = np.asarray(b, dtype=float)
+    xa, xb = xa[np.isfinite(xa)], xb[np.isfinite(xb)]
+    if len(xa) == 0 or len(xb) == 0:
+        return math.nan
+    greater = np.sum(xa[:, None] > xb[None, :])
+    ties = np.sum(xa[:, None] == xb[None, :])
+    return float((greater + 0.5 * ties) / (len(xa) * len(xb)))
+
+
+def linear_trend(x: Sequence[float], y: Sequence[float]) -> float:
+    """Least-squares slope of ``y`` against ``x`` over the finite pairs; NaN with fewer than 2
+    distinct x values."""
+    xs = np.asarray(x, dtype=float)
+    ys = np.asarray(y, dtype=float)
+    keep = np.isfinite(xs) & np.isfinite(ys)
+    xs, ys = xs[keep], ys[keep]
+    if len(np.unique(xs)) < 2:
+        return math.nan
+    xc = xs - xs.mean()
+    return float(np.sum(xc * (ys - ys.mean())) / np.sum(xc**2))
+
+
+def generations_to_reach(curve: Sequence[float], threshold: float) -> float:
+    """The first generation (index) whose value is at least ``threshold``; the curve's length
+    when it never gets there (a censored value: "not within the run")."""
+    values = np.asarray(curve, dtype=float)
+    hits = np.flatnonzero(np.isfinite(values) & (values >= threshold))
+    return float(hits[0]) if hits.size else float(len(values))

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
+from .claims import paper_claims
 from .common import Section, Setups
 from .figures import (
     figure_fitness,
@@ -51,6 +52,7 @@ def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: st
     out_dir = Path(out_dir)
     with staging_folder(out_dir, tool=TOOL) as tmp:
         steps = [
+            ("paper's claims", lambda: [paper_claims(experiments, tmp)]),
             ("fitness", lambda: [figure_fitness(setups, tmp)]),
             ("learning delta", lambda: [figure_learning_delta(setups, tmp)]),
             ("transferability", lambda: [figure_transferability(setups, tmp)[0]]),

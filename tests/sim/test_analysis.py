@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
+from sim import analysis
 from sim.analysis import (
     COMPLEX_TO_EASY,
     EASY_TO_COMPLEX,
@@ -176,3 +178,24 @@ def test_pca_of_independent_traits_and_sign_convention():
 def test_ratio_of_means():
     assert ratio_of_means([2.0, 4.0], [1.0, 2.0, math.nan]) == pytest.approx(2.0)
     assert math.isnan(ratio_of_means([1.0], [0.0]))
+
+
+def test_vargha_delaney_a_counts_wins_and_half_ties():
+    assert analysis.vargha_delaney_a([3, 4, 5], [1, 2]) == 1.0
+    assert analysis.vargha_delaney_a([1, 2], [3, 4, 5]) == 0.0
+    assert analysis.vargha_delaney_a([1, 2], [1, 2]) == 0.5
+    # 2 > 1 and the tie 2 = 2: (1 + 0.5) / 4
+    assert analysis.vargha_delaney_a([2, 0], [1, 2]) == pytest.approx(1.5 / 4)
+    # equals the Mann-Whitney U statistic over m x n
+    a, b = [0.3, 1.2, 0.8, 2.0, 0.1], [0.5, 0.9, 0.2, 0.4]
+    u = stats.mannwhitneyu(a, b).statistic
+    assert analysis.vargha_delaney_a(a, b) == pytest.approx(u / 20)
+    assert math.isnan(analysis.vargha_delaney_a([], [1.0]))
+
+
+def test_linear_trend_and_generations_to_reach():
+    assert analysis.linear_trend([0, 1, 2, 3], [1.0, 3.0, 5.0, 7.0]) == pytest.approx(2.0)
+    assert analysis.linear_trend([0, 1, 2], [5.0, math.nan, 1.0]) == pytest.approx(-2.0)
+    assert math.isnan(analysis.linear_trend([1, 1], [0.0, 2.0]))
+    assert analysis.generations_to_reach([0.1, 0.3, 0.2, 0.5], 0.3) == 1.0
+    assert analysis.generations_to_reach([0.1, 0.2], 0.3) == 2.0  # never: censored at the length

@@ -1,0 +1,18 @@
+"""The report's section on the paper's claims: :mod:`sim.reproduction` on the loaded experiments."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from sim import reproduction
+
+from .common import Section
+from .loading import Experiment
+
+
+def paper_claims(experiments: Sequence[Experiment], out: Path) -> Section:
+    """Every claim of the paper's results section tested per environment, with its figures and
+    tables (written into ``out/reproduction``)."""
+    title, text, figures, csvs, tables = reproduction.report_section(experiments, out / "reproduction")
+    return Section(title, text, [f"reproduction/{f}" for f in figures], [f"reproduction/{c}" for c in csvs], tables)
