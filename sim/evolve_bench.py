@@ -28,7 +28,7 @@ from shared_cpg.terrains import TERRAIN_KINDS
 from sim import revde
 from sim.body_genotype import develop, random_body_genotype
 from sim.brain_genotype import random_brain_genotype
-from sim.environments import ENVIRONMENTS
+from sim.environments import ENVIRONMENTS, terrain_schedule
 from sim.evolution import PRESETS, LearningJob, learn_all, planned_evaluations
 from sim.parallel import process_pool
 from sim.terrain import Terrain
@@ -47,6 +47,45 @@ def jobs(count: int, seed: int) -> list[LearningJob]:
             LearningJob(("birth", len(out)), body, random_brain_genotype(rng), np.random.default_rng([seed, k, 1]))
         )
     return out
+
+
+def planned_by_terrain(config, env: str) -> dict[str, int]:
+    """Assessments one run spends in each terrain kind (learners x budget; hingeless bodies
+    counted at the full budget, so this is an upper bound)."""
+    schedule = terrain_schedule(env, config.generations)
+    out = {"flat": 0, "rugged": 0}
+    for g, kind in enumerate(schedule):
+        learners = config.population_size if g == 0 else config.offspring_size
+        if g > 0 and kind != schedule[g - 1]:
+            learners += config.survivors
+        out[kind] += learners * config.learning.budget
+    return out
+
+
+def project_study(preset: str, envs: list[str], runs: int, *, offspring: int, seed: int) -> int:
+    """Measure CPU seconds per assessment at ``preset``'s protocol on flat and rugged ground
+    (serial, in this process: CPU time, robust to other load), then project the CPU-hours of
+    ``runs`` runs of both systems in each of ``envs``."""
+    config = PRESETS[preset]
+    cost = {}
+    for kind in ("flat", "rugged"):
+        batch = fresh(jobs(offspring, seed))
+        c0 = time.process_time()
+        spent = sum(o.evaluations for o in learn_all(batch, terrain=Terrain(kind), config=config, executor=None))
+        cost[kind] = (time.process_time() - c0) / spent
+        print(f"{kind:<6}: {spent} assessments of {config.evaluation_duration_s:g} s, "
+              f"{cost[kind] * 1e3:.0f} ms CPU per assessment ({offspring} generation-0 learners, "
+              f"{config.learning.budget} assessments each)", flush=True)  # fmt: skip
+    total = 0.0
+    print(f"projection, preset {preset}: {runs} runs x 2 systems per environment")
+    for env in envs:
+        counts = planned_by_terrain(config, env)
+        hours = sum(counts[k] * cost[k] for k in counts) / 3600
+        total += hours * runs * 2
+        print(f"  {env:<9} {counts['flat']:6d} flat + {counts['rugged']:6d} rugged assessments per run: "
+              f"{hours:5.2f} CPU-hours per run, {hours * runs * 2:5.2f} for the environment")  # fmt: skip
+    print(f"  total: {total:.2f} CPU-hours ({total / 2:.2f} h wall on 2 idle cores)")
+    return 0
 
 
 def fresh(batch: list[LearningJob]) -> list[LearningJob]:
@@ -163,7 +202,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--storage", metavar="PATH", help="only measure the database size of one paper-scale run at PATH"
     )
+    parser.add_argument(
+        "--project", metavar="PRESET", choices=tuple(PRESETS),
+        help="measure CPU per assessment at PRESET's protocol and budget on flat and rugged ground and project "
+        "the CPU-hours of --runs runs of both systems in each of --envs",
+    )  # fmt: skip
+    parser.add_argument("--envs", default=",".join(ENVIRONMENTS), help="environments of --project, comma-separated")
+    parser.add_argument("--runs", type=int, default=5, help="runs per environment and system for --project")
     args = parser.parse_args(argv)
+    if args.project:
+        return project_study(args.project, args.envs.split(","), args.runs, offspring=args.offspring, seed=args.seed)
     if args.storage:
         size = storage_size(args.storage)
         print(
