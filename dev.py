@@ -4,6 +4,8 @@
     python3 dev.py run [ARGS...]    # install the simulator and run ``python -m sim.evolve ARGS``
     python3 dev.py test [ARGS...]   # install everything and run the whole test suite (pytest ARGS)
     python3 dev.py lint             # ruff check and ruff format --check, as CI runs them
+    python3 dev.py mutate [MODULE...] [--nice N] [--children N]
+                                    # mutation testing of the scientific core (docs/testing.md)
 
 Needs only Python 3.11+. The virtual environment is made once and reused; it is refreshed when
 ``pyproject.toml`` changes.
@@ -12,6 +14,7 @@ Needs only Python 3.11+. The virtual environment is made once and reused; it is 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import subprocess
 import sys
@@ -20,7 +23,28 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
-EXTRAS = {"run": "sim", "test": "all", "lint": "all"}
+EXTRAS = {"run": "sim", "test": "all", "lint": "all", "mutate": "all"}
+EQUIVALENTS = ROOT / "tests" / "mutation_equivalents.toml"
+MUTANTS = ROOT / "mutants"
+#: mutmut's exit codes of a mutant's test run (mutmut.stats.status_by_exit_code), grouped:
+#: a test failed (1, 3), timed out or crashed; the tests passed (0); no test calls it (5, 33);
+#: not run yet or interrupted (None, 2). Any other code is "suspicious" and not counted as killed.
+KILLED_CODES = {1, 3, 24, -24, 36, 152, 255, -11, -9, 37}
+SURVIVED_CODES = {0}
+UNTESTED_CODES = {5, 33}
+PENDING_CODES = {None, 2}
+
+
+def mutant_status(code: int | None) -> str:
+    if code in KILLED_CODES:
+        return "killed"
+    if code in SURVIVED_CODES:
+        return "survived"
+    if code in UNTESTED_CODES:
+        return "no tests"
+    if code in PENDING_CODES:
+        return "pending"
+    return "suspicious"
 
 
 def python_in_venv() -> Path:
@@ -51,12 +75,118 @@ def ensure_environment(extras: str) -> Path:
     return python
 
 
+def mutation_modules() -> dict[str, list[str]]:
+    """Module name -> the files of ``[tool.mutmut] only_mutate`` it covers (a package's files
+    under one name: ``sim/evolution/*`` is ``sim.evolution``)."""
+    import tomllib
+
+    patterns = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mutmut"]["only_mutate"]
+    modules: dict[str, list[str]] = {}
+    for pattern in patterns:
+        name = pattern.removesuffix(".py").removesuffix("/*").replace("/", ".")
+        files = sorted(str(p.relative_to(ROOT)) for p in ROOT.glob(pattern) if p.suffix == ".py")
+        modules[name] = files
+    return modules
+
+
+def mutant_results(files: list[str]) -> dict[str, int | None]:
+    """Every mutant of ``files`` with its exit code (None: not run yet), from mutants/*.meta."""
+    results: dict[str, int | None] = {}
+    for f in files:
+        meta = MUTANTS / (f + ".meta")
+        if meta.exists():
+            results.update(json.loads(meta.read_text())["exit_code_by_key"])
+    return results
+
+
+def equivalent_mutants() -> dict[str, str]:
+    import tomllib
+
+    if not EQUIVALENTS.exists():
+        return {}
+    return dict(tomllib.loads(EQUIVALENTS.read_text()).get("equivalent", {}))
+
+
+def mutate(python: Path, argv: list[str]) -> int:
+    """Run mutmut over the named modules (default: all), resuming where a previous run stopped,
+    then print the score of every module."""
+    import argparse
+
+    modules = mutation_modules()
+    parser = argparse.ArgumentParser(prog="dev.py mutate", description="Mutation testing (docs/testing.md).")
+    parser.add_argument("modules", nargs="*", metavar="MODULE", help=f"default: all of {', '.join(modules)}")
+    parser.add_argument("--nice", type=int, default=15, help="niceness of the mutation run (default 15)")
+    parser.add_argument("--children", type=int, default=2, help="mutants tested at once (default 2)")
+    parser.add_argument("--report", action="store_true", help="only print the scores of what has run")
+    args = parser.parse_args(argv)
+    unknown = [m for m in args.modules if m not in modules]
+    if unknown:
+        print(f"dev.py mutate: MODULE: expected one of {', '.join(modules)}, got {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    chosen = args.modules or list(modules)
+    mutmut = [str(python.parent / "mutmut"), "run", "--max-children", str(args.children)]
+    for name in chosen if not args.report else ():
+        tried: set[str] = set()
+        while True:
+            results = mutant_results(modules[name])
+            pending = sorted(k for k, v in results.items() if mutant_status(v) == "pending" and k not in tried)
+            if results and not pending:
+                break
+            # Before the first run no mutant exists yet: a pattern makes mutmut create them.
+            names = pending or [f"{name}.*"]
+            print(f"dev.py mutate: {name}: {len(pending) or 'all'} mutants to test", flush=True)
+            code = subprocess.run(
+                mutmut + names, cwd=ROOT, preexec_fn=(lambda: os.nice(args.nice)) if args.nice else None
+            ).returncode
+            if code != 0:
+                print(f"dev.py mutate: mutmut stopped with exit code {code} on {name}", file=sys.stderr)
+                return code
+            tried.update(pending or results)
+            if not pending:
+                tried.update(mutant_results(modules[name]))
+    return report(modules, chosen)
+
+
+def report(modules: dict[str, list[str]], chosen: list[str]) -> int:
+    """Print each module's score: killed / (mutants - equivalent - pending)."""
+    equivalents = equivalent_mutants()
+    print()
+    print(f"{'module':<24} {'mutants':>7} {'killed':>6} {'equiv.':>6} {'alive':>5} {'pending':>7} {'score':>6}")
+    alive: list[str] = []
+    known: set[str] = set()
+    for name in chosen:
+        results = mutant_results(modules[name])
+        known |= set(results)
+        status = {k: mutant_status(v) for k, v in results.items()}
+        killed = sum(1 for v in status.values() if v == "killed")
+        pending = sum(1 for v in status.values() if v == "pending")
+        equivalent = sum(1 for k, v in status.items() if k in equivalents and v not in ("killed", "pending"))
+        left = sorted((v, k) for k, v in status.items() if v not in ("killed", "pending") and k not in equivalents)
+        scored = killed + len(left)
+        score = f"{100.0 * killed / scored:.1f}%" if scored else "-"
+        line = f"{name:<24} {len(results):>7} {killed:>6} {equivalent:>6} {len(left):>5} {pending:>7} {score:>6}"
+        print(line, flush=True)
+        alive += [f"  {v:<10} {k}" for v, k in left]
+    if alive:
+        print(f"\nNot killed and not in {EQUIVALENTS.relative_to(ROOT)} (`mutmut show NAME` shows one):")
+        print("\n".join(alive))
+    prefixes = tuple(f"{name}." for name in chosen)
+    stale = sorted(k for k in equivalents if k.startswith(prefixes) and k not in known)
+    if stale:
+        print("\nListed as equivalent but not a mutant any more (renumbered after a code change?):")
+        print("\n".join(f"  {k}" for k in stale))
+    print("\nscore = killed / (killed + alive); equivalent and pending mutants are left out")
+    return 0
+
+
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in EXTRAS:
         print(__doc__.strip())
         return 2
     command, rest = argv[0], argv[1:]
     python = ensure_environment(EXTRAS[command])
+    if command == "mutate":
+        return mutate(python, rest)
     if command == "run":
         args = [str(python), "-m", "sim.evolve", *rest]
     elif command == "lint":
