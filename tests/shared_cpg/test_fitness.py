@@ -159,3 +159,9 @@ def test_one_sample_is_a_still_robot_and_omega_scales_the_path():
     a, b = point_navigation_fitness(moved, omega=0.0), point_navigation_fitness(moved, omega=1.0)
     assert a.fitness - b.fitness == pytest.approx(1.0, abs=1e-12)
     assert a.fitness == pytest.approx(SQRT2 - math.hypot(1.0, 2.0), abs=1e-12)
+
+
+def test_the_start_is_read_as_x_then_y():
+    # From (2, 0) towards (3, 0): half the way is 0.5 of progress (a start read as (y, y) gives 2.5).
+    score = point_navigation_fitness([(2.0, 0.0), (2.5, 0.0)], [(3.0, 0.0)], start=(2.0, 0.0), omega=0.0)
+    assert score.fitness == 0.5 and score.path_length == 0.5
