@@ -4,7 +4,7 @@
     python3 dev.py run [ARGS...]    # install the simulator and run ``python -m sim.evolve ARGS``
     python3 dev.py test [ARGS...]   # install everything and run the whole test suite (pytest ARGS)
     python3 dev.py lint             # ruff check and ruff format --check, as CI runs them
-    python3 dev.py mutate [MODULE...] [--nice N] [--children N]
+    python3 dev.py mutate [MODULE...] [--recheck] [--report]
                                     # mutation testing of the scientific core (docs/testing.md)
 
 Needs only Python 3.11+. The virtual environment is made once and reused; it is refreshed when
@@ -118,6 +118,9 @@ def mutate(python: Path, argv: list[str]) -> int:
     parser.add_argument("--nice", type=int, default=15, help="niceness of the mutation run (default 15)")
     parser.add_argument("--children", type=int, default=2, help="mutants tested at once (default 2)")
     parser.add_argument("--report", action="store_true", help="only print the scores of what has run")
+    parser.add_argument(
+        "--recheck", action="store_true", help="test the surviving mutants again (after adding tests to kill them)"
+    )
     args = parser.parse_args(argv)
     unknown = [m for m in args.modules if m not in modules]
     if unknown:
@@ -129,7 +132,8 @@ def mutate(python: Path, argv: list[str]) -> int:
         tried: set[str] = set()
         while True:
             results = mutant_results(modules[name])
-            pending = sorted(k for k, v in results.items() if mutant_status(v) == "pending" and k not in tried)
+            again = ("pending", "survived", "no tests") if args.recheck else ("pending",)
+            pending = sorted(k for k, v in results.items() if mutant_status(v) in again and k not in tried)
             if results and not pending:
                 break
             # Before the first run no mutant exists yet: a pattern makes mutmut create them.

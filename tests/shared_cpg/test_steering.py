@@ -124,3 +124,12 @@ def test_controller_steers_by_the_hinges_body_y():
     assert left_turn == [free[0], slowdown(theta) * free[1], free[2]]
     right_turn = Controller(robot).tick(-theta)
     assert right_turn == [free[0], free[1], slowdown(theta) * free[2]]
+
+
+def test_steer_passes_the_exponent_on_and_needs_one_side_per_output():
+    assert steer(OUTPUTS, SIDES, math.pi / 2, exponent=1) == [0.8, 0.5 * -0.6, 0.4]
+    assert steer(OUTPUTS, SIDES, -math.pi / 2, exponent=2) == [0.25 * 0.8, -0.6, 0.4]
+    with pytest.raises(ValueError):
+        steer(OUTPUTS, SIDES[:2], 0.5)
+    with pytest.raises(ValueError):
+        steer(OUTPUTS[:2], SIDES, 0.5)

@@ -383,3 +383,44 @@ def test_both_systems_differ_only_in_what_is_passed_on(tmp_path, known_landscape
         assert json.dumps(a["body_genotype"]) == json.dumps(b["body_genotype"])
     later = [(a, b) for a, b in zip(first, second, strict=True) if a["generation"] == 1]
     assert any(not np.array_equal(a["brain_inherited"], b["brain_inherited"]) for a, b in later)
+
+
+def _tables(connection) -> dict[str, list[tuple]]:
+    tables = {}
+    for table in ("robots", "population", "reevaluations", "learning_curves"):
+        tables[table] = [tuple(r) for r in connection.execute(f"SELECT * FROM {table} ORDER BY 1, 2, 3")]
+    tables["runs"] = [tuple(r) for r in connection.execute("SELECT run_id, last_generation, finished FROM runs")]
+    return tables
+
+
+@pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
+def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
+    tmp_path, known_landscape, monkeypatch, system
+):
+    whole, final = _evolve(tmp_path, system, "flat_2")
+    generation = Run._generation
+    for stop in range(1, LOOP.generations):
+        calls = []
+
+        def crash(self, g, *args, _stop=stop, _calls=calls):
+            if g == _stop:
+                raise KeyboardInterrupt
+            _calls.append(g)
+            return generation(self, g, *args)
+
+        path = tmp_path / f"stopped-{system}-{stop}.sqlite"
+        connection = storage.connect(path, create=True)
+        monkeypatch.setattr(Run, "_generation", crash)
+        with pytest.raises(KeyboardInterrupt):
+            Run(connection, system=system, env="flat_2", run_id=0, seed=SEED, config=LOOP).run()
+        monkeypatch.setattr(Run, "_generation", generation)
+        assert calls == list(range(stop))
+        resumed = Run(connection, system=system, env="flat_2", run_id=0, seed=SEED, config=LOOP).run()
+        assert _tables(connection) == _tables(whole)
+        assert [m.robot_id for m in resumed] == sorted(final)
+        for m in resumed:
+            np.testing.assert_array_equal(m.heritable, final[m.robot_id].heritable)
+            assert (m.fitness_before, m.fitness_after) == (
+                final[m.robot_id].fitness_before,
+                final[m.robot_id].fitness_after,
+            )

@@ -163,3 +163,30 @@ def test_a_worse_round_keeps_the_best_and_the_population():
     np.testing.assert_array_equal(state.best_vector, first[0])
     np.testing.assert_array_equal(state.population, first)
     assert state.best_reward == 3.0 and list(state.rewards) == [3.0, 2.0, 1.0]
+
+
+def test_ties_in_a_full_pool_keep_the_earlier_members():
+    # 10 members + 30 candidates with many equal rewards: an unstable sort would reorder the ties.
+    rewards = np.random.default_rng(0).integers(0, 3, size=40).astype(float)
+    state, first = revde.ask(revde.init(np.arange(3.0)), np.random.default_rng(5))
+    state = revde.tell(state, rewards[:10])
+    members = state.population.copy()
+    state, candidates = revde.ask(state, np.random.default_rng(6))
+    pool = np.vstack([members, candidates])
+    pool_rewards = np.concatenate([state.rewards, rewards[10:]])
+    order = sorted(range(40), key=lambda i: (-pool_rewards[i], i))[:10]
+    state = revde.tell(state, rewards[10:])
+    np.testing.assert_array_equal(state.population, pool[order])
+    np.testing.assert_array_equal(state.rewards, pool_rewards[order])
+
+
+def test_learn_uses_the_given_parameters():
+    calls = []
+
+    def objective(batch):
+        calls.append(len(batch))
+        return sphere(batch)
+
+    params = revde.RevDEParameters(population_size=4, iterations=3)
+    state = revde.learn(np.ones(2), objective, np.random.default_rng(0), params=params)
+    assert calls == [4, 12, 12] and len(state.history) == params.budget == 28
