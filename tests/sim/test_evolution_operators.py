@@ -18,7 +18,7 @@ import pytest
 
 from sim import brain_genotype as bg
 from sim import storage
-from sim.body_genotype import crossover, develop, genotype_from_dict, random_body_genotype
+from sim.body_genotype import NeatParameters, crossover, develop, genotype_from_dict, random_body_genotype
 from sim.body_genotype import mutate as mutate_body
 from sim.environments import change_generations, terrain_schedule
 from sim.evaluator import BodyEvaluator, EvaluationResult
@@ -424,3 +424,23 @@ def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
                 final[m.robot_id].fitness_before,
                 final[m.robot_id].fitness_after,
             )
+
+
+class ZeroDraws:
+    """A body generator whose every uniform draw is 0.0, the smallest value ``random()`` returns."""
+
+    def random(self):
+        return 0.0
+
+
+def test_a_probability_of_zero_never_varies_the_body_and_the_neat_settings_reach_the_mutation():
+    a, b = _parents(2.0, 1.0)
+    never = dataclasses.replace(PRESETS["paper"], body_crossover_probability=0.0, body_mutation_probability=0.0)
+    streams = {**_streams(7), "body": ZeroDraws()}
+    assert make_child_genotypes((a, b), streams, never)[0] == a.body_genotype
+    add_node = NeatParameters(add_node=1.0, add_connection=0.0, remove_connection=0.0, weight_mutation=0.0,
+                              activation_change=0.0)  # fmt: skip
+    grow = dataclasses.replace(never, body_mutation_probability=1.0, neat=add_node)
+    body = make_child_genotypes((a, b), _streams(8), grow)[0]  # default NEAT settings: a weight change here
+    assert len(body.nodes) == len(a.body_genotype.nodes) + 1
+    assert len(body.connections) == len(a.body_genotype.connections) + 2
