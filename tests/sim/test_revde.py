@@ -190,3 +190,28 @@ def test_learn_uses_the_given_parameters():
     params = revde.RevDEParameters(population_size=4, iterations=3)
     state = revde.learn(np.ones(2), objective, np.random.default_rng(0), params=params)
     assert calls == [4, 12, 12] and len(state.history) == params.budget == 28
+
+
+class ZeroUniforms:
+    """A generator whose uniform draws are all 0.0 (the smallest ``random()`` returns); triplets
+    come from a real generator."""
+
+    def __init__(self, seed: int):
+        self.real = np.random.default_rng(seed)
+
+    def choice(self, *args, **kwargs):
+        return self.real.choice(*args, **kwargs)
+
+    def random(self, shape):
+        return np.zeros(shape)
+
+
+def test_a_crossover_probability_of_zero_keeps_every_member_s_value():
+    params = revde.RevDEParameters(population_size=3, iterations=2, crossover_probability=0.0)
+    state, first = revde.ask(revde.init(np.zeros(4), params=params), np.random.default_rng(0))
+    state = revde.tell(state, np.array([3.0, 2.0, 1.0]))
+    _, candidates = revde.ask(state, ZeroUniforms(1))
+    replay = np.random.default_rng(1)
+    for t in range(3):
+        i, j, k = replay.choice(3, size=3, replace=False)
+        np.testing.assert_array_equal(candidates[3 * t : 3 * t + 3], state.population[[i, j, k]])
