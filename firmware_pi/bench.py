@@ -15,7 +15,6 @@ the same on a laptop and on the Pi:
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import Controller, load_robot
+from shared_cpg.cli import OneLineParser
 
 from .fake_bus import fake_servo_hat
 from .hardware import CameraSettings, default_hardware
@@ -150,7 +150,7 @@ def bench_sil(robot, duration_s: float) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m firmware_pi.bench", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m firmware_pi.bench", description=__doc__.splitlines()[0])
     p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot.json to time (default: the spider test vector)")
     p.add_argument(
         "--wall-s", type=float, default=5.0, help="length of the real-time scheduling run (default: %(default)s)"

@@ -25,6 +25,7 @@ import time
 from collections import Counter
 
 from .body import BRICK, CORE, HINGE
+from .cli import OneLineParser
 from .controller import Controller
 from .robot import Robot
 from .robot_json import RobotFileError, load_robot
@@ -136,7 +137,7 @@ def _angle(text: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m shared_cpg",
         description="Validate robot.json files and print the joint targets of their CPG brain "
         "(format: docs/robot-json.md).",

@@ -28,7 +28,6 @@ on each terrain, the wall time per evaluation, and picks the fastest setting wit
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import resource
@@ -53,6 +52,7 @@ from shared_cpg import (
     robot_to_dict,
 )
 from shared_cpg.body import child_frame, core_module
+from shared_cpg.cli import OneLineParser
 from shared_cpg.files import write_json_atomic
 from shared_cpg.terrains import TERRAIN_KINDS
 
@@ -401,7 +401,7 @@ def convergence(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark"
     )

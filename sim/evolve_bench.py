@@ -17,13 +17,13 @@ benchmark takes minutes; every assessment is a full-length evaluation.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import time
 
 import numpy as np
 
+from shared_cpg.cli import OneLineParser
 from shared_cpg.terrains import TERRAIN_KINDS
 from sim import revde
 from sim.body_genotype import develop, random_body_genotype
@@ -192,7 +192,7 @@ def storage_size(path: str, *, learners: int = 775, reevaluations: int = 125, se
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.evolve_bench", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m sim.evolve_bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--offspring", type=int, default=6, help="learners in the benchmark generation")
     parser.add_argument("--iterations", type=int, default=2, help="RevDE iterations per learner (paper: 10)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per assessment (paper: 60)")

@@ -23,13 +23,13 @@ Files are written atomically (temp + rename) as ``<env>-<system>-run<k>.robot.js
 
 from __future__ import annotations
 
-import argparse
 import sys
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
 from shared_cpg import Robot, robot_from_dict, save_robot
+from shared_cpg.cli import OneLineParser
 from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.provenance import git_version
 from shared_cpg.terrains import TERRAIN_KINDS
@@ -137,7 +137,7 @@ def export_best(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m sim.export",
         description="Export the best robot of every run in experiment databases as robot.json files, "
         "with their simulated fitness on flat and rugged terrain under the sim and physical protocols.",

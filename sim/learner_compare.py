@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from shared_cpg.cli import OneLineParser
 from sim import analysis, storage
 from sim.body_genotype import develop, genotype_from_dict, random_body_genotype
 from sim.brain_genotype import random_brain_genotype
@@ -224,7 +225,7 @@ def summarise(out: Path) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim.learner_compare", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m sim.learner_compare", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("results/learners"), help="results folder (resumable)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="study", help="protocol and learning budget")
     parser.add_argument("--bodies", type=int, default=6, help="random generation-0 bodies")

@@ -47,7 +47,6 @@ the scale times its paper-protocol fitness).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import math
@@ -60,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import SIM_TARGETS
+from shared_cpg.cli import OneLineParser
 from sim import analysis
 from sim.environments import ENVIRONMENTS
 
@@ -575,7 +575,7 @@ def json_config(e: Any) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m sim.reproduction",
         description="Test the paper's claims on a results folder: summary.csv, claims.md/csv and small figures.",
     )

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from shared_cpg.cli import OneLineParser
 from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
 from .claims import paper_claims
@@ -81,7 +81,7 @@ def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: st
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m sim.report",
         description=(
             "Build report.html (offline) with the paper's analyses from the experiment databases under "
