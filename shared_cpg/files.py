@@ -17,7 +17,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "temporary_sibling", "write_bytes_atomic", "write_json_atomic", "write_text_atomic"]
+__all__ = [
+    "atomic_path",
+    "publish",
+    "temporary_sibling",
+    "write_bytes_atomic",
+    "write_json_atomic",
+    "write_text_atomic",
+]
 
 
 def temporary_sibling(path: str | Path) -> Path:
@@ -40,6 +47,14 @@ def _fsync_folder(folder: Path) -> None:
         _fsync(folder)
 
 
+def publish(tmp: str | Path, path: str | Path) -> None:
+    """Flush the finished temporary file ``tmp`` to disk and put it in place of ``path`` in one
+    step (for writers that stream into a file over time, such as a video encoder)."""
+    _fsync(Path(tmp))
+    os.replace(tmp, path)
+    _fsync_folder(Path(path).parent)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path to write to; on success it replaces ``path``, on error it is removed.
@@ -54,12 +69,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     tmp = temporary_sibling(path)
     try:
         yield tmp
-        _fsync(tmp)
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_folder(path.parent)
 
 
 def write_bytes_atomic(path: str | Path, payload: bytes) -> None:

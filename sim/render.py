@@ -23,6 +23,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from shared_cpg.files import publish, temporary_sibling
+
 NO_GL_MESSAGE = "no offscreen GL backend (set MUJOCO_GL=egl or install libosmesa6)"
 
 
@@ -63,7 +65,7 @@ class VideoWriter:
 
     def __init__(self, path: str | Path, *, fps: float, width: int, height: int):
         self.path = Path(path)
-        self.tmp = self.path.with_name(self.path.stem + ".part" + (self.path.suffix or ".mp4"))
+        self.tmp = temporary_sibling(self.path.with_suffix(self.path.suffix or ".mp4"))
         self.width, self.height = width, height
         self._ffmpeg = None
         self._cv = None
@@ -108,7 +110,7 @@ class VideoWriter:
             self._cv.release()
             ok = True
         if keep and ok:
-            os.replace(self.tmp, self.path)
+            publish(self.tmp, self.path)
         else:
             self.tmp.unlink(missing_ok=True)
             if keep:
