@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import Controller, load_robot
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, number
 
 from .fake_bus import fake_servo_hat
 from .hardware import CameraSettings, default_hardware
@@ -153,7 +153,10 @@ def main(argv: list[str] | None = None) -> int:
     p = OneLineParser(prog="python -m firmware_pi.bench", description=__doc__.splitlines()[0])
     p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot.json to time (default: the spider test vector)")
     p.add_argument(
-        "--wall-s", type=float, default=5.0, help="length of the real-time scheduling run (default: %(default)s)"
+        "--wall-s",
+        type=number(0.0, 3600.0, low_open=True),
+        default=5.0,
+        help="length of the real-time scheduling run (default: %(default)s)",
     )
     p.add_argument("--sil", action="store_true", help="also time a software-in-the-loop run (needs the [sim] extra)")
     args = p.parse_args(argv)

@@ -33,6 +33,10 @@ import numpy as np
 
 from .hardware import CameraSettings
 
+# OpenCV's own warnings ("can't open camera by index") would print before the one line that says
+# what is wrong; every failure to open or read a source is reported by CameraError instead.
+cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+
 
 class CameraError(RuntimeError):
     """The camera cannot be opened or read; the message is one line."""

@@ -44,7 +44,8 @@ import argparse
 import contextlib
 import datetime as _dt
 import io
-import math
+import json
+import os
 import signal
 import sys
 import threading
@@ -53,8 +54,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, number, output_file, seed
 from shared_cpg.files import write_json_atomic
+from shared_cpg.outputs import describe_os_error, starts_with
 from shared_cpg.terrains import TERRAIN_KINDS
 
 from .hardware import Hardware
@@ -64,6 +66,22 @@ from .session import InputError, RunResult, Stopped, load_inputs, plan_lines, ru
 __all__ = ["PLANTS", "InputError", "RunResult", "load_inputs", "main", "plan_lines", "run"]
 
 PLANTS = ("hardware", "fake", "sim")
+#: Ranges of the options (checked before anything moves). A watchdog shorter than 50 ms trips on
+#: ordinary scheduling jitter; it must also outlast one control period of the robot.
+MAX_DURATION_S = 3600.0
+MIN_WATCHDOG_S = 0.05
+MAX_WATCHDOG_S = 10.0
+MAX_NEUTRAL_HOLD_S = 10.0
+MAX_IMAGE_HZ = 30.0
+
+
+def _is_bus_log(path: Path) -> bool:
+    """An earlier --bus-log (the fake PCA9685's state), which a new run may replace."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return False
+    return isinstance(data, dict) and {"pulses_us", "log"} <= set(data)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -85,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--duration",
-        type=float,
+        type=number(0.0, MAX_DURATION_S, low_open=True),
         default=24.0,
         metavar="S",
         help="run length in seconds (default: %(default)s, the physical protocol)",
@@ -114,22 +132,24 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--image-hz",
-        type=float,
+        type=number(0.0, MAX_IMAGE_HZ),
         default=2.0,
         metavar="HZ",
         help="camera JPEGs per second in the log, 0 for none (default: %(default)s)",
     )
     p.add_argument(
         "--bus-log",
+        type=output_file("a bus log", _is_bus_log),
         metavar="PATH.json",
         help="fake/sim plants: write the fake PCA9685's registers and write log here at the end",
     )
     p.add_argument(
         "--terrain", choices=TERRAIN_KINDS, default="flat", help="sim plant: the ground (default: %(default)s)"
     )
-    p.add_argument("--seed", type=int, default=0, help="sim plant: terrain seed (default: %(default)s)")
+    p.add_argument("--seed", type=seed(), default=0, help="sim plant: terrain seed (default: %(default)s)")
     p.add_argument(
         "--plot",
+        type=output_file("a PNG picture", starts_with(b"\x89PNG")),
         metavar="PATH.png",
         help="sim plant: draw the run's path beside sim.evaluate's (pose steering), with the targets",
     )
@@ -138,14 +158,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--watchdog",
-        type=float,
+        type=number(MIN_WATCHDOG_S, MAX_WATCHDOG_S),
         default=0.5,
         metavar="S",
         help="turn outputs off if the loop stalls this long (default: %(default)s)",
     )
     p.add_argument(
         "--neutral-hold",
-        type=float,
+        type=number(0.0, MAX_NEUTRAL_HOLD_S),
         default=0.5,
         metavar="S",
         help="hold the neutral pose this long before PWM off (default: %(default)s)",
@@ -188,9 +208,13 @@ def main(
         stop.set()
 
     try:
-        if not (math.isfinite(args.duration) and args.duration > 0):
-            raise InputError(f"--duration: expected a positive number of seconds, got {args.duration}")
         robot, hardware = load_inputs(args.robot, args.hardware)
+        period_s = 1.0 / robot.control_hz
+        if args.watchdog <= period_s:
+            raise InputError(
+                f"--watchdog: expected more than one control period ({period_s:g} s at {robot.control_hz:g} Hz), "
+                f"got {args.watchdog:g}"
+            )
         if args.dry_run:
             for line in plan_lines(robot, hardware, duration_s=args.duration):
                 print(line)
@@ -202,6 +226,12 @@ def main(
         for option, value in (("--log", args.log), ("--bus-log", args.bus_log), ("--plot", args.plot)):
             if value is not None and not Path(value).resolve().parent.is_dir():
                 raise InputError(f"{option}: expected a path in an existing directory, got {value}")
+            if value is not None and not os.access(Path(value).resolve().parent, os.W_OK | os.X_OK):
+                raise InputError(f"{option} {value}: the folder is not writable")
+        if args.log is not None and Path(args.log).exists():
+            raise InputError(
+                f"--log {args.log}: exists; an earlier run's log is never overwritten (name a new file or a folder)"
+            )
         if args.plot is not None and args.plant != "sim":
             raise InputError("--plot: only the sim plant has a trajectory to draw (use --plant sim)")
         if threading.current_thread() is threading.main_thread():
@@ -301,6 +331,12 @@ def main(
         return 1
     except BrokenPipeError:  # stdout piped into `head`: nothing left to tell anyone
         sys.stderr.close()
+        return 1
+    except OSError as error:  # a full or failing disk under the log: the servos are already neutral and off
+        where = f"--log {args.log}" if args.log is not None else "the run"
+        part = Path(f"{args.log}.part") if args.log is not None else None
+        kept = f"; the partial log is kept as {part}" if part is not None and part.exists() else ""
+        print(f"error: {where}: {describe_os_error(error)} (servos neutral, then off){kept}", file=sys.stderr)
         return 1
     except Exception as error:  # the servos are already neutral and off (finally in the loop)
         traceback.print_exc()

@@ -33,6 +33,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from firmware_pi.hardware import FORMAT as HARDWARE_FORMAT
 from firmware_pi.hardware import (
     PULSE_RANGE_US,
     Hardware,
@@ -45,7 +46,8 @@ from firmware_pi.hardware import (
     save_hardware,
 )
 from firmware_pi.servos import ServoBank, ServoBusError, open_servo_bank, pulse_for_angle
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, number, output_file
+from shared_cpg.outputs import json_of_format
 
 HELP = __doc__.split("Commands (one per line, Enter to send):")[1].split("\n\n")[1]
 
@@ -168,8 +170,17 @@ def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[
     parser.add_argument(
         "--robot", help="robot.json: start a new hardware file for its hinges if --hardware does not exist"
     )
-    parser.add_argument("--out", help="where to write the result (default: the --hardware file)")
-    parser.add_argument("--step", type=float, default=10.0, help="default trim/jog step in microseconds (default 10)")
+    parser.add_argument(
+        "--out",
+        type=output_file("a hardware file", json_of_format(HARDWARE_FORMAT)),
+        help="where to write the result (default: the --hardware file)",
+    )
+    parser.add_argument(
+        "--step",
+        type=number(0.0, 500.0, low_open=True),
+        default=10.0,
+        help="default trim/jog step in microseconds (default 10)",
+    )
     parser.add_argument(
         "--fake-bus", action="store_true", help="drive the register-level fake PCA9685 instead of the Pi's I2C bus"
     )

@@ -25,7 +25,7 @@ import time
 from collections import Counter
 
 from .body import BRICK, CORE, HINGE
-from .cli import OneLineParser
+from .cli import OneLineParser, integer, number
 from .controller import Controller
 from .robot import Robot
 from .robot_json import RobotFileError, load_robot
@@ -106,24 +106,8 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _ticks(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number of ticks, got {text!r}") from None
-    if not 1 <= value <= 10_000_000:
-        raise argparse.ArgumentTypeError(f"expected 1 to 10000000 ticks, got {text!r}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and 0 <= value <= 3600):
-        raise argparse.ArgumentTypeError(f"expected seconds in [0, 3600], got {text!r}")
-    return value
+_ticks = integer(1, 10_000_000)
+_seconds = number(0.0, 3600.0)
 
 
 def _angle(text: str) -> float:
@@ -138,6 +122,7 @@ def _angle(text: str) -> float:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
+        formatter_class=argparse.HelpFormatter,
         prog="python -m shared_cpg",
         description="Validate robot.json files and print the joint targets of their CPG brain "
         "(format: docs/robot-json.md).",

@@ -275,3 +275,53 @@ def writer_lock(folder: str | Path, *, tool: str, option: str | None = "--out") 
         yield
     finally:
         os.close(fd)  # closing the descriptor releases the lock
+
+
+# --- single output files -------------------------------------------------------------------------
+
+
+def json_of_format(fmt: str):
+    """A test for :func:`check_output_file`: the file is a JSON document with ``"format": fmt``."""
+
+    def test(path: Path) -> bool:
+        try:
+            with open(path, "rb") as f:
+                data = json.loads(f.read(4_000_000))
+        except (OSError, ValueError, RecursionError):
+            return False
+        return isinstance(data, dict) and data.get("format") == fmt
+
+    return test
+
+
+def starts_with(*magics: bytes, offset: int = 0):
+    """A test for :func:`check_output_file`: the file's bytes at ``offset`` start with one of ``magics``."""
+
+    def test(path: Path) -> bool:
+        try:
+            with open(path, "rb") as f:
+                f.seek(offset)
+                head = f.read(max(len(m) for m in magics))
+        except OSError:
+            return False
+        return any(head.startswith(m) for m in magics)
+
+    return test
+
+
+def check_output_file(path: str | Path, *, kind: str, is_own, option: str | None = "--out") -> Path:
+    """A file a command is about to write: absent, or a file of the same kind (``is_own(path)``,
+    e.g. an earlier calibration), which it replaces. A file of any other kind (a robot file
+    named as a calibration's ``--out``, say) is refused with one line.
+
+    Raises:
+        OutputError: the path is a folder, or an existing file of another kind.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{_where(path, option)}: is a folder, expected a file")
+    if (path.exists() or path.is_symlink()) and not is_own(path):
+        raise OutputError(
+            f"{_where(path, option)}: exists and is not {kind}; it is never overwritten (choose another name)"
+        )
+    return path

@@ -24,6 +24,12 @@ FORMAT = "robot.json"
 VERSION = 1
 SUPPORTED_VERSIONS = (1,)
 
+#: The ranges the code runs (docs/robot-json.md): the CPG's exact propagation stays accurate and
+#: finite for |weight| x 13 / control_hz up to about 1e7, the firmware and MuJoCo tick at 1 to 1000 Hz.
+WEIGHT_MAX = 1e6
+CONTROL_HZ_MIN = 1.0
+CONTROL_HZ_MAX = 1000.0
+
 _TOP_KEYS = {"format", "version", "id", "control_hz", "body", "brain", "meta"}
 _MODULE_KEYS = {"id", "type", "parent", "face", "rotation"}
 
@@ -46,9 +52,9 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
         )
     r.obj(top, "", allowed=_TOP_KEYS, required=("id", "body", "brain"))
     robot_id = r.string(top["id"], "id")
-    control_hz = r.number(top.get("control_hz", DEFAULT_CONTROL_HZ), "control_hz")
-    if not 0 < control_hz <= 1000:
-        raise r.fail("control_hz", f"expected a rate in (0, 1000] Hz, got {control_hz!r}")
+    control_hz = r.number(
+        top.get("control_hz", DEFAULT_CONTROL_HZ), "control_hz", low=CONTROL_HZ_MIN, high=CONTROL_HZ_MAX
+    )
     meta = top.get("meta", {})
     r.obj(meta, "meta")
     bad = first_non_finite(meta, "meta")
@@ -106,7 +112,7 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
             raise r.fail(f"{where}.module", f"expected the id of a hinge module, got {module_id}")
         if module_id in weights:
             raise r.fail(f"{where}.module", f"hinge {module_id} is listed twice")
-        weights[module_id] = r.number(h["weight"], f"{where}.weight")
+        weights[module_id] = r.number(h["weight"], f"{where}.weight", low=-WEIGHT_MAX, high=WEIGHT_MAX)
     missing = [m for m in hinge_ids if m not in weights]
     if missing:
         raise r.fail("brain.hinges", f"expected a weight for every hinge; hinge {missing[0]} has none")
@@ -122,7 +128,7 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
             if module_id not in order:
                 raise r.fail(f"{where}.{key}", f"expected the id of a hinge module, got {module_id}")
             ends.append(order[module_id])
-        weight = r.number(c["weight"], f"{where}.weight")
+        weight = r.number(c["weight"], f"{where}.weight", low=-WEIGHT_MAX, high=WEIGHT_MAX)
         a, b = ends
         if a > b:
             a, b, weight = b, a, -weight  # x_from' += w x_to is x_to' -= w x_from

@@ -15,7 +15,12 @@ from typing import Any
 class DataFileError(ValueError):
     """A data file that cannot be used; the message is one line naming the file and the field."""
 
+    #: A message quoting a 10 kB string from the file is cut to this many characters.
+    MAX_MESSAGE = 240
+
     def __init__(self, source: str, field: str, message: str):
+        field = field if len(field) <= 80 else field[:77] + "..."
+        message = message if len(message) <= self.MAX_MESSAGE else message[: self.MAX_MESSAGE - 3] + "..."
         super().__init__(f"{source}: {field}: {message}")
         self.source = source
         self.field = field
@@ -35,6 +40,13 @@ def describe(value: Any) -> str:
     if isinstance(value, list):
         return "an array"
     return "an object"
+
+
+def _short(value: Any) -> str:
+    """``repr`` of a number, kept short: a 4000-digit integer is named by its size."""
+    if isinstance(value, int) and value.bit_length() > 200:
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+    return repr(value)
 
 
 def is_int(value: Any) -> bool:
@@ -114,7 +126,7 @@ class FieldReader:
         if not is_int(value):
             raise self.fail(field, f"expected an integer, got {describe(value)}")
         if (low is not None and value < low) or (high is not None and value > high):
-            raise self.fail(field, f"expected an integer in [{low}, {high}], got {value}")
+            raise self.fail(field, f"expected an integer in [{low}, {high}], got {_short(value)}")
         return value
 
     def number(
@@ -122,8 +134,12 @@ class FieldReader:
     ) -> float:
         if not is_number(value):
             raise self.fail(field, f"expected a number, got {describe(value)}")
-        if not math.isfinite(value):
-            raise self.fail(field, f"expected a finite number, got {value!r}")
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:  # an integer beyond any double
+            finite = False
+        if not finite:
+            raise self.fail(field, f"expected a finite number, got {_short(value)}")
         too_low = low is not None and (value <= low if open_low else value < low)
         if too_low or (high is not None and value > high):
             bracket = "(" if open_low else "["

@@ -52,7 +52,7 @@ from shared_cpg import (
     robot_to_dict,
 )
 from shared_cpg.body import child_frame, core_module
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, number, output_path, workers
 from shared_cpg.files import write_json_atomic
 from shared_cpg.terrains import TERRAIN_KINDS
 
@@ -422,26 +422,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="ROBOT.json",
         help="measure how far joints exceed the servo's no-load speed, at the default and the legacy settings",
     )
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    parser.add_argument("--workers", type=workers(), default=2, help="worker processes (default: 2)")
     parser.add_argument(
-        "--robots", type=int, help="robots in the convergence study (default: 20) or the fidelity study (default: 60)"
+        "--robots",
+        type=integer(3, 10_000),
+        help="robots in the convergence study (default: 20) or the fidelity study (default: 60)",
     )
     parser.add_argument(
-        "--duration", type=float, default=60.0, help="simulated seconds per convergence evaluation (default: 60)"
+        "--duration",
+        type=number(0.0, 3600.0, low_open=True),
+        default=60.0,
+        help="simulated seconds per convergence evaluation (default: 60)",
     )
-    parser.add_argument("--repeats", type=int, default=3, help="timing repeats, best taken (default: 3)")
+    parser.add_argument("--repeats", type=integer(1, 1000), default=3, help="timing repeats, best taken (default: 3)")
     parser.add_argument(
         "--terrain",
         choices=TERRAIN_KINDS,
         action="append",
         help="speed: only this terrain (repeatable; default: both)",
     )
-    parser.add_argument("--save", metavar="FILE.json", help="convergence: also write the raw fitnesses to this file")
+    parser.add_argument(
+        "--save", type=output_path, metavar="FILE.json", help="convergence: also write the raw fitnesses to this file"
+    )
     args = parser.parse_args(argv)
-    if args.workers < 1:
-        parser.error("--workers: expected at least 1")
-    if args.robots is not None and args.robots < 3:
-        parser.error("--robots: expected at least 3")
     if args.servo_speed:
         servo_speeds(args.servo_speed, physics_rows=(LEGACY_PHYSICS, PhysicsSettings()), duration_s=args.duration)
         return 0

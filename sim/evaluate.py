@@ -7,7 +7,10 @@ Examples::
     python -m sim.evaluate robot.json --targets 1,0 1,1 --duration 30 --video run.mp4
 
 Bad input (an unreadable or malformed robot file, an unknown option, a bad number) prints one
-line naming what is wrong and exits with code 2. ``--video`` without an offscreen GL backend
+line naming what is wrong and exits with code 2. A simulation that went unstable (MuJoCo's bad
+acceleration warning, NaN, a runaway or flying core) is reported as such (``UNSTABLE`` line;
+``"unstable": true`` and the reason in ``--json``) and exits with code 1: its fitness is the
+failure marker, not a score. ``--video`` without an offscreen GL backend
 says so on stderr and evaluates without a video (exit 0).
 """
 
@@ -17,30 +20,30 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
-from shared_cpg.cli import USAGE_ERROR, OneLineParser
+from shared_cpg.cli import USAGE_ERROR, OneLineParser, existing_file, number, output_file, seed
+from shared_cpg.outputs import starts_with
 from shared_cpg.terrains import TERRAIN_KINDS
 
 from .render import choose_gl_backend
 
+#: Target coordinates lie in the 10 x 10 m arena.
+_COORDINATE = number(-5.0, 5.0)
+#: An hour of simulated time at most; timesteps the physics runs well (docs/physics.md).
+DURATION = number(0.0, 3600.0, low_open=True)
+TIMESTEP = number(1e-5, 0.01)
+#: Exit code of a run whose simulation went unstable: its fitness is a failure marker, not a score.
+UNSTABLE = 1
+
 
 def _target(text: str) -> tuple[float, float]:
     try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y in metres (like 1,-1), got {text!r}") from None
+        x, y = (_COORDINATE.parse(v) for v in text.split(","))
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(
+            f"expected X,Y in metres inside the arena (-5 to 5, like 1,-1), got {text!r}"
+        ) from None
     return x, y
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,25 +53,28 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate one robot (robot.json) on the point-navigation task and print its fitness "
         "(SPEC 5: F = progress to the targets - 0.1 x path length).",
     )
-    parser.add_argument("robot", type=Path, help="the robot.json file to evaluate")
+    parser.add_argument("robot", type=existing_file, help="the robot.json file to evaluate")
     parser.add_argument("--terrain", default="flat", choices=TERRAIN_KINDS, help="ground (default: flat)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the rugged terrain's bumps (default: 0)")
+    parser.add_argument("--seed", type=seed(), default=0, help="seed of the rugged terrain's bumps (default: 0)")
     parser.add_argument(
         "--protocol",
         default="sim",
         choices=("sim", "physical"),
         help="sim: 60 s, targets (1,-1) (0,-2); physical: 24 s, targets (0.4,0) (0,-0.4), as on the floor (default: sim)",
     )
-    parser.add_argument("--duration", type=_positive, metavar="S", help="simulated seconds (default: the protocol's)")
+    parser.add_argument("--duration", type=DURATION, metavar="S", help="simulated seconds (default: the protocol's)")
     parser.add_argument(
         "--targets", type=_target, nargs="+", metavar="X,Y", help="targets in order, metres (default: the protocol's)"
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
     parser.add_argument(
-        "--video", type=Path, metavar="OUT.mp4", help="also render the run to a video (needs EGL or OSMesa)"
+        "--video",
+        type=output_file("a video", starts_with(b"ftyp", offset=4)),
+        metavar="OUT.mp4",
+        help="also render the run to a video (needs EGL or OSMesa)",
     )
     parser.add_argument(
-        "--timestep", type=_positive, metavar="S", help="physics timestep in seconds (default: the chosen setting)"
+        "--timestep", type=TIMESTEP, metavar="S", help="physics timestep in seconds (default: the chosen setting)"
     )
     parser.add_argument(
         "--integrator",
@@ -152,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         if video_written:
             document["video"] = str(args.video)
         print(json.dumps(document, allow_nan=False))
-        return 0
+        return UNSTABLE if result.unstable else 0
     final = result.trajectory[-1] if result.trajectory else (0.0, float("nan"), float("nan"))
     targets = " ".join(f"({x:g}, {y:g})" for x, y in protocol.targets) or "none"
     print(
@@ -169,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(result.trajectory)} samples at {protocol.sample_hz:g} Hz, {wall_s:.2f} s wall time")
     if video_written:
         print(f"video: {args.video}")
-    return 0
+    return UNSTABLE if result.unstable else 0
 
 
 if __name__ == "__main__":

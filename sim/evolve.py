@@ -35,7 +35,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, existing_file, integer, max_workers, output_path, seed, workers
 from shared_cpg.files import atomic_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error, writer_lock
 from shared_cpg.provenance import git_version
@@ -59,6 +59,8 @@ from sim.learners import DEFAULT_LEARNER, LEARNERS
 from sim.parallel import process_pool
 
 TOOL = "sim.evolve"
+#: Repetitions one command may run (the paper: 10 per experiment).
+MAX_RUNS = 10_000
 PROGRESS_PNG = "progress.png"
 
 
@@ -83,24 +85,26 @@ def build_parser() -> argparse.ArgumentParser:
         f"{', '.join(ENVIRONMENTS)}, several comma-separated (run k of each before run k + 1 of any), "
         "or all = the six of the paper",
     )  # fmt: skip
-    parser.add_argument("--runs", type=int, default=1, help="repetitions per environment and system (the paper: 10)")
     parser.add_argument(
-        "--first-run", type=int, default=0, metavar="K",
+        "--runs", type=integer(1, MAX_RUNS), default=1, help="repetitions per environment and system (the paper: 10)"
+    )
+    parser.add_argument(
+        "--first-run", type=integer(0, MAX_RUNS), default=0, metavar="K",
         help="number the runs K..K+runs-1 (to split one experiment's repetitions over several commands; "
         "run K gives the same result whichever command runs it)",
     )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=0, help="experiment seed; every random choice derives from it")
+    parser.add_argument("--seed", type=seed(), default=0, help="experiment seed; every random choice derives from it")
     parser.add_argument(
         "--preset", choices=tuple(PRESETS), default="quick",
         help="paper = the numbers of docs/spec.md (mu 50, lambda 25, 30 generations, 280 x 60 s assessments per robot); "
         "quick = smoke scale (minutes); micro = seconds, for tests",
     )  # fmt: skip
     parser.add_argument(
-        "--config", type=Path, metavar="FILE",
+        "--config", type=existing_file, metavar="FILE",
         help='JSON (or .toml) object overriding preset fields, e.g. {"generations": 10, "learning": {"iterations": 5}}',
     )  # fmt: skip
     parser.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1,
+        "--workers", type=workers(), default=min(os.cpu_count() or 1, max_workers()),
         help="local worker processes (1 = evaluate in this process); with --executor dask and no --scheduler, LocalCluster workers",
     )  # fmt: skip
     parser.add_argument(
@@ -112,7 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="dask scheduler address, e.g. tcp://10.0.0.1:8786 (workers started with `dask worker ADDRESS`); "
         "without it --executor dask starts a LocalCluster",
     )  # fmt: skip
-    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder for databases and best robots")
+    parser.add_argument(
+        "--out", type=output_path, default=Path("results"), help="output folder for databases and best robots"
+    )
     parser.add_argument(
         "--resume", action="store_true",
         help="continue the experiments in --out after their last committed generation (same options needed)",
@@ -242,11 +248,16 @@ def _config_document(path: Path) -> dict[str, Any]:
             return tomllib.loads(text)
         except tomllib.TOMLDecodeError as error:
             raise ConfigError(f"{path}: expected valid TOML ({error})") from None
+        except RecursionError:
+            raise ConfigError(f"{path}: expected a configuration, got nesting too deep to read") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as error:
         where = f"line {error.lineno} column {error.colno}"
         raise ConfigError(f"{path}: {where}: expected valid JSON ({error.msg})") from None
+    except (RecursionError, ValueError) as error:  # nesting too deep; an integer of 5000 digits
+        what = "nesting too deep to read" if isinstance(error, RecursionError) else str(error)[:80]
+        raise ConfigError(f"{path}: expected a configuration, got {what}") from None
 
 
 def resumed_config(
@@ -362,12 +373,6 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
-    if args.runs < 1:
-        return _fail("--runs: expected at least 1")
-    if args.first_run < 0:
-        return _fail("--first-run: expected 0 or more")
-    if args.workers < 1:
-        return _fail("--workers: expected at least 1")
     if args.scheduler and args.executor != "dask":
         return _fail("--scheduler: only used with --executor dask")
     try:

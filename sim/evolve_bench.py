@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, max_workers, number, output_path, seed, workers
 from shared_cpg.terrains import TERRAIN_KINDS
 from sim import revde
 from sim.body_genotype import develop, random_body_genotype
@@ -193,14 +193,24 @@ def storage_size(path: str, *, learners: int = 775, reevaluations: int = 125, se
 
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m sim.evolve_bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--offspring", type=int, default=6, help="learners in the benchmark generation")
-    parser.add_argument("--iterations", type=int, default=2, help="RevDE iterations per learner (paper: 10)")
-    parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per assessment (paper: 60)")
-    parser.add_argument("--terrain", choices=TERRAIN_KINDS, default="flat")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--offspring", type=integer(1, 1000), default=6, help="learners in the benchmark generation")
     parser.add_argument(
-        "--storage", metavar="PATH", help="only measure the database size of one paper-scale run at PATH"
+        "--iterations", type=integer(1, 1000), default=2, help="RevDE iterations per learner (paper: 10)"
+    )
+    parser.add_argument(
+        "--duration",
+        type=number(0.0, 3600.0, low_open=True),
+        default=60.0,
+        help="simulated seconds per assessment (paper: 60)",
+    )
+    parser.add_argument("--terrain", choices=TERRAIN_KINDS, default="flat")
+    parser.add_argument("--workers", type=workers(), default=min(os.cpu_count() or 1, max_workers()))
+    parser.add_argument("--seed", type=seed(), default=0)
+    parser.add_argument(
+        "--storage",
+        type=output_path,
+        metavar="PATH",
+        help="only measure the database size of one paper-scale run at PATH",
     )
     parser.add_argument(
         "--project", metavar="PRESET", choices=tuple(PRESETS),

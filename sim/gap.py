@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared_cpg import Robot, RobotFileError, load_robot, robot_sha256
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, output_path, seed
+from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import RealRun, TrackedRunError, load_tracked_run
 
@@ -282,18 +283,28 @@ Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|.</p
 """
 
 
+GAP_FILES = ("fitness_boxplot.png", "trajectories.png", "gap.json", "report.html")
+
+
 def write_report(entries: list[GapEntry], out: Path) -> None:
-    """Write gap.json, the two PNGs and report.html into ``out`` (each file atomically)."""
+    """Write gap.json, the two PNGs and report.html into ``out`` (each file atomically).
+
+    Raises:
+        OutputError: ``out`` cannot be written, or holds a file of that name that sim.gap did not write.
+    """
     from shared_cpg.files import write_bytes_atomic, write_json_atomic
 
     boxes, paths = boxplot_png(entries), trajectories_png(entries)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = OutputFolder(out, tool="sim.gap")
+    folder.create()
+    folder.check_writable(GAP_FILES)
     write_bytes_atomic(out / "fitness_boxplot.png", boxes)
     write_bytes_atomic(out / "trajectories.png", paths)
     write_json_atomic(
         out / "gap.json", {"format": "reality-gap", "version": 1, "entries": [e.to_dict() for e in entries]}
     )
     write_bytes_atomic(out / "report.html", report_html(entries).encode("utf-8"))
+    folder.record(GAP_FILES)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -308,20 +319,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--terrain", action="append", choices=TERRAINS, help="terrain(s) to compare (default: every one with runs)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rugged terrain (default 0)")
-    parser.add_argument("--out", default="gap_report", help="report folder (default gap_report)")
+    parser.add_argument("--seed", type=seed(), default=0, help="seed of the simulated rugged terrain (default 0)")
+    parser.add_argument("--out", type=output_path, default="gap_report", help="report folder (default gap_report)")
     args = parser.parse_args(argv)
     terrains = tuple(dict.fromkeys(args.terrain)) if args.terrain else None
     entries: list[GapEntry] = []
     try:
+        OutputFolder(args.out, tool="sim.gap").check_writable(GAP_FILES)  # before the simulations
         robots = [(load_robot(p), p) for p in args.robot]
         for robot, path in robots:
             for terrain, runs in find_real_runs(Path(args.real), robot, terrains, robot_path=path).items():
                 entries.append(compare(robot, terrain, runs, seed=args.seed))
-    except (RobotFileError, GapInputError) as error:
+    except (RobotFileError, GapInputError, OutputError) as error:
         print(error, file=sys.stderr)
         return 2
-    write_report(entries, Path(args.out))
+    try:
+        write_report(entries, Path(args.out))
+    except OutputError as error:
+        print(error, file=sys.stderr)
+        return 2
     for e in entries:
         loss = "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
         note = "" if len(e.runs) == RUNS_PER_ROBOT else f" (SPEC 9 asks for {RUNS_PER_ROBOT} runs)"

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, number, output_path
 
 if TYPE_CHECKING:
     from tracking.track import TrackedRun
@@ -169,10 +169,15 @@ def main(argv: list[str] | None = None) -> int:
         default="examples/snake.robot.json",
         help="robot.json to simulate (default examples/snake.robot.json)",
     )
-    parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion to render (default 8)")
-    parser.add_argument("--keep", help="keep the rendered video and outputs in this folder")
-    parser.add_argument("--noise", type=float, default=2.5, help="sensor noise, grey levels (default 2.5)")
-    parser.add_argument("--blur", type=float, default=0.7, help="optical blur sigma, pixels (default 0.7)")
+    parser.add_argument(
+        "--duration",
+        type=number(0.0, 600.0, low_open=True),
+        default=8.0,
+        help="seconds of motion to render (default 8)",
+    )
+    parser.add_argument("--keep", type=output_path, help="keep the rendered video and outputs in this folder")
+    parser.add_argument("--noise", type=number(0.0, 100.0), default=2.5, help="sensor noise, grey levels (default 2.5)")
+    parser.add_argument("--blur", type=number(0.0, 20.0), default=0.7, help="optical blur sigma, pixels (default 0.7)")
     args = parser.parse_args(argv)
 
     from tracking.calibration_files import load_camera

@@ -18,7 +18,6 @@ the file, the field and what was expected; writers are atomic (temp file + renam
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg.files import write_json_atomic
-from shared_cpg.strict_json import DataFileError
+from shared_cpg.strict_json import DataFileError, describe, is_int, is_number, parse
 
 CAMERA_FORMAT = "camera-calibration"
 FLOOR_LAYOUT_FORMAT = "floor-layout"
@@ -208,6 +207,17 @@ def save_floor(floor: FloorCalibration, path: str | Path) -> None:
 # ---------------------------------------------------------------------------------------- reading
 
 
+#: No integer in a calibration file (pixels, counts, tag ids) is larger than this.
+INTEGER_MAX = 1_000_000
+
+
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer beyond any double
+        return False
+
+
 class _Reader:
     def __init__(self, source: str):
         self.source = source
@@ -221,10 +231,8 @@ class _Reader:
         except (OSError, UnicodeDecodeError) as error:
             reason = error.strerror if isinstance(error, OSError) else str(error)
             raise self.fail("file", f"expected a readable UTF-8 JSON file ({reason})") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as error:
-            raise self.fail(f"line {error.lineno} column {error.colno}", f"expected valid JSON ({error.msg})") from None
+        # The toolkit's one strict JSON reader: duplicate keys, deep nesting and bad JSON are one line.
+        data = parse(text, source=self.source, error=CalibrationFileError, what=f"a {expected_format} file")
         if not isinstance(data, dict):
             raise self.fail("document", "expected a JSON object")
         kind = data.get("format")
@@ -243,15 +251,20 @@ class _Reader:
         return data
 
     def number(self, value: Any, field: str, *, positive: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(field, f"expected a finite number, got {value!r}")
+        if not is_number(value) or not _finite(value):
+            raise self.fail(
+                field,
+                f"expected a finite number, got {describe(value) if not is_int(value) else 'an integer beyond a double'}",
+            )
         if positive and value <= 0:
             raise self.fail(field, f"expected a positive number, got {value!r}")
         return float(value)
 
     def integer(self, value: Any, field: str) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(field, f"expected an integer, got {value!r}")
+        if not is_int(value):
+            raise self.fail(field, f"expected an integer, got {describe(value)}")
+        if abs(value) > INTEGER_MAX:
+            raise self.fail(field, f"expected an integer from {-INTEGER_MAX} to {INTEGER_MAX}")
         return value
 
     def vector(self, value: Any, field: str, length: int) -> tuple[float, ...]:

@@ -24,9 +24,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, number, output_file
+from shared_cpg.outputs import json_of_format
 
-from .calibration_files import CameraCalibration, save_camera
+from .calibration_files import CAMERA_FORMAT, CameraCalibration, save_camera
 from .source import FrameSource, SourceError
 
 BOARDS = ("chessboard", "charuco")
@@ -237,16 +238,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--squares", default="10x7", help="squares per row x per column (default 10x7, i.e. 9x6 inner corners)"
     )
-    parser.add_argument("--square", type=float, default=0.025, help="edge of one square, m (default 0.025)")
-    parser.add_argument("--marker", type=float, default=0.018, help="ChArUco marker edge, m (default 0.018)")
-    parser.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco marker dictionary (default DICT_5X5_100)")
-    parser.add_argument("--out", default="camera.json", help="calibration file to write (default camera.json)")
     parser.add_argument(
-        "--max-rms", type=float, default=1.0, help="refuse a calibration worse than this RMS, px (default 1)"
+        "--square", type=number(0.0, 1.0, low_open=True), default=0.025, help="edge of one square, m (default 0.025)"
     )
-    parser.add_argument("--max-views", type=int, default=40, help="views to use at most (default 40)")
     parser.add_argument(
-        "--every", type=float, default=0.5, help="seconds between views taken from a video or camera (default 0.5)"
+        "--marker", type=number(0.0, 1.0, low_open=True), default=0.018, help="ChArUco marker edge, m (default 0.018)"
+    )
+    parser.add_argument("--dictionary", default="DICT_5X5_100", help="ChArUco marker dictionary (default DICT_5X5_100)")
+    parser.add_argument(
+        "--out",
+        type=output_file("a camera calibration", json_of_format(CAMERA_FORMAT)),
+        default="camera.json",
+        help="calibration file to write (default camera.json)",
+    )
+    parser.add_argument(
+        "--max-rms",
+        type=number(0.0, 100.0, low_open=True),
+        default=1.0,
+        help="refuse a calibration worse than this RMS, px (default 1)",
+    )
+    parser.add_argument("--max-views", type=integer(3, 1000), default=40, help="views to use at most (default 40)")
+    parser.add_argument(
+        "--every",
+        type=number(0.0, 3600.0, low_open=True),
+        default=0.5,
+        help="seconds between views taken from a video or camera (default 0.5)",
     )
     args = parser.parse_args(argv)
     try:

@@ -28,9 +28,11 @@ from collections.abc import Callable, Iterable
 import cv2
 import numpy as np
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, number, output_file
+from shared_cpg.outputs import json_of_format
 
 from .calibration_files import (
+    FLOOR_FORMAT,
     CalibrationFileError,
     CameraCalibration,
     FloorCalibration,
@@ -234,10 +236,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--source", required=True, help="camera index, video file, image file or folder of images")
     parser.add_argument("--camera", required=True, help="camera calibration (python -m calibration.camera)")
     parser.add_argument("--layout", required=True, help="floor-layout JSON: the tags' ids, places and size")
-    parser.add_argument("--out", default="floor.json", help="floor calibration to write (default floor.json)")
-    parser.add_argument("--frames", type=int, default=10, help="frames to average the tag corners over (default 10)")
     parser.add_argument(
-        "--max-residual-mm", type=float, default=10.0, help="refuse a fit worse than this (default 10 mm)"
+        "--out",
+        type=output_file("a floor calibration", json_of_format(FLOOR_FORMAT)),
+        default="floor.json",
+        help="floor calibration to write (default floor.json)",
+    )
+    parser.add_argument(
+        "--frames", type=integer(1, 10_000), default=10, help="frames to average the tag corners over (default 10)"
+    )
+    parser.add_argument(
+        "--max-residual-mm",
+        type=number(0.0, 1000.0, low_open=True),
+        default=10.0,
+        help="refuse a fit worse than this (default 10 mm)",
     )
     parser.add_argument(
         "--view",

@@ -34,6 +34,7 @@ calibration file, tag never seen) print one line and exit with code 2.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import math
 import sys
@@ -41,12 +42,14 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, number, output_path
+from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import SAMPLE_HZ
 from tracking.calibration_files import (
@@ -366,13 +369,24 @@ def score_run(records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_
 # -------------------------------------------------------------------------------------------- CLI
 
 
+#: Target coordinates on the floor, metres from the start (finite, within a 10 m arena).
+_COORDINATE = number(-5.0, 5.0)
+#: Files :func:`write_outputs` writes; an --out holding other files with these names is refused.
+OUTPUT_FILES = ("trajectory.csv", "frames.csv", "track.mcap", "path.png", "fitness.json")
+TOOL = "tracking.track"
+
+
 def parse_targets(values: Sequence[str]) -> tuple[tuple[float, float], ...]:
+    """``X,Y`` strings as finite floor coordinates in metres; ValueError names the bad one."""
     targets = []
     for v in values:
         parts = v.split(",")
         if len(parts) != 2:
             raise ValueError(v)
-        targets.append((float(parts[0]), float(parts[1])))
+        try:
+            targets.append((_COORDINATE.parse(parts[0]), _COORDINATE.parse(parts[1])))
+        except argparse.ArgumentTypeError:
+            raise ValueError(v) from None
     return tuple(targets)
 
 
@@ -457,14 +471,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--source", required=True, help="camera index (0), or a video file")
     parser.add_argument("--camera", required=True, help="camera calibration JSON (python -m calibration.camera)")
     parser.add_argument("--floor", required=True, help="floor calibration JSON (python -m calibration.floor)")
-    parser.add_argument("--out", required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png")
+    parser.add_argument(
+        "--out", type=output_path, required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png"
+    )
     parser.add_argument("--robot", help="robot.json of the robot on the floor (its id and hash go into fitness.json)")
     parser.add_argument(
         "--robot-tag",
         help="the robot's robot-tag file: tag id, mounting yaw and height, measured once (python -m calibration.robot_tag)",
     )
     parser.add_argument("--terrain", choices=TERRAIN_KINDS, help="the floor the run is on (recorded for sim.gap)")
-    parser.add_argument("--duration", type=float, default=24.0, help="run length in seconds (default 24, SPEC 9)")
+    parser.add_argument(
+        "--duration",
+        type=number(0.0, 3600.0, low_open=True),
+        default=24.0,
+        help="run length in seconds (default 24, SPEC 9)",
+    )
     parser.add_argument(
         "--targets",
         nargs="+",
@@ -506,10 +527,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         targets = parse_targets(args.targets)
     except ValueError:
-        print(f"--targets: expected X,Y pairs in metres such as 0.4,0, got {' '.join(args.targets)}", file=sys.stderr)
+        print(
+            f"--targets: expected X,Y pairs of finite metres from -5 to 5 such as 0.4,0, got {' '.join(args.targets)}",
+            file=sys.stderr,
+        )
         return 2
-    if args.duration <= 0:
-        print(f"--duration: expected a positive number of seconds, got {args.duration}", file=sys.stderr)
+    folder = OutputFolder(args.out, tool=TOOL)
+    try:  # before the run: a folder that cannot take the results is refused while nothing is lost
+        if (Path(args.out) / "fitness.json").exists():
+            raise OutputError(
+                f"--out {args.out}: holds a finished tracked run (fitness.json); a real run is never replaced"
+            )
+        folder.check_writable(OUTPUT_FILES)
+    except OutputError as error:
+        print(error, file=sys.stderr)
         return 2
     warnings: list[str] = []
 
@@ -569,7 +600,12 @@ def main(argv: list[str] | None = None) -> int:
         "floor": args.floor,
         "warnings": warnings,
     }
-    write_outputs(run, args.out, provenance=provenance)
+    try:
+        write_outputs(run, args.out, provenance=provenance)
+    except OSError as error:
+        print(f"--out {args.out}: cannot write the run's files ({describe_os_error(error)})", file=sys.stderr)
+        return 1
+    folder.record(OUTPUT_FILES)
     detected = sum(r.observation is not None for r in run.frames)
     warn = "" if run.complete else " (the source ended before the run did: missing samples are marked as gaps)"
     print(

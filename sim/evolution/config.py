@@ -9,15 +9,18 @@ from pathlib import Path
 from typing import Any
 
 from shared_cpg import SIM_TARGETS
+from shared_cpg.cli import SEED_MAX, Range, check_number, integer, number
+from shared_cpg.robot_json import CONTROL_HZ_MAX, CONTROL_HZ_MIN
 from sim import learners, revde
 from sim.body_genotype import (
     NeatParameters,
 )
 from sim.environments import terrain_schedule
 from sim.evaluator import Protocol
-from sim.model import LEGACY_PHYSICS, PhysicsSettings
+from sim.model import ARENA_SIZE_M, LEGACY_PHYSICS, PhysicsSettings
 
 SYSTEMS = ("lamarckian", "darwinian")
+ARENA_HALF_M = ARENA_SIZE_M / 2
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,12 @@ PRESETS: dict[str, EvolutionConfig] = {
 
 
 class ConfigError(ValueError):
-    """A configuration document or override that does not fit :class:`EvolutionConfig`."""
+    """A configuration document or override that does not fit :class:`EvolutionConfig`; one line,
+    cut short when it would quote a huge value from the file."""
+
+    def __init__(self, message: str):
+        message = " ".join(str(message).split())
+        super().__init__(message if len(message) <= 300 else message[:297] + "...")
 
 
 def config_to_dict(config: EvolutionConfig) -> dict[str, Any]:
@@ -204,19 +212,75 @@ def _check_type(where: str, current: Any, value: Any) -> None:
         raise ConfigError(f"{where}: expected {type(current).__name__}, got {value!r}")
 
 
+_PROBABILITY = number(0.0, 1.0)
+_SCALE = number(0.0, 1e3, low_open=True)
+
+#: The range of every number in a configuration (checked before any work or any file).
+CONFIG_RANGES: dict[str, Range] = {
+    "population_size": integer(2, 10_000),
+    "generations": integer(1, 10_000),
+    "tournament_size": integer(1, 1_000),
+    "body_crossover_probability": _PROBABILITY,
+    "body_mutation_probability": _PROBABILITY,
+    "brain_mutation_probability": _PROBABILITY,
+    "brain_mutation_sigma": _SCALE,
+    "initial_brain_scale": _SCALE,
+    "evaluation_duration_s": number(0.0, 3600.0, low_open=True),
+    "sample_hz": number(0.0, 1000.0, low_open=True),
+    "control_hz": number(CONTROL_HZ_MIN, CONTROL_HZ_MAX),
+    "terrain_seed": integer(0, SEED_MAX),
+    "learning.population_size": integer(3, 1_000),
+    "learning.iterations": integer(1, 10_000),
+    "learning.scaling_factor": number(0.0, 2.0, low_open=True),
+    "learning.crossover_probability": _PROBABILITY,
+    "learning.initial_sigma": _SCALE,
+    "neat.add_node": _PROBABILITY,
+    "neat.add_connection": _PROBABILITY,
+    "neat.remove_connection": _PROBABILITY,
+    "neat.weight_mutation": _PROBABILITY,
+    "neat.activation_change": _PROBABILITY,
+    "neat.weight_mutation_power": _SCALE,
+    "neat.weight_replacement_probability": _PROBABILITY,
+    "neat.weight_replacement_power": _SCALE,
+    "neat.max_weight": _SCALE,
+    "neat.initial_mutations": integer(0, 1_000),
+    "physics.timestep_s": number(1e-5, 0.01),
+    "physics.iterations": integer(1, 10_000),
+    "physics.ls_iterations": integer(1, 10_000),
+    "physics.tolerance": number(0.0, 1.0),
+}
+_TARGET = number(-ARENA_HALF_M, ARENA_HALF_M)
+MAX_TARGETS = 100
+
+
 def validate_config(config: EvolutionConfig, *, source: str = "config") -> None:
+    """Check every number of ``config`` against :data:`CONFIG_RANGES`; raise :class:`ConfigError`."""
+    for name, bounds in CONFIG_RANGES.items():
+        value = config
+        for part in name.split("."):
+            value = getattr(value, part)
+        problem = check_number(f"{source}: {name}", value, bounds)
+        if problem:
+            raise ConfigError(problem)
     if not 0 < config.offspring_size <= config.population_size:
         raise ConfigError(f"{source}: offspring_size: expected 1..population_size, got {config.offspring_size}")
-    if config.generations < 1:
-        raise ConfigError(f"{source}: generations: expected at least 1, got {config.generations}")
-    if config.learning.population_size < 3 or config.learning.iterations < 1:
-        raise ConfigError(f"{source}: learning: expected population_size >= 3 and iterations >= 1")
-    if config.evaluation_duration_s <= 0:
-        raise ConfigError(f"{source}: evaluation_duration_s: expected a positive duration")
+    if (
+        not sum(
+            getattr(config.neat, k)
+            for k in ("add_node", "add_connection", "remove_connection", "weight_mutation", "activation_change")
+        )
+        > 0
+    ):
+        raise ConfigError(f"{source}: neat: expected at least one mutation operator with a weight above 0")
+    if len(config.targets) > MAX_TARGETS:
+        raise ConfigError(f"{source}: targets: expected at most {MAX_TARGETS} targets, got {len(config.targets)}")
+    for k, target in enumerate(config.targets):
+        for axis, value in zip("xy", target, strict=True):
+            problem = check_number(f"{source}: targets[{k}].{axis}", value, _TARGET)
+            if problem:
+                raise ConfigError(problem + " (metres inside the arena)")
     if config.learner not in learners.LEARNERS:
         raise ConfigError(f"{source}: learner: expected one of {', '.join(learners.LEARNERS)}, got {config.learner!r}")
-    if config.tournament_size < 1:
-        raise ConfigError(f"{source}: tournament_size: expected at least 1")
 
 
 def planned_evaluations(config: EvolutionConfig, env: str) -> int:

@@ -7,7 +7,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, output_path, workers
 from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
 from .claims import paper_claims
@@ -99,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--out",
-        type=Path,
+        type=output_path,
         default=None,
         help="report folder (default: RESULTS_DIR/report): new, empty or an earlier report (replaced); "
         "a folder holding anything else is refused",
@@ -112,7 +112,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(MUJOCO_GL, else EGL, then OSMesa) and draws the module boxes otherwise; 'drawing' always draws",
     )
     parser.add_argument(
-        "--workers", type=int, default=1, help="processes that load databases in parallel (one database each at a time)"
+        "--workers",
+        type=workers(),
+        default=1,
+        help="processes that load databases in parallel (one database each at a time)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -124,8 +127,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             print(line, file=sys.stderr, flush=True)
 
-    if args.workers < 1:
-        parser.error(f"--workers: expected at least 1, got {args.workers}")
     out = args.out if args.out is not None else args.results_dir / "report"
     try:
         check_new_folder(out, tool=TOOL)

@@ -121,8 +121,22 @@ def test_unknown_option_and_bad_duration(files, capsys):
         firmware_run.main([str(robot_path), "--speed", "11"])
     _, err = capsys.readouterr()
     assert info.value.code == 2 and err.count("\n") == 1 and "unrecognized arguments: --speed 11" in err
-    rc, _, err, _ = _main([robot_path, "--hardware", hw_path, "--duration", "-3"], capsys)
-    assert rc == 2 and "--duration: expected a positive number" in err
+    # Issue 10: every number has a range, checked before anything moves.
+    for option, value, expected in (
+        ("--duration", "-3", "expected a finite number > 0"),
+        ("--duration", "inf", "expected a finite number > 0"),
+        ("--watchdog", "0", "expected a finite number from 0.05 to 10"),
+        ("--neutral-hold", "-1", "expected a finite number from 0 to 10"),
+        ("--image-hz", "nan", "expected a finite number from 0 to 30"),
+        ("--seed", "-1", "expected an integer from 0"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            firmware_run.main([str(robot_path), "--hardware", str(hw_path), option, value])
+        _, err = capsys.readouterr()
+        assert info.value.code == 2 and err.count("\n") == 1 and option in err and expected in err, err
+    # A watchdog shorter than one control period would trip at once: refused with the robot's rate.
+    rc, out, err, buses = _main([robot_path, "--hardware", hw_path, "--watchdog", "0.05"], capsys)
+    assert rc == 2 and "--watchdog: expected more than one control period" in err and not out
 
 
 def test_unreadable_video_is_one_line(files, capsys, tmp_path):

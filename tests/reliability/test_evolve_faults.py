@@ -128,7 +128,7 @@ def test_a_read_only_out_is_one_line_before_any_work(tmp_path):
     result = in_mount_namespace(script)
     assert result.returncode == 2
     line = one_line(result.stderr)
-    assert "--out" in line and str(ro / "out") in line and "Read-only" in line
+    assert "--out" in line and str(ro / "out") in line and "not writable" in line
 
 
 def test_a_second_writer_is_refused_and_no_worker_outlives_a_kill_9(six, tmp_path):

@@ -231,7 +231,20 @@ MALFORMED = {
     "unknown connection field": (_set((*_C, 0, "gain"), 1), "brain.connections[0].gain", "unknown field"),
     "missing brain": (_delete(("brain",)), "brain", "missing required field"),
     "missing face": (_delete((*_M, 3, "face")), "body.modules[3].face", "missing required field"),
-    "control rate zero": (_set(("control_hz",), 0), "control_hz", "expected a rate"),
+    "control rate zero": (_set(("control_hz",), 0), "control_hz", "expected a number in [1.0, 1000.0]"),
+    # Issue 10: values the old reader accepted and the brain could not run.
+    "control rate tiny": (_set(("control_hz",), 1e-300), "control_hz", "expected a number in [1.0, 1000.0]"),
+    "weight huge": (_set(("brain", "hinges", 0, "weight"), 1e308), "brain.hinges[0].weight", "expected a number in"),
+    "coupling huge": (
+        _set(("brain", "connections", 0, "weight"), -1e7),
+        "brain.connections[0].weight",
+        "in [-1000000.0",
+    ),
+    "integer beyond a double": (
+        _set(("brain", "hinges", 0, "weight"), 10**400),
+        "brain.hinges[0].weight",
+        "about 401 digits",
+    ),
     # JSON itself
     "duplicate key": (
         lambda: json.dumps(VALID).replace('"id": "tiny"', '"id": "tiny", "id": "other"'),

@@ -88,7 +88,7 @@ def test_malformed_robot_file_gives_one_line_and_exit_2(tmp_path, content, field
         (["missing.robot.json"], "missing.robot.json"),
         (["{example}", "--terrain", "lava"], "--terrain"),
         (["{example}", "--targets", "1;2"], "X,Y"),
-        (["{example}", "--duration", "-3"], "positive"),
+        (["{example}", "--duration", "-3"], "expected a finite number > 0"),
         (["{example}", "--bogus"], "--bogus"),
         (["{example}", "--timestep", "0.003", "--duration", "1"], "physics steps per tick"),
         (["{example}", "--video", "/nonexistent/folder/run.mp4"], "existing folder"),

@@ -170,7 +170,7 @@ def test_cli_writes_trajectory_fitness_mcap_and_plot(twin_run, tmp_path, capsys)
     poses = [m for topic, _, m in read_messages(out / "track.mcap", topics=["/tracking/start_frame_pose"])]
     assert len(poses) == len(rows)
     assert (out / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert not list(out.glob("*.tmp")) and not list(out.glob(".*"))
+    assert not list(out.glob("*.tmp")) and [p.name for p in out.glob(".*")] == [".lamarck-output.json"]
 
 
 def _assert_one_line_and_nothing_written(capsys, out, *needles):

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     pass
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, number, output_path, seed
+from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.terrains import TERRAIN_KINDS
 from tracking.calibration_files import (
     save_camera,
@@ -34,19 +35,23 @@ def main(argv: list[str] | None = None) -> int:
         description="Render an overhead video of a simulated robot in the tracking arena, with ground truth.",
     )
     parser.add_argument("--robot", help="robot.json to simulate (default: a scripted path, no physics)")
-    parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--duration", type=float, default=8.0, help="seconds of motion (default 8)")
-    parser.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    parser.add_argument("--out", type=output_path, required=True, help="output folder")
+    parser.add_argument(
+        "--duration", type=number(0.0, 600.0, low_open=True), default=8.0, help="seconds of motion (default 8)"
+    )
+    parser.add_argument("--fps", type=number(1.0, 240.0), default=30.0, help="frame rate (default 30)")
     parser.add_argument("--size", default="1280x720", help="image size WxH (default 1280x720)")
     parser.add_argument("--terrain", choices=TERRAIN_KINDS, default="flat", help="simulated terrain (default flat)")
     parser.add_argument(
         "--start", default="-0.3,0.2,0.4", help="start pose x,y,heading_rad on the floor (default -0.3,0.2,0.4)"
     )
-    parser.add_argument("--lead-in", type=float, default=1.0, help="seconds standing still before moving (default 1)")
+    parser.add_argument(
+        "--lead-in", type=number(0.0, 60.0), default=1.0, help="seconds standing still before moving (default 1)"
+    )
     parser.add_argument(
         "--hide", default="", help="frames during which the robot is hidden, first-last inclusive, e.g. 60-69"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the noise and floor texture (default 0)")
+    parser.add_argument("--seed", type=seed(), default=0, help="seed of the noise and floor texture (default 0)")
     parser.add_argument("--format", choices=("mp4", "avi"), default="mp4", help="video container (default mp4)")
     args = parser.parse_args(argv)
     try:
@@ -71,7 +76,16 @@ def main(argv: list[str] | None = None) -> int:
         local = scripted_poses(args.duration, args.fps)
     poses = place_on_floor(local, start=Pose(0.0, sx, sy, sh))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    names = (f"video.{args.format}", "ground_truth.csv", "camera.json", "floor_layout.json") + (
+        ("robot.tag.json",) if args.robot else ()
+    )
+    folder = OutputFolder(out, tool="tracking.twin")
+    try:
+        folder.create()
+        folder.check_writable(names)
+    except OutputError as error:
+        print(error, file=sys.stderr)
+        return 2
     renderer = TwinRenderer(arena, Imaging(seed=args.seed))
     video = render_video(
         out / f"video.{args.format}",
@@ -96,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             measured={"height_from": "the twin's true mounting"},
         )
         save_robot_tag(mounting, out / "robot.tag.json")
+    folder.record(names)
     print(
         f"tracking.twin: wrote {video.path} ({len(video.poses)} frames), ground_truth.csv, camera.json, floor_layout.json"
         f"{', robot.tag.json' if args.robot else ''} in {out}"
