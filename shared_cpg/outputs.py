@@ -87,7 +87,8 @@ def _contents(folder: Path) -> list[str]:
 def _foreign(folder: Path, tool: str) -> list[str]:
     """Files in ``folder`` that ``tool`` did not write (per the marker); all of them if no marker."""
     marker = read_marker(folder)
-    present = [f for f in _contents(folder) if f not in _OWN]
+    # Another tool's marker or lock deeper down is foreign too, but named last: the message names a real file.
+    present = sorted((f for f in _contents(folder) if f not in _OWN), key=lambda f: (Path(f).name in _OWN, f))
     if marker is None or marker["tool"] != tool:
         return present
     own = set(marker["files"])
