@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--view-port",
-        type=int,
+        type=integer(0, 65535),
         default=DEFAULT_PORT,
         help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
     )
