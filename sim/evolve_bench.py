@@ -218,7 +218,9 @@ def main(argv: list[str] | None = None) -> int:
         "the CPU-hours of --runs runs of both systems in each of --envs",
     )  # fmt: skip
     parser.add_argument("--envs", default=",".join(ENVIRONMENTS), help="environments of --project, comma-separated")
-    parser.add_argument("--runs", type=int, default=5, help="runs per environment and system for --project")
+    parser.add_argument(
+        "--runs", type=integer(1, 10_000), default=5, help="runs per environment and system for --project"
+    )
     args = parser.parse_args(argv)
     if args.project:
         return project_study(args.project, args.envs.split(","), args.runs, offspring=args.offspring, seed=args.seed)

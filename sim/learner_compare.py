@@ -34,7 +34,8 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, output_path, workers
+from shared_cpg.cli import seed as seed_range
 from sim import analysis, storage
 from sim.body_genotype import develop, genotype_from_dict, random_body_genotype
 from sim.brain_genotype import random_brain_genotype
@@ -134,10 +135,9 @@ def run(args: argparse.Namespace) -> int:
     started, finished = time.monotonic(), 0
     executor = None
     if args.workers > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+        from sim.parallel import process_pool
 
-        executor = ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn"))
+        executor = process_pool(args.workers)  # workers die with this process, even after kill -9
     try:
         for terrain_kind, learner, seed in groups:
             todo = [s for s in subjects if _key(s.name, terrain_kind, learner, seed) not in done]
@@ -226,16 +226,16 @@ def summarise(out: Path) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m sim.learner_compare", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("results/learners"), help="results folder (resumable)")
+    parser.add_argument("--out", type=output_path, default=Path("results/learners"), help="results folder (resumable)")
     parser.add_argument("--preset", choices=tuple(PRESETS), default="study", help="protocol and learning budget")
-    parser.add_argument("--bodies", type=int, default=6, help="random generation-0 bodies")
-    parser.add_argument("--min-hinges", type=int, default=3, help="bodies with fewer hinges are skipped")
+    parser.add_argument("--bodies", type=integer(1, 10_000), default=6, help="random generation-0 bodies")
+    parser.add_argument("--min-hinges", type=integer(0, 9), default=3, help="bodies with fewer hinges are skipped")
     parser.add_argument("--from-db", nargs="*", default=[], help="databases (or folders) for evolved bodies")
     parser.add_argument("--terrains", type=lambda t: t.split(","), default=["flat", "rugged"])
     parser.add_argument("--learners", type=lambda t: t.split(","), default=list(LEARNERS))
-    parser.add_argument("--seeds", type=int, default=2, help="learning seeds per body")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the bodies and learners")
-    parser.add_argument("--workers", type=int, default=1, help="worker processes")
+    parser.add_argument("--seeds", type=integer(1, 1000), default=2, help="learning seeds per body")
+    parser.add_argument("--seed", type=seed_range(), default=0, help="seed of the bodies and learners")
+    parser.add_argument("--workers", type=workers(), default=1, help="worker processes")
     parser.add_argument("--summary", action="store_true", help="only summarise OUT/results.jsonl")
     args = parser.parse_args(argv)
     unknown = [x for x in args.learners if x not in LEARNERS] + [

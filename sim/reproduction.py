@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import SIM_TARGETS
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, output_path
 from sim import analysis
 from sim.environments import ENVIRONMENTS
 
@@ -580,7 +580,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Test the paper's claims on a results folder: summary.csv, claims.md/csv and small figures.",
     )
     parser.add_argument("results_dir", metavar="RESULTS_DIR", type=Path, help="folder with the experiment databases")
-    parser.add_argument("--out", type=Path, default=Path("docs/reproduction"), help="output folder")
+    parser.add_argument("--out", type=output_path, default=Path("docs/reproduction"), help="output folder")
     args = parser.parse_args(argv)
     from sim.report import ReportInputError, find_databases, load_experiments
 

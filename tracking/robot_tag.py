@@ -253,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     import sys
 
     from shared_cpg import RobotFileError, load_robot
-    from shared_cpg.cli import OneLineParser
+    from shared_cpg.cli import OneLineParser, integer, number
 
     from .calibration_files import CalibrationFileError, load_camera, load_floor, load_layout
     from .detect import detect_tags, make_detector
@@ -271,11 +271,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", required=True, help="camera calibration (python -m calibration.camera)")
     parser.add_argument("--floor", required=True, help="floor calibration (python -m calibration.floor)")
     parser.add_argument("--layout", required=True, help="the floor-layout file of the floor calibration")
-    parser.add_argument("--facing", type=int, required=True, help="id of the floor tag the robot faces")
-    parser.add_argument("--tag-height", type=float, help="height of the tag's face above the floor, m (ruler)")
-    parser.add_argument("--tag-size", type=float, help="edge of the tag's black square, m (height from the image)")
-    parser.add_argument("--tag-id", type=int, help="the robot's tag id (default: the one non-floor tag in view)")
-    parser.add_argument("--frames", type=int, default=10, help="frames to read (default 10)")
+    parser.add_argument("--facing", type=integer(0, 586), required=True, help="id of the floor tag the robot faces")
+    parser.add_argument(
+        "--tag-height", type=number(0.0, 2.0), help="height of the tag's face above the floor, m (ruler)"
+    )
+    parser.add_argument(
+        "--tag-size",
+        type=number(0.0, 1.0, low_open=True),
+        help="edge of the tag's black square, m (height from the image)",
+    )
+    parser.add_argument(
+        "--tag-id", type=integer(0, 586), help="the robot's tag id (default: the one non-floor tag in view)"
+    )
+    parser.add_argument("--frames", type=integer(1, 10_000), default=10, help="frames to read (default 10)")
     parser.add_argument("--out", required=True, help="robot-tag file to write, e.g. best.tag.json")
     args = parser.parse_args(argv)
     for option, value in (("--tag-height", args.tag_height), ("--tag-size", args.tag_size)):

@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
-from shared_cpg.cli import OneLineParser, number, output_path
+from shared_cpg.cli import OneLineParser, integer, number, output_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import SAMPLE_HZ

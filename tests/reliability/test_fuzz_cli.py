@@ -29,25 +29,24 @@ from tests.reliability.faults import ROOT, one_line
 LONG = os.environ.get("RELIABILITY_LONG") == "1"
 EXAMPLES = 300 if LONG else 12
 
-#: Every command of the toolkit: (name, module, how main is called with no arguments).
-COMMANDS = {
-    "sim.evolve": "sim.evolve",
-    "sim.evaluate": "sim.evaluate",
-    "sim.report": "sim.report",
-    "sim.export": "sim.export",
-    "sim.gap": "sim.gap",
-    "sim.bench": "sim.bench",
-    "sim.evolve_bench": "sim.evolve_bench",
-    "shared_cpg": "shared_cpg.__main__",
-    "firmware_pi/run.py": "firmware_pi.run",
-    "firmware_pi.bench": "firmware_pi.bench",
-    "tracking.track": "tracking.track",
-    "tracking.twin": "tracking.twin",
-    "tracking.bench": "tracking.bench",
-    "calibration.camera": "calibration.camera",
-    "calibration.floor": "calibration.floor",
-    "calibration.servo": "calibration.servo",
-}
+PACKAGES = ("sim", "shared_cpg", "firmware_pi", "tracking", "calibration")
+
+
+def _commands() -> dict[str, str]:
+    """Every command of the toolkit: each module with a ``main`` that builds a parser (found by
+    reading the source, so a new command is fuzzed without anyone adding it here)."""
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            text = path.read_text(encoding="utf-8")
+            if "def main(" in text and ("OneLineParser(" in text or "ArgumentParser(" in text):
+                module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+                found[module.removesuffix(".__main__")] = module
+    found.pop("shared_cpg.cli", None)
+    return found
+
+
+COMMANDS = _commands()
 
 
 class _Captured(Exception):
@@ -162,8 +161,8 @@ CASES = [
     ("sim.evaluate", ["examples/spider.robot.json", "--targets", "nan,0"], "--targets"),
     (
         "tracking.track",
-        ["--source", "0", "--camera", "c", "--floor", "f", "--out", "o", "--tag-yaw", "inf"],
-        "--tag-yaw",
+        ["--source", "0", "--camera", "c", "--floor", "f", "--out", "o", "--duration", "inf"],
+        "--duration",
     ),
     ("firmware_pi/run.py", ["examples/spider.robot.json", "--watchdog", "0"], "--watchdog"),
     ("firmware_pi/run.py", ["examples/spider.robot.json", "--image-hz", "nan"], "--image-hz"),
