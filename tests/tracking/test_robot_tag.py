@@ -80,10 +80,13 @@ def test_cli_writes_the_robot_tag_file_and_refuses_bad_input(facing, tmp_path, c
         (["--tag-size", "0.072", "--facing", "9"], "--facing: expected one of the layout's floor tags (1, 2, 3"),
         (["--tag-size", "0.072", "--tag-id", "3"], "--tag-id: tag 3 is a floor tag"),
         (["--tag-size", "0.072", "--tag-id", "5000"], None),
-        (["--tag-size", "-1"], "--tag-size: expected metres between 0 and 1"),
+        (["--tag-size", "-1"], "--tag-size: expected a finite number > 0 and <= 1"),
     ]:
         bad = tmp_path / "bad.tag.json"
-        rc = robot_tag_cli.main([*args, *extra, "--out", str(bad)])
+        try:  # a number out of range stops in the parser (SystemExit 2), the rest returns 2
+            rc = robot_tag_cli.main([*args, *extra, "--out", str(bad)])
+        except SystemExit as stopped:
+            rc = stopped.code
         err = capsys.readouterr().err.strip()
         assert rc == 2 and len(err.splitlines()) == 1 and not bad.exists(), (extra, err)
         if words:
