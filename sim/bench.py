@@ -422,6 +422,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="ROBOT.json",
         help="measure how far joints exceed the servo's no-load speed, at the default and the legacy settings",
     )
+    parser.add_argument(
+        "--first-rows",
+        type=integer(1, 1000),
+        metavar="N",
+        help="fidelity: only the first N settings of the study (stage 1 is the first 7)",
+    )
     parser.add_argument("--workers", type=workers(), default=2, help="worker processes (default: 2)")
     parser.add_argument(
         "--robots",

@@ -80,16 +80,20 @@ def candidates() -> tuple[Candidate, ...]:
 
     cheap = {"islands": False, "hinge_frame_contacts": False}
     return (
-        # Stage 1: what the decision rests on (timesteps, and them with the cheaper contacts).
+        # Stage 1: what the decision rests on: timesteps, the chaos floor, cheaper contacts.
+        # (Reordered after the 2.5 ms row failed on rugged ground: 2 ms and the floor first.)
         Candidate("reference (implicitfast 1 ms)", ref),
         Candidate("2.5 ms", at(0.0025)),
+        Candidate("2 ms", at2),
+        Candidate("reference, one weight +1e-9", ref, PERTURBATION, eligible=False),
+        # (Added after 2 ms and 2.5 ms failed on rugged ground: the cheaper contacts at 1 ms.)
+        Candidate("1 ms, no islands", at(0.001, islands=False)),
+        Candidate("1 ms, no islands, no frame contacts", at(0.001, **cheap)),
+        Candidate("2 ms, no islands, no frame contacts", two(**cheap)),
         Candidate("2.5 ms, no islands, no frame contacts", at(0.0025, **cheap)),
         Candidate("4.17 ms (12 steps per tick)", at(0.05 / 12)),
         Candidate("4.17 ms, no islands, no frame contacts", at(0.05 / 12, **cheap)),
-        Candidate("2 ms", at2),
-        Candidate("2 ms, no islands, no frame contacts", two(**cheap)),
-        # Stage 2: one change at a time from 2 ms, and the chaos floor.
-        Candidate("reference, one weight +1e-9", ref, PERTURBATION, eligible=False),
+        # Stage 2: one change at a time from 2 ms.
         Candidate("2 ms, no islands", two(islands=False)),
         Candidate("2 ms, no hinge-frame contacts", two(hinge_frame_contacts=False)),
         Candidate("2 ms, no self-contacts", two(self_contacts=False)),
@@ -443,6 +447,8 @@ def main(args) -> int:
     quick = args.quick
     cache_path = Path(args.cache or ("fidelity-quick.jsonl" if quick else "fidelity.jsonl"))
     rows = candidates()[:3] if quick else candidates()
+    if args.first_rows is not None:
+        rows = rows[: args.first_rows]
     try:
         text, _ = study(
             cache_path=cache_path,
