@@ -292,7 +292,7 @@ def servo_speeds(paths: Sequence[str], *, physics_rows: Sequence[PhysicsSettings
         for physics in physics_rows:
             evaluator = BodyEvaluator(robot.body, terrain=Terrain("flat"), protocol=protocol, physics=physics)
             model, data = evaluator.model, evaluator.data
-            plan = schedule(protocol, control_hz=robot.control_hz, timestep_s=physics.timestep_s)
+            plan = schedule(protocol, control_hz=robot.control_hz, timestep_s=evaluator.physics.timestep_s)
             outputs = cpg_outputs(robot.brain, control_hz=robot.control_hz, ticks=plan.ticks)
             mujoco.mj_resetData(model, data)
             speeds = np.empty((plan.ticks * plan.steps_per_tick, model.nu))
@@ -340,8 +340,8 @@ def convergence(
         ("rk4 (reference)", REFERENCE, 0.0),
         ("rk4 (reference), perturbed", REFERENCE, PERTURBATION),
     ]
-    rows += [(i, dataclasses.replace(PhysicsSettings(), integrator=i, timestep_s=t), 0.0) for i, t in CANDIDATES]
-    rows.append(("implicitfast, perturbed", PhysicsSettings(), PERTURBATION))
+    rows += [(i, dataclasses.replace(LEGACY_PHYSICS, integrator=i, timestep_s=t), 0.0) for i, t in CANDIDATES]
+    rows.append(("implicitfast, perturbed", LEGACY_PHYSICS, PERTURBATION))
     terrains = (Terrain("flat"), Terrain("rugged"))
     print(
         f"{robots} random robots (seeds from {seed}), {duration_s:g} s, reference {REFERENCE.integrator} {REFERENCE.timestep_s * 1e3:g} ms"

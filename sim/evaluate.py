@@ -74,7 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="also render the run to a video (needs EGL or OSMesa)",
     )
     parser.add_argument(
-        "--timestep", type=TIMESTEP, metavar="S", help="physics timestep in seconds (default: the chosen setting)"
+        "--timestep",
+        type=TIMESTEP,
+        metavar="S",
+        help="physics timestep in seconds, on either terrain (default: 0.0025 on flat, 0.001 on rugged ground)",
     )
     parser.add_argument(
         "--integrator",
@@ -115,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     physics = PhysicsSettings()
     if args.timestep is not None:
-        physics = dataclasses.replace(physics, timestep_s=args.timestep)
+        physics = dataclasses.replace(physics, timestep_s=args.timestep, flat_timestep_s=None)
     if args.integrator is not None:
         physics = dataclasses.replace(physics, integrator=args.integrator)
     terrain = Terrain(args.terrain, args.seed)

@@ -426,7 +426,7 @@ class BodyEvaluator:
         self.body = body
         self.terrain = terrain
         self.protocol = protocol
-        self.physics = physics or PhysicsSettings()
+        self.physics = (physics or PhysicsSettings()).for_terrain(terrain.kind)
         self.model = build_model(body, terrain=terrain, physics=self.physics)
         self.data = mujoco.MjData(self.model)
         self.sides = _hinge_sides(body)
@@ -510,7 +510,7 @@ class Simulation:
         self.robot = robot_or_body if isinstance(robot_or_body, Robot) else None
         self.body = robot_or_body.body if isinstance(robot_or_body, Robot) else robot_or_body
         self.terrain = terrain
-        self.physics = physics or PhysicsSettings()
+        self.physics = (physics or PhysicsSettings()).for_terrain(terrain.kind)
         self.targets = _targets_tuple(targets)
         self.spec = build_spec(self.body, terrain=terrain, physics=self.physics, targets=self.targets)
         if spec_hook is not None:

@@ -93,13 +93,22 @@ def export_best(
     folder.create()
     folder.check_writable([f"{name}.robot.json" for name in names])  # before the evaluations
     seed = terrain_seed if terrain_seed is not None else int(meta.get("config", {}).get("terrain_seed", 0))
-    physics = recorded_physics(meta.get("config", {}))  # what the runs were evaluated with
     robots: list[Robot] = [robot_from_dict(best["robot_json"], source=str(database)) for _, best in chosen]
     fitness: list[dict[str, dict[str, Any]]] = [{} for _ in chosen]
+    # Each run with the physics it recorded (none recorded: the legacy settings).
+    by_physics: dict[Any, list[int]] = {}
+    for i, (run, _) in enumerate(chosen):
+        by_physics.setdefault(recorded_physics(run["config"]), []).append(i)
     for kind in TERRAIN_KINDS:
         terrain = Terrain(kind, seed=seed)
         for name, protocol in PROTOCOLS.items():
-            results = evaluate_robots(robots, terrain=terrain, protocol=protocol, physics=physics, executor=executor)
+            results = [None] * len(robots)
+            for physics, members in by_physics.items():
+                done = evaluate_robots(
+                    [robots[i] for i in members], terrain=terrain, protocol=protocol, physics=physics, executor=executor
+                )
+                for i, result in zip(members, done, strict=True):
+                    results[i] = result
             for entry, result in zip(fitness, results, strict=True):
                 entry.setdefault(kind, {})[name] = {
                     "fitness": result.fitness,

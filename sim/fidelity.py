@@ -65,6 +65,7 @@ class Candidate:
     physics: PhysicsSettings
     perturbation: float = 0.0
     eligible: bool = True
+    terrains: tuple[str, ...] = ("flat", "rugged")
 
 
 def candidates() -> tuple[Candidate, ...]:
@@ -85,14 +86,16 @@ def candidates() -> tuple[Candidate, ...]:
         Candidate("reference (implicitfast 1 ms)", ref),
         Candidate("2.5 ms", at(0.0025)),
         Candidate("2 ms", at2),
+        # Added after 2 ms and 2.5 ms failed on rugged ground (and passed on flat): longer flat
+        # steps, flat only (for a timestep by terrain, PhysicsSettings.flat_timestep_s), then the
+        # cheaper contacts at 1 ms and the chaos floor.
+        Candidate("4.17 ms (12 steps per tick)", at(0.05 / 12), terrains=("flat",)),
+        Candidate("2.5 ms, no islands, no frame contacts", at(0.0025, **cheap), terrains=("flat",)),
+        Candidate("4.17 ms, no islands, no frame contacts", at(0.05 / 12, **cheap), terrains=("flat",)),
+        Candidate("1 ms, no islands, no frame contacts", at(0.001, **cheap), terrains=("rugged",)),
         Candidate("reference, one weight +1e-9", ref, PERTURBATION, eligible=False),
-        # (Added after 2 ms and 2.5 ms failed on rugged ground: the cheaper contacts at 1 ms.)
         Candidate("1 ms, no islands", at(0.001, islands=False)),
-        Candidate("1 ms, no islands, no frame contacts", at(0.001, **cheap)),
         Candidate("2 ms, no islands, no frame contacts", two(**cheap)),
-        Candidate("2.5 ms, no islands, no frame contacts", at(0.0025, **cheap)),
-        Candidate("4.17 ms (12 steps per tick)", at(0.05 / 12)),
-        Candidate("4.17 ms, no islands, no frame contacts", at(0.05 / 12, **cheap)),
         # Stage 2: one change at a time from 2 ms.
         Candidate("2 ms, no islands", two(islands=False)),
         Candidate("2 ms, no hinge-frame contacts", two(hinge_frame_contacts=False)),
@@ -172,12 +175,12 @@ class Cache:
 
     def __init__(self, path: Path):
         self.path = path
-        self.results: dict[str, dict] = {}
+        self.results: dict[tuple[str, str], dict] = {}  # (key, stamp) -> result
         if path.exists():
             for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
                 try:
                     entry = json.loads(line)
-                    self.results[entry["key"]] = entry
+                    self.results[(entry["key"], entry["stamp"])] = entry["result"]
                 except (json.JSONDecodeError, KeyError, TypeError):
                     if number < len(path.read_text(encoding="utf-8").splitlines()):
                         raise ValueError(f"{path}: line {number}: expected a fidelity-study cache line") from None
@@ -185,8 +188,7 @@ class Cache:
         self._file = None
 
     def get(self, key: str, stamp: str) -> dict | None:
-        entry = self.results.get(key)
-        return entry["result"] if entry is not None and entry["stamp"] == stamp else None
+        return self.results.get((key, stamp))
 
     def put(self, key: str, stamp: str, result: dict) -> None:
         if self._file is None:
@@ -202,7 +204,7 @@ class Cache:
         entry = {"key": key, "stamp": stamp, "result": result}
         self._file.write(json.dumps(entry) + "\n")
         self._file.flush()
-        self.results[key] = entry
+        self.results[(key, stamp)] = result
 
     def close(self) -> None:
         if self._file is not None:
@@ -211,8 +213,12 @@ class Cache:
 
 def _stamp(physics: PhysicsSettings, perturbation: float, terrain: Terrain, protocol: Protocol, robot: Robot) -> str:
     """What a cached result was computed from (a digest: the same inputs give the same stamp)."""
+    # The settings as that terrain runs them; fields added since with their neutral value are
+    # left out, so results computed before a field existed keep their stamp.
+    resolved = dataclasses.asdict(physics.for_terrain(terrain.kind))
+    del resolved["flat_timestep_s"]
     inputs = {
-        "physics": dataclasses.asdict(physics),
+        "physics": resolved,
         "perturbation": perturbation,
         "terrain": terrain.name,
         "protocol": dataclasses.asdict(protocol),
@@ -370,8 +376,8 @@ def study(
     seed: int = 0,
     learning: revde.RevDEParameters | None = None,
     rows: Sequence[Candidate] | None = None,
-) -> tuple[str, Candidate | None]:
-    """Run (or resume) the study; returns the printed report and the chosen candidate."""
+) -> tuple[str, PhysicsSettings | None]:
+    """Run (or resume) the study; returns the printed report and the chosen settings."""
     protocol = Protocol(duration_s, SIM_PROTOCOL.targets)
     learning = learning or revde.RevDEParameters()
     cache = Cache(cache_path)
@@ -381,7 +387,7 @@ def study(
         samples = build_samples(runner, robots=robots, bodies=bodies, seed=seed, learning=learning)
         results: dict[tuple[int, str], dict[str, dict]] = {}
         for r, candidate in enumerate(rows):
-            for kind in ("flat", "rugged"):
+            for kind in candidate.terrains:
                 tasks = [
                     (f"{candidate.label}|{kind}|{s.key}", _perturbed(s.robot, candidate.perturbation),
                      _terrain(kind, s), candidate.physics, candidate.perturbation)
@@ -402,7 +408,14 @@ def report(
     robots: int,
     bodies: int,
     duration_s: float,
-) -> tuple[str, Candidate | None]:
+) -> tuple[str, PhysicsSettings | None]:
+    """The table, the settings that pass, and the fastest of them.
+
+    Besides each row, a setting may take its timestep from one row on rugged ground and from
+    another on flat ground (``PhysicsSettings.flat_timestep_s``) when the two rows differ in
+    nothing else: it passes when the rugged row passes on rugged and the flat row on flat, and
+    costs the rugged row's rugged evaluations plus the flat row's flat ones.
+    """
     n_iteration = sum(s.group != "robots" for s in samples)
     lines = [
         f"{robots} random robots + {n_iteration} RevDE candidates on {bodies} bodies, {duration_s:g} s each; "
@@ -413,33 +426,50 @@ def report(
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     measured = {(r, kind): measure(results[(r, kind)], results[(0, kind)], samples) for r, kind in results}
-    chosen: tuple[float, Candidate] | None = None
+    ok = {key: passes(m, measured[(0, key[1])]) for key, m in measured.items()}
     for r, candidate in enumerate(rows):
-        ok = all(passes(measured[(r, kind)], measured[(0, kind)]) for kind in ("flat", "rugged"))
         for kind in ("flat", "rugged"):
+            if (r, kind) not in measured:
+                continue
             m, ref = measured[(r, kind)], measured[(0, kind)]
-            verdict = ("yes" if ok else "no") if candidate.eligible else "(not eligible)"
+            verdict = ("yes" if ok[(r, kind)] else "no") if candidate.eligible else "(not eligible)"
             q = " / ".join(f"{v:.3f}" for v in m.quantiles)
             lines.append(
                 f"| {candidate.label} | {kind} | {m.rho_robots:.3f} | {m.rho_iteration:.3f} / {m.rho_iteration_min:.3f} | "
                 f"{m.targets_agreement:.0%} | {m.mean:.4f} | {q} | {m.mean_shift_sd:.3f} | {m.unstable} | "
                 f"{m.cpu_s:.3f} | {m.wall_s:.3f} | {ref.cpu_s / m.cpu_s:.2f}x | {verdict} |"
             )
-        cost = measured[(r, "flat")].cpu_s + measured[(r, "rugged")].cpu_s
-        if r > 0 and candidate.eligible and ok and (chosen is None or cost < chosen[0]):
-            chosen = (cost, candidate)
+    # Settings that pass on both terrains: (CPU seconds, label, physics, rugged row, flat row).
+    passing: list[tuple[float, str, PhysicsSettings, int, int]] = []
+    for a, rugged_row in enumerate(rows):
+        for b, flat_row in enumerate(rows):
+            if not (rugged_row.eligible and flat_row.eligible and ok.get((a, "rugged")) and ok.get((b, "flat"))):
+                continue
+            if a == b:
+                physics, label = rugged_row.physics, rugged_row.label
+            elif dataclasses.replace(flat_row.physics, timestep_s=rugged_row.physics.timestep_s) == rugged_row.physics:
+                physics = dataclasses.replace(rugged_row.physics, flat_timestep_s=flat_row.physics.timestep_s)
+                label = f"rugged: {rugged_row.label}; flat: {flat_row.label}"
+            else:
+                continue
+            cost = measured[(a, "rugged")].cpu_s + measured[(b, "flat")].cpu_s
+            passing.append((cost, label, physics, a, b))
+    lines += ["", "settings that pass on both terrains (CPU s per flat + rugged evaluation, speed-up per terrain):"]
+    reference_cost = measured[(0, "flat")].cpu_s + measured[(0, "rugged")].cpu_s
+    for cost, label, _, a, b in sorted(passing):
+        flat_up = measured[(0, "flat")].cpu_s / measured[(b, "flat")].cpu_s
+        rugged_up = measured[(0, "rugged")].cpu_s / measured[(a, "rugged")].cpu_s
+        lines.append(
+            f"  {label}: {cost:.3f} s ({reference_cost / cost:.2f}x); flat {flat_up:.2f}x, rugged {rugged_up:.2f}x"
+        )
+    best = min(((c, label, p) for c, label, p, a, b in passing if (a, b) != (0, 0)), default=None, key=lambda t: t[0])
     lines.append("")
-    if chosen is None:
+    if best is None:
         lines.append("no candidate passes on both terrains: the default stays")
         return "\n".join(lines), None
-    best = chosen[1]
-    r = rows.index(best)
-    ratios = ", ".join(
-        f"{kind} {measured[(0, kind)].cpu_s / measured[(r, kind)].cpu_s:.2f}x" for kind in ("flat", "rugged")
-    )
-    lines.append(f"fastest setting that passes: {best.label} ({ratios} less CPU per evaluation than the reference)")
-    lines.append(f"  {best.physics}")
-    return "\n".join(lines), best
+    lines.append(f"fastest setting that passes: {best[1]}")
+    lines.append(f"  {best[2]}")
+    return "\n".join(lines), best[2]
 
 
 def main(args) -> int:

@@ -23,6 +23,7 @@ its actuator (``data.actuator_length[k]``, ``data.actuator_velocity[k]``), never
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import mujoco
@@ -81,9 +82,11 @@ _CONDIMS = (1, 3, 4, 6)
 
 @dataclass(frozen=True)
 class PhysicsSettings:
-    """How MuJoCo integrates the world; the defaults come from the convergence study
-    (``python -m sim.bench --convergence``, docs/physics.md): implicitfast at 1 ms is the fastest
-    setting within 5 % of the RK4 0.5 ms reference on flat and rugged ground.
+    """How MuJoCo integrates the world. The defaults come from the fidelity study
+    (``python -m sim.bench --fidelity``, docs/physics.md): the fastest settings that rank robots,
+    and the candidates of a RevDE iteration, as the pre-issue-13 default (:data:`LEGACY_PHYSICS`,
+    implicitfast 1 ms, itself chosen by ``--convergence``) does: 1 ms on rugged ground, 2.5 ms on
+    flat ground, constraint islands off, hinge frames without contacts.
 
     Attributes:
         timestep_s: physics step.
@@ -102,6 +105,9 @@ class PhysicsSettings:
         self_contacts: robot parts collide with each other; off, they collide with the ground only.
         terrain_stride: the rugged height field keeps every ``terrain_stride``-th sample (1 =
             SPEC 6's 80 x 80; 2 = 40 x 40, a coarser terrain, not SPEC 6's).
+        flat_timestep_s: the physics step on flat ground, where the fidelity study found a
+            longer step ranks robots as the short one does; None = ``timestep_s``. Every
+            consumer resolves it through :meth:`for_terrain`.
     """
 
     timestep_s: float = 0.001
@@ -113,10 +119,20 @@ class PhysicsSettings:
     tolerance: float = 1e-8
     cone: str = "pyramidal"
     condim: int = 3
-    islands: bool = True
-    hinge_frame_contacts: bool = True
+    islands: bool = False
+    hinge_frame_contacts: bool = False
     self_contacts: bool = True
     terrain_stride: int = 1
+    flat_timestep_s: float | None = 0.0025
+
+    def for_terrain(self, kind: str) -> PhysicsSettings:
+        """The settings one evaluation on terrain ``kind`` runs with (``flat_timestep_s``
+        resolved: the result's ``timestep_s`` is the step used, its ``flat_timestep_s`` None)."""
+        if self.flat_timestep_s is None:
+            return self
+        if kind == "flat":
+            return dataclasses.replace(self, timestep_s=self.flat_timestep_s, flat_timestep_s=None)
+        return dataclasses.replace(self, flat_timestep_s=None)
 
     def __post_init__(self) -> None:
         if self.integrator not in _INTEGRATORS:
@@ -131,6 +147,8 @@ class PhysicsSettings:
             raise ValueError(f"condim: expected one of {', '.join(map(str, _CONDIMS))}, got {self.condim!r}")
         if not self.tolerance >= 0:
             raise ValueError(f"tolerance: expected a number >= 0, got {self.tolerance!r}")
+        if self.flat_timestep_s is not None and not self.flat_timestep_s > 0:
+            raise ValueError(f"flat_timestep_s: expected a positive number or None, got {self.flat_timestep_s!r}")
         if not (isinstance(self.terrain_stride, int) and 1 <= self.terrain_stride <= 8):
             raise ValueError(f"terrain_stride: expected a whole number 1..8, got {self.terrain_stride!r}")
 
@@ -151,6 +169,7 @@ LEGACY_PHYSICS = PhysicsSettings(
     hinge_frame_contacts=True,
     self_contacts=True,
     terrain_stride=1,
+    flat_timestep_s=None,
 )
 
 
@@ -263,6 +282,7 @@ def build_spec(
         actuator ``"hinge_<module id>"``, the actuator at index ``k`` (the joint's index follows
         the body tree, not the hinge order).
     """
+    physics = physics.for_terrain(terrain.kind)
     spec = mujoco.MjSpec()
     spec.modelname = "robot"
     spec.compiler.degree = False

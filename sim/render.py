@@ -139,7 +139,7 @@ def render_evaluation(
     from .evaluator import _hinge_sides, cpg_outputs, run_closed_loop, schedule
     from .model import PhysicsSettings, build_model
 
-    physics = physics or PhysicsSettings()
+    physics = (physics or PhysicsSettings()).for_terrain(terrain.kind)
     model = build_model(robot.body, terrain=terrain, physics=physics, targets=protocol.targets)
     model.vis.global_.offwidth = max(width, model.vis.global_.offwidth)
     model.vis.global_.offheight = max(height, model.vis.global_.offheight)

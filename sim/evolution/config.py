@@ -187,7 +187,9 @@ def recorded_physics(config: dict[str, Any]) -> PhysicsSettings:
     made before the config recorded physics."""
     if "physics" not in config:
         return LEGACY_PHYSICS
-    return config_from_dict({"physics": config["physics"]}, base=EvolutionConfig(), source="stored config").physics
+    # A field the stored physics lacks did not exist when it was written: its legacy value.
+    base = dataclasses.replace(EvolutionConfig(), physics=LEGACY_PHYSICS)
+    return config_from_dict({"physics": config["physics"]}, base=base, source="stored config").physics
 
 
 def normalised_config(config: dict[str, Any]) -> str:
@@ -199,7 +201,15 @@ def normalised_config(config: dict[str, Any]) -> str:
     return json.dumps(full, sort_keys=True)
 
 
+#: Fields that take a number or null (None).
+_OPTIONAL_NUMBERS = {"flat_timestep_s"}
+
+
 def _check_type(where: str, current: Any, value: Any) -> None:
+    if where.rsplit(".", 1)[-1] in _OPTIONAL_NUMBERS:
+        if not (value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))):
+            raise ConfigError(f"{where}: expected a number or null, got {value!r}")
+        return
     if isinstance(current, bool) or isinstance(value, bool):
         ok = isinstance(value, type(current))
     elif isinstance(current, int):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import pickle
@@ -239,7 +240,7 @@ def test_physical_protocol_runs_24_seconds():
 def test_schedules_that_do_not_divide_are_refused():
     robot, _ = vector("snake")
     with pytest.raises(ValueError, match="physics steps per tick"):
-        evaluate(robot, protocol=Protocol(1.0), physics=PhysicsSettings(timestep_s=0.003))
+        evaluate(robot, protocol=Protocol(1.0), physics=PhysicsSettings(timestep_s=0.003, flat_timestep_s=None))
     with pytest.raises(ValueError, match="control ticks"):
         evaluate(robot, protocol=Protocol(1.01))
 
@@ -288,3 +289,18 @@ def test_numpy_cpg_transition_equals_shared_cpgs(name):
     robot, _ = vector(name)
     network = CpgNetwork(robot.brain, dt_s=0.05)
     np.testing.assert_allclose(cpg_transition(robot.brain, dt_s=0.05), network.phi, rtol=0, atol=1e-15)
+
+
+def test_the_evaluator_steps_with_the_timestep_of_its_terrain():
+    robot = load_robot(VECTORS / "snake.robot.json")
+    physics = PhysicsSettings(timestep_s=0.001, flat_timestep_s=0.0025)
+    protocol = Protocol(1.0, ())
+    flat = BodyEvaluator(robot.body, terrain=Terrain("flat"), protocol=protocol, physics=physics)
+    rugged = BodyEvaluator(robot.body, terrain=Terrain("rugged"), protocol=protocol, physics=physics)
+    assert (flat.physics.timestep_s, rugged.physics.timestep_s) == (0.0025, 0.001)
+    fine = dataclasses.replace(physics, flat_timestep_s=None)
+    assert flat.evaluate(robot.brain) == BodyEvaluator(
+        robot.body, terrain=Terrain("flat"), protocol=protocol, physics=dataclasses.replace(fine, timestep_s=0.0025)
+    ).evaluate(robot.brain)
+    sim = Simulation(robot, terrain=Terrain("flat"), physics=physics)
+    assert sim.model.opt.timestep == 0.0025

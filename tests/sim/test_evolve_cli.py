@@ -229,3 +229,24 @@ def test_physics_in_a_config_file(tmp_path):
     path.write_text('[physics]\nsolver = "gauss"\n')
     with pytest.raises(ConfigError, match="physics.solver"):
         load_config("micro", path)
+
+
+def test_recorded_physics_fills_what_a_stored_config_lacks_with_the_legacy_settings():
+    from sim.evolution import recorded_physics
+
+    assert recorded_physics({"preset": "paper"}) == LEGACY_PHYSICS
+    # Physics written before a field existed: that field has its legacy value, not today's default.
+    stored = {"physics": {"timestep_s": 0.002, "integrator": "implicitfast"}}
+    assert recorded_physics(stored) == dataclasses.replace(LEGACY_PHYSICS, timestep_s=0.002)
+    assert recorded_physics({"physics": dataclasses.asdict(PRESETS["paper"].physics)}) == PRESETS["paper"].physics
+
+
+def test_the_flat_timestep_takes_a_number_or_null(tmp_path):
+    path = tmp_path / "physics.json"
+    path.write_text(json.dumps({"physics": {"flat_timestep_s": None}}))
+    assert load_config("micro", path).physics.flat_timestep_s is None
+    path.write_text(json.dumps({"physics": {"flat_timestep_s": 0.002}}))
+    assert load_config("micro", path).physics.flat_timestep_s == 0.002
+    path.write_text(json.dumps({"physics": {"flat_timestep_s": "fast"}}))
+    with pytest.raises(ConfigError, match="flat_timestep_s: expected a number or null"):
+        load_config("micro", path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import mujoco
@@ -12,6 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from shared_cpg import ModuleSpec, build_body, load_robot
 from sim.evaluator import Simulation
 from sim.model import (
+    LEGACY_PHYSICS,
     SERVO_EFFORT_NM,
     SERVO_SPEED_RAD_S,
     PhysicsSettings,
@@ -156,7 +158,7 @@ def test_friction_is_set_on_every_geom():
 
 
 def test_physics_settings_reach_the_model():
-    physics = PhysicsSettings(timestep_s=0.001, integrator="rk4")
+    physics = PhysicsSettings(timestep_s=0.001, integrator="rk4", flat_timestep_s=None)
     model = build_model(vector_robot("snake").body, terrain=FLAT, physics=physics)
     assert model.opt.timestep == 0.001
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
@@ -238,7 +240,9 @@ def test_physics_settings_reach_the_compiled_model():
     body = vector_robot("spider").body
     default = build_model(body, terrain=FLAT)
     assert default.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON and default.opt.tolerance == 1e-8
-    assert not default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    assert default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND  # off since issue 13
+    legacy = build_model(body, terrain=FLAT, physics=LEGACY_PHYSICS)
+    assert not legacy.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
     settings = PhysicsSettings(solver="cg", tolerance=1e-6, cone="elliptic", condim=6, islands=False)
     model = build_model(body, terrain=FLAT, physics=settings)
     assert model.opt.solver == mujoco.mjtSolver.mjSOL_CG and model.opt.tolerance == 1e-6
@@ -260,9 +264,9 @@ def test_contact_switches_keep_ground_contacts():
     body = vector_robot("spider").body
     floor = 0
     for physics, frames, others in [
-        (PhysicsSettings(), True, True),
-        (PhysicsSettings(hinge_frame_contacts=False), False, True),
-        (PhysicsSettings(self_contacts=False), True, False),
+        (LEGACY_PHYSICS, True, True),
+        (PhysicsSettings(), False, True),  # the default since issue 13: hinge frames are mass only
+        (dataclasses.replace(LEGACY_PHYSICS, self_contacts=False), True, False),
     ]:
         model = build_model(body, terrain=FLAT, physics=physics)
         assert model.geom(floor).name == "floor"
@@ -300,3 +304,14 @@ def test_torsional_and_rolling_friction_act_only_with_condim_4_or_6():
     documented, tenfold = (1.0, 0.005, 0.0001), (1.0, 0.05, 0.001)
     assert trajectory(3, documented) == trajectory(3, tenfold)
     assert trajectory(6, documented) != trajectory(6, tenfold)
+
+
+def test_a_flat_timestep_applies_on_flat_ground_only():
+    physics = PhysicsSettings(timestep_s=0.001, flat_timestep_s=0.0025)
+    body = vector_robot("snake").body
+    assert build_model(body, terrain=FLAT, physics=physics).opt.timestep == 0.0025
+    assert build_model(body, terrain=RUGGED, physics=physics).opt.timestep == 0.001
+    assert physics.for_terrain("flat") == PhysicsSettings(timestep_s=0.0025, flat_timestep_s=None)
+    assert physics.for_terrain("rugged") == PhysicsSettings(timestep_s=0.001, flat_timestep_s=None)
+    with pytest.raises(ValueError, match="flat_timestep_s"):
+        PhysicsSettings(flat_timestep_s=0.0)
