@@ -175,6 +175,15 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
     )
 
 
+def _physics_table(robot: Robot, terrains: Sequence[str], repeats: int) -> None:
+    print(f"the default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}), same robot, same run")
+    print("| terrain | physics | evaluation CPU (s) | evaluation wall (s) | fitness | speed-up (CPU) |")
+    print("|---|---|---|---|---|---|")
+    for kind in terrains:
+        for line in _default_rows(robot, Terrain(kind), repeats):
+            print(line, flush=True)
+
+
 def _short(physics: PhysicsSettings) -> str:
     """The settings that differ from the legacy ones, e.g. ``implicitfast 2.5 ms, no islands``."""
     text = f"{physics.integrator} {physics.timestep_s * 1e3:g} ms"
@@ -243,23 +252,29 @@ def _throughput_rows(
     return lines
 
 
-def speed(*, repeats: int = 3, workers: int = 2, candidates: int = 30, terrains: Sequence[str] = TERRAIN_KINDS) -> None:
+def speed(
+    *,
+    repeats: int = 3,
+    workers: int = 2,
+    candidates: int = 30,
+    terrains: Sequence[str] = TERRAIN_KINDS,
+    physics_only: bool = False,
+) -> None:
     robot = bench_robot()
     print(f"robot: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges; protocol 60 s at 20 Hz control")
     print(f"physics: {PhysicsSettings()}")
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start; best of {repeats} runs\n")
+    if physics_only:
+        _physics_table(robot, terrains, repeats)
+        return
     print(
         "| terrain | compile (ms) | evaluation wall (s) | evaluation CPU (s) | bare mj_step loop wall (s) | bare CPU (s) | ratio full / bare (CPU) | unstable |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for kind in terrains:
         print(_evaluation_row(robot, Terrain(kind), repeats), flush=True)
-    print(f"\nthe default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}), same robot, same run")
-    print("| terrain | physics | evaluation CPU (s) | evaluation wall (s) | fitness | speed-up (CPU) |")
-    print("|---|---|---|---|---|---|")
-    for kind in terrains:
-        for line in _default_rows(robot, Terrain(kind), repeats):
-            print(line, flush=True)
+    print()
+    _physics_table(robot, terrains, repeats)
     print(f"\nlearning throughput: one RevDE iteration, {candidates} candidates on one body, 60 s each")
     print("| terrain | executor | wall (s) | evaluations / s | vs in-process | CPU share | CPU s / evaluation |")
     print("|---|---|---|---|---|---|---|")
@@ -423,6 +438,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="measure how far joints exceed the servo's no-load speed, at the default and the legacy settings",
     )
     parser.add_argument(
+        "--physics-only",
+        action="store_true",
+        help="speed: only the default physics against the settings before issue 13",
+    )
+    parser.add_argument(
         "--first-rows",
         type=integer(1, 1000),
         metavar="N",
@@ -465,7 +485,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.convergence:
         convergence(robots=args.robots, workers=args.workers, duration_s=args.duration, save=args.save)
     else:
-        speed(repeats=args.repeats, workers=args.workers, terrains=args.terrain or TERRAIN_KINDS)
+        speed(
+            repeats=args.repeats,
+            workers=args.workers,
+            terrains=args.terrain or TERRAIN_KINDS,
+            physics_only=args.physics_only,
+        )
     return 0
 
 
