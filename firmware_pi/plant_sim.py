@@ -31,6 +31,7 @@ instead of a camera. This is the only module of :mod:`firmware_pi` that imports 
 
 from __future__ import annotations
 
+import collections
 import math
 import queue
 import threading
@@ -53,6 +54,17 @@ from .servos import angle_for_pulse
 CAMERA_NAME = "pi_camera"
 #: Camera mount on the core, in the core body's frame (m): front top edge, looking forward.
 CAMERA_POS_M = (0.040, 0.0, 0.036)
+
+
+def physics_settings(path: str | Path):
+    """The simulator settings of a physics file (``--physics``; ``sim.robot_physics``).
+
+    Raises:
+        sim.robot_physics.PhysicsFileError: a file that cannot be used (one line).
+    """
+    from sim.robot_physics import load_physics, settings_with
+
+    return settings_with(load_physics(path).parameters)
 
 
 class RenderedFrames:
@@ -134,6 +146,9 @@ class SimPlant:
         targets: the targets in order (default: the physical protocol's, SPEC 9).
         plot_path: write a PNG of both paths here when the run ends.
         progress: receives human-readable notes.
+        physics: the simulator's settings (``--physics FILE``: fitted friction, servos and
+            latency); None = defaults. Its ``latency_ticks`` delays every decoded joint target by
+            that many of the robot's control periods before the simulated servos see it.
     """
 
     def __init__(
@@ -149,6 +164,7 @@ class SimPlant:
         targets: Sequence[Sequence[float]] | None = None,
         plot_path: str | Path | None = None,
         progress: Callable[[str], None] | None = None,
+        physics: Any = None,
     ):
         import dataclasses
 
@@ -176,9 +192,16 @@ class SimPlant:
         self.terrain = Terrain(terrain, seed)
         self.servos = check_robot_mapping(hardware, [h.id for h in robot.body.hinges])
         cam = hardware.camera
+        self.physics = physics
         self.sim = Simulation(
-            robot, terrain=self.terrain, targets=self.targets, spec_hook=self._add_camera if camera else None
+            robot,
+            terrain=self.terrain,
+            physics=physics,
+            targets=self.targets,
+            spec_hook=self._add_camera if camera else None,
         )
+        self.latency_s = (physics.latency_ticks if physics is not None else 0) / robot.control_hz
+        self._pending: collections.deque[tuple[float, list[float]]] = collections.deque()
         self.timestep_s = float(self.sim.model.opt.timestep)
         self.clock = SimClock(self, epoch0_ns=time.time_ns())
         self.bus, self.chip = fake_servo_hat(address=hardware.i2c.address, clock=self.clock.now)
@@ -237,7 +260,17 @@ class SimPlant:
             pulse = self.chip.pulse_us(servo.channel)
             if pulse is not None:
                 self.joint_targets[k] = angle_for_pulse(servo, pulse)
-        self.sim.set_joint_targets(self.joint_targets)
+        if not self.latency_s:
+            self.sim.set_joint_targets(self.joint_targets)
+            return
+        # Latency: the servos act on what was commanded latency_s ago (straight before that).
+        now = self.time_s
+        self._pending.append((now, list(self.joint_targets)))
+        due = now - self.latency_s + self.timestep_s / 2.0
+        while len(self._pending) > 1 and self._pending[1][0] <= due:
+            self._pending.popleft()
+        first_t, first = self._pending[0]
+        self.sim.set_joint_targets(first if first_t <= due else [0.0] * len(self.joint_targets))
 
     def _sample(self) -> None:
         t = self._next_sample_s
@@ -327,7 +360,7 @@ class SimPlant:
             )
             t0 = time.perf_counter()
             try:
-                reference = evaluate(self.robot, terrain=self.terrain, protocol=self.protocol)
+                reference = evaluate(self.robot, terrain=self.terrain, protocol=self.protocol, physics=self.physics)
             except ValueError as error:  # a duration that is not whole ticks and samples
                 lines.append(f"{label}: not compared ({error})")
             else:

@@ -154,6 +154,11 @@ def _parser() -> argparse.ArgumentParser:
         help="sim plant: draw the run's path beside sim.evaluate's (pose steering), with the targets",
     )
     p.add_argument(
+        "--physics",
+        metavar="FILE",
+        help="sim plant: physics.json of fitted friction, servo and latency parameters (python -m sim.calibrate)",
+    )
+    p.add_argument(
         "--no-compare", action="store_true", help="sim plant: skip the sim.evaluate --protocol physical comparison"
     )
     p.add_argument(
@@ -234,6 +239,8 @@ def main(
             )
         if args.plot is not None and args.plant != "sim":
             raise InputError("--plot: only the sim plant has a trajectory to draw (use --plant sim)")
+        if args.physics is not None and args.plant != "sim":
+            raise InputError("--physics: only the sim plant simulates (use --plant sim)")
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, on_signal)
             signal.signal(signal.SIGINT, on_signal)
@@ -247,6 +254,14 @@ def main(
             from .plant_sim import SimPlant  # the only path that imports MuJoCo and sim/
 
             try:
+                physics = None
+                if args.physics is not None:
+                    from .plant_sim import physics_settings
+
+                    try:
+                        physics = physics_settings(args.physics)
+                    except ValueError as error:  # sim.robot_physics.PhysicsFileError: one line
+                        raise InputError(str(error)) from None
                 plant = SimPlant(
                     robot,
                     hardware,
@@ -257,6 +272,7 @@ def main(
                     compare=not args.no_compare,
                     plot_path=args.plot,
                     progress=say,
+                    physics=physics,
                 )
             except ImportError as error:  # a Pi installed with [pi] only
                 raise InputError(f"--plant sim: expected the simulator (pip install '.[sim]'): {error}") from None

@@ -74,6 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="also render the run to a video (needs EGL or OSMesa)",
     )
     parser.add_argument(
+        "--physics",
+        type=Path,
+        metavar="FILE",
+        help="physics.json of fitted friction, servo and latency parameters (python -m sim.calibrate; default: SPEC 1 values)",
+    )
+    parser.add_argument(
         "--timestep",
         type=TIMESTEP,
         metavar="S",
@@ -99,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     from .evaluator import Protocol, evaluate, protocol_by_name
     from .model import PhysicsSettings
     from .render import NoGLBackend, render_evaluation
+    from .robot_physics import PhysicsFileError, load_physics, settings_with
     from .terrain import Terrain
 
     prog = "sim.evaluate"
@@ -117,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
         base.sample_hz,
     )
     physics = PhysicsSettings()
+    if args.physics is not None:
+        try:
+            physics = settings_with(load_physics(args.physics).parameters, physics)
+        except PhysicsFileError as error:
+            print(f"{prog}: {error}", file=sys.stderr)
+            return USAGE_ERROR
     if args.timestep is not None:
         physics = dataclasses.replace(physics, timestep_s=args.timestep, flat_timestep_s=None)
     if args.integrator is not None:
@@ -155,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                 "sample_hz": protocol.sample_hz,
             },
             "physics": dataclasses.asdict(physics),
+            "physics_file": None if args.physics is None else str(args.physics),
             **result.to_dict(),
             "wall_s": wall_s,
         }

@@ -28,6 +28,7 @@ protocol: same result, bit for bit (MuJoCo is deterministic on one thread).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -292,6 +293,17 @@ class _Navigation:
         return EvaluationResult(score.fitness, score.targets_reached, score.path_length, trajectory, False, "")
 
 
+class _Latency:
+    """A delay line of joint targets: what goes in at tick k comes out at tick k + ticks."""
+
+    def __init__(self, ticks: int, n_joints: int):
+        self.line: deque[list[float]] = deque([[0.0] * n_joints for _ in range(ticks)])
+
+    def push(self, targets: list[float]) -> list[float]:
+        self.line.append(targets)
+        return self.line.popleft()
+
+
 def run_closed_loop(
     model: mujoco.MjModel,
     data: mujoco.MjData,
@@ -301,6 +313,7 @@ def run_closed_loop(
     protocol: Protocol,
     plan: _Schedule,
     on_tick: TickHook | None = None,
+    latency_ticks: int = 0,
 ) -> EvaluationResult:
     """Run one evaluation from the spawn state of ``data`` (just reset, t = 0).
 
@@ -312,12 +325,15 @@ def run_closed_loop(
         plan: from :func:`schedule`.
         on_tick: called after the joint targets of tick k are set, before stepping, with
             (k, theta, ctrl); for recording and rendering.
+        latency_ticks: the targets computed at tick k reach the servos at tick k + latency
+            (before that the servos hold 0, the spawn pose).
     """
     qpos = data.qpos[:7]
     ctrl = data.ctrl
     run = _Navigation(outputs, sides, protocol, plan, (float(qpos[0]), float(qpos[1])))
     nstep = plan.steps_per_tick
     period = plan.control_period_s
+    delay = _Latency(latency_ticks, len(sides)) if latency_ticks else None
     for k in range(plan.ticks):
         x, y, heading = core_pose(qpos)
         if k % plan.ticks_per_sample == 0:
@@ -325,7 +341,11 @@ def run_closed_loop(
             if run.reason:
                 break
             run.sample(k * period, x, y)
-        ctrl[:], theta = run.joint_targets(k, x, y, heading)
+        if delay is None:
+            ctrl[:], theta = run.joint_targets(k, x, y, heading)
+        else:
+            targets, theta = run.joint_targets(k, x, y, heading)
+            ctrl[:] = delay.push(targets)
         if on_tick is not None:
             on_tick(k, theta, ctrl)
         mujoco.mj_step(model, data, nstep)
@@ -345,6 +365,7 @@ def run_closed_loop_batch(
     protocol: Protocol,
     plan: _Schedule,
     nthread: int = 0,
+    latency_ticks: int = 0,
 ) -> list[EvaluationResult]:
     """Many runs of one model at once with ``mujoco.batch`` (threads inside MuJoCo).
 
@@ -364,6 +385,7 @@ def run_closed_loop_batch(
     ]
     active = list(range(n))
     period = plan.control_period_s
+    delays = [_Latency(latency_ticks, len(sides)) for _ in range(n)] if latency_ticks else None
 
     def check(i: int, expected_s: float) -> bool:
         runs[i].reason = _state_failure(qpos[i, :7], float(time_s[i]), expected_s)
@@ -378,7 +400,8 @@ def run_closed_loop_batch(
                 if not check(i, k * period):
                     continue
                 runs[i].sample(k * period, x, y)
-            ctrl[i], _ = runs[i].joint_targets(k, x, y, heading)
+            targets, _ = runs[i].joint_targets(k, x, y, heading)
+            ctrl[i] = targets if delays is None else delays[i].push(targets)
             still.append(i)
         active = still
         if not active:
@@ -448,7 +471,14 @@ class BodyEvaluator:
         outputs = cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks)
         mujoco.mj_resetData(self.model, self.data)
         return run_closed_loop(
-            self.model, self.data, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, on_tick=on_tick
+            self.model,
+            self.data,
+            outputs=outputs,
+            sides=self.sides,
+            protocol=self.protocol,
+            plan=plan,
+            on_tick=on_tick,
+            latency_ticks=self.physics.latency_ticks,
         )
 
     def evaluate_many(
@@ -466,7 +496,13 @@ class BodyEvaluator:
         if not outputs:
             return []
         return run_closed_loop_batch(
-            self.model, outputs=outputs, sides=self.sides, protocol=self.protocol, plan=plan, nthread=nthread
+            self.model,
+            outputs=outputs,
+            sides=self.sides,
+            protocol=self.protocol,
+            plan=plan,
+            nthread=nthread,
+            latency_ticks=self.physics.latency_ticks,
         )
 
 

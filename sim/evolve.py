@@ -57,6 +57,7 @@ from sim.evolution import (
 from sim.export import export_best
 from sim.learners import DEFAULT_LEARNER, LEARNERS
 from sim.parallel import process_pool
+from sim.robot_physics import PhysicsFileError, Randomization, load_physics, settings_with
 
 TOOL = "sim.evolve"
 #: Repetitions one command may run (the paper: 10 per experiment).
@@ -127,6 +128,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--learner", choices=LEARNERS, default=None,
         help="lifetime learner: revde (the paper's, default), random (random search, the control) or cma (CMA-ES); "
         "all spend the same assessments. Recorded in the database; --resume uses the recorded one",
+    )  # fmt: skip
+    parser.add_argument(
+        "--physics", type=Path, metavar="FILE",
+        help="physics.json of fitted friction, servo gains, torque, speed and control latency (python -m sim.calibrate); "
+        "recorded with the config, and a --resume uses the recorded physics (default: SPEC 1 values)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--randomize", type=float, default=0.0, metavar="SPREAD",
+        help="domain randomization: every assessment draws friction, servo gains, torque and speed log-uniformly "
+        "within a factor 1+SPREAD of the --physics values, and the latency within +-1 tick (0 = off; e.g. 0.2); "
+        "recorded in the database, the draws follow from --seed",
     )  # fmt: skip
     parser.add_argument("--no-export", action="store_true", help="do not export the best robots at the end")
     parser.add_argument(
@@ -260,6 +272,21 @@ def _config_document(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: expected a configuration, got {what}") from None
 
 
+def resumed_randomization(
+    given: Randomization | None, meta: dict[str, Any], *, explicit: bool, path: Path
+) -> Randomization | None:
+    """The domain randomization to continue a database with: the one it recorded. A --randomize
+    other than the recorded one is refused."""
+    record = meta.get("randomization")
+    recorded = Randomization(**record) if record else None
+    if explicit and given != recorded:
+        raise ConfigError(
+            f"{path}: randomization: the database was made with {recorded}; expected the same --randomize to "
+            "resume (or drop --randomize: a resume uses the recorded one)"
+        )
+    return recorded
+
+
 def resumed_config(
     config: EvolutionConfig, recorded: dict[str, Any], *, explicit_physics: bool, path: Path
 ) -> EvolutionConfig:
@@ -330,13 +357,21 @@ def make_executor(stack: ExitStack, *, kind: str, workers: int, scheduler: str |
 
 
 def experiment_metadata(
-    *, env: str, system: str, config: EvolutionConfig, seed: int, args: argparse.Namespace
+    *,
+    env: str,
+    system: str,
+    config: EvolutionConfig,
+    seed: int,
+    args: argparse.Namespace,
+    randomization: Randomization | None = None,
 ) -> dict[str, Any]:
     return {
         "schema_version": storage.SCHEMA_VERSION,
         "experiment": {"env": env, "system": system},
         "config": config_to_dict(config),
         "seed": seed,
+        "physics_file": str(args.physics) if getattr(args, "physics", None) is not None else None,
+        "randomization": randomization.to_dict() if randomization else None,
         "versions": {
             "python": platform.python_version(),
             "numpy": np.__version__,
@@ -377,8 +412,16 @@ def main(argv: list[str] | None = None) -> int:
         return _fail("--scheduler: only used with --executor dask")
     try:
         config = load_config(args.preset, args.config)
-    except ConfigError as error:
+        if args.physics is not None:
+            config = dataclasses.replace(
+                config, physics=settings_with(load_physics(args.physics).parameters, config.physics)
+            )
+        randomization = Randomization(spread=args.randomize) if args.randomize else None
+    except (ConfigError, PhysicsFileError) as error:
         return _fail(str(error))
+    except ValueError as error:
+        return _fail(f"--randomize {args.randomize}: {error}")
+    args.randomization = randomization
     if args.learner is not None:
         config = dataclasses.replace(config, learner=args.learner)
     envs = args.env
@@ -407,23 +450,31 @@ def _evolve(
     """The run itself, with the writer lock held; appends every database it creates to ``created``."""
     paths = [database_path(args.out, env, system) for env, system in experiments]
     configs: dict[tuple[str, str], EvolutionConfig] = {}
-    explicit_physics = args.config is not None and "physics" in _config_document(args.config)
+    explicit_physics = args.physics is not None or (
+        args.config is not None and "physics" in _config_document(args.config)
+    )
+    randomizations: dict[tuple[str, str], Randomization | None] = {}
     for (env, system), path in zip(experiments, paths, strict=True):
         configs[(env, system)] = config
+        randomizations[(env, system)] = args.randomization
         if path.exists() and not args.resume:
             return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
         if path.exists():
             try:
                 connection = storage.connect(path)
                 try:
-                    recorded = storage.metadata(connection).get("config")
+                    meta = storage.metadata(connection)
                 finally:
                     connection.close()
+                recorded = meta.get("config")
                 if recorded is not None:
                     configs[(env, system)] = resumed_learner(
                         resumed_config(config, recorded, explicit_physics=explicit_physics, path=path),
                         recorded, explicit=args.learner is not None, path=path,
                     )  # fmt: skip
+                    randomizations[(env, system)] = resumed_randomization(
+                        args.randomization, meta, explicit=bool(args.randomize), path=path
+                    )
             except (storage.StorageError, ConfigError) as error:
                 return _fail(str(error))
     if not args.no_plot:
@@ -443,7 +494,9 @@ def _evolve(
             executor = make_executor(stack, kind=args.executor, workers=args.workers, scheduler=args.scheduler)
             print(
                 f"sim.evolve: preset {config.preset}, learner {config.learner}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
-                f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}",
+                f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}"
+                + (f"; physics {args.physics}" if args.physics else "")
+                + (f"; domain randomization, spread {args.randomize:g}" if args.randomize else ""),
                 file=sys.stderr,
             )
             progress.started = time.monotonic()  # the rate counts evaluations, not worker start-up
@@ -458,8 +511,13 @@ def _evolve(
                     storage.write_metadata(
                         connection,
                         experiment_metadata(
-                            env=env, system=system, config=configs[(env, system)], seed=args.seed, args=args
-                        ),
+                            env=env,
+                            system=system,
+                            config=configs[(env, system)],
+                            seed=args.seed,
+                            args=args,
+                            randomization=randomizations[(env, system)],
+                        ),  # fmt: skip
                     )
                 connections[(env, system)] = connection
                 for run_id in range(args.first_run, args.first_run + args.runs):
@@ -472,6 +530,7 @@ def _evolve(
                         connections[(env, system)], system=system, env=env, run_id=run_id, seed=args.seed,
                         config=configs[(env, system)], executor=executor, progress=on_generation,
                         on_evaluations=progress.evaluations,
+                        randomization=randomizations[(env, system)],
                     ).run()  # fmt: skip
             databases = list(paths)
             if not args.no_plot and databases:

@@ -60,6 +60,15 @@ class GapEntry:
     sim_targets_reached: int
     sim_trajectory: tuple[tuple[float, float, float], ...]
     sim_unstable: bool
+    #: Per real run: mean, final-position and DTW distance (m) of the simulated path from it.
+    trajectory_errors: tuple[dict[str, float], ...] = ()
+
+    @property
+    def trajectory_error(self) -> dict[str, float]:
+        """The per-run trajectory errors averaged over the runs."""
+        if not self.trajectory_errors:
+            return {}
+        return {k: statistics.fmean(e[k] for e in self.trajectory_errors) for k in self.trajectory_errors[0]}
 
     @property
     def real_fitnesses(self) -> list[float]:
@@ -95,6 +104,7 @@ class GapEntry:
             "sim_unstable": self.sim_unstable,
             "gap": self.gap,
             "relative_loss": self.relative_loss,
+            "trajectory_error": self.trajectory_error,
             "run_folders": [str(r.path) for r in self.runs],
         }
 
@@ -162,10 +172,12 @@ def find_real_runs(
     return {t: found[t] for t in TERRAINS if t in found}
 
 
-def compare(robot: Robot, terrain: str, runs: list[RealRun], *, seed: int = 0) -> GapEntry:
-    """Simulate ``robot`` under the runs' protocol on the terrain and pair it with the runs."""
+def compare(robot: Robot, terrain: str, runs: list[RealRun], *, seed: int = 0, physics=None) -> GapEntry:
+    """Simulate ``robot`` under the runs' protocol on the terrain (with ``physics``, a
+    :class:`sim.model.PhysicsSettings`; None = defaults) and pair it with the runs."""
     from .evaluator import Protocol, evaluate
     from .terrain import Terrain
+    from .trajectory_error import trajectory_errors
 
     protocols = {(r.duration_s, r.targets) for r in runs}
     if len(protocols) != 1:
@@ -174,10 +186,36 @@ def compare(robot: Robot, terrain: str, runs: list[RealRun], *, seed: int = 0) -
             f"target list, found {len(protocols)}"
         )
     duration_s, targets = protocols.pop()
-    result = evaluate(robot, terrain=Terrain(terrain, seed), protocol=Protocol(duration_s, targets))
+    result = evaluate(robot, terrain=Terrain(terrain, seed), protocol=Protocol(duration_s, targets), physics=physics)
+    errors = tuple(trajectory_errors(result.trajectory, r.trajectory) for r in runs)
     return GapEntry(
-        robot.id, terrain, tuple(runs), result.fitness, result.targets_reached, result.trajectory, result.unstable
+        robot.id,
+        terrain,
+        tuple(runs),
+        result.fitness,
+        result.targets_reached,
+        result.trajectory,
+        result.unstable,
+        errors,
     )
+
+
+def gap_cut(before: list[GapEntry], after: list[GapEntry]) -> float | None:
+    """The fraction of the fitness gap calibration removed: 1 - sum |gap after| / sum |gap before|."""
+    total = sum(abs(e.gap) for e in before)
+    return 1.0 - sum(abs(e.gap) for e in after) / total if total > 0 else None
+
+
+def summary(entries: list[GapEntry]) -> dict[str, float]:
+    """Means over robots and terrains: |gap|, relative loss, trajectory errors."""
+    losses = [e.relative_loss for e in entries if e.relative_loss is not None]
+    out = {
+        "mean_abs_gap": statistics.fmean(abs(e.gap) for e in entries),
+        "mean_relative_loss": statistics.fmean(losses) if losses else float("nan"),
+    }
+    for key in ("mean_m", "final_m", "dtw_m"):
+        out[f"trajectory_{key}"] = statistics.fmean(e.trajectory_error[key] for e in entries)
+    return out
 
 
 # ------------------------------------------------------------------------------------------ report
@@ -217,7 +255,7 @@ def boxplot_png(entries: list[GapEntry]) -> bytes:
     return _png(fig)
 
 
-def trajectories_png(entries: list[GapEntry]) -> bytes:
+def trajectories_png(entries: list[GapEntry], calibrated: list[GapEntry] | None = None) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,15 +279,28 @@ def trajectories_png(entries: list[GapEntry]) -> bytes:
             [p[2] for p in e.sim_trajectory],
             color="tab:orange",
             lw=2.2,
-            label="simulated",
+            ls="--" if calibrated else "-",
+            label="simulated" + (" (default physics)" if calibrated else ""),
         )
+        after = next((c for c in calibrated or () if (c.robot_id, c.terrain) == (e.robot_id, e.terrain)), None)
+        if after is not None:
+            ax.plot(
+                [p[1] for p in after.sim_trajectory],
+                [p[2] for p in after.sim_trajectory],
+                color="tab:green",
+                lw=2.2,
+                label="simulated (calibrated)",
+            )
         ax.plot(0, 0, "o", color="grey", ms=8)
         for tx, ty in e.runs[0].targets:
             ax.add_patch(plt.Circle((tx, ty), 0.1, color="tab:red", alpha=0.2))
             ax.plot(tx, ty, "s", color="tab:red", ms=6)
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
-        ax.set_title(f"{e.robot_id} on {e.terrain}: gap {e.gap:+.3f}", fontsize=10)
+        title = f"{e.robot_id} on {e.terrain}: gap {e.gap:+.3f}"
+        if after is not None:
+            title += f" -> {after.gap:+.3f}"
+        ax.set_title(title, fontsize=10)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.legend(loc="best", fontsize=7)
@@ -258,23 +309,46 @@ def trajectories_png(entries: list[GapEntry]) -> bytes:
     return _png(fig)
 
 
-def report_html(entries: list[GapEntry]) -> str:
+def _loss(e: GapEntry) -> str:
+    return "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
+
+
+def _cells(e: GapEntry) -> str:
+    err = e.trajectory_error
+    return (
+        f"<td>{e.sim_fitness:.3f}{' (unstable)' if e.sim_unstable else ''}</td><td>{e.gap:+.3f}</td><td>{_loss(e)}</td>"
+        f"<td>{err['final_m']:.3f}</td><td>{err['dtw_m']:.3f}</td>"
+    )
+
+
+def report_html(entries: list[GapEntry], calibrated: list[GapEntry] | None = None, physics_name: str = "") -> str:
     rows = []
-    for e in entries:
-        loss = "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
+    for i, e in enumerate(entries):
+        after = _cells(calibrated[i]) if calibrated else ""
         rows.append(
             f"<tr><td>{html.escape(e.robot_id)}</td><td>{e.terrain}</td><td>{len(e.runs)}</td>"
-            f"<td>{e.real_mean:.3f}</td><td>{statistics.median(e.real_fitnesses):.3f}</td>"
-            f"<td>{e.sim_fitness:.3f}{' (unstable)' if e.sim_unstable else ''}</td><td>{e.gap:+.3f}</td><td>{loss}</td></tr>"
+            f"<td>{e.real_mean:.3f}</td><td>{statistics.median(e.real_fitnesses):.3f}</td>{_cells(e)}{after}</tr>"
         )
+    columns = "<th>simulated</th><th>gap</th><th>relative loss</th><th>final-position error (m)</th><th>DTW (m)</th>"
+    head = (
+        "<tr><th colspan=5></th><th colspan=5>default physics</th>"
+        + (f"<th colspan=5>calibrated ({html.escape(physics_name)})</th>" if calibrated else "")
+        + "</tr>"
+    )
+    cut = ""
+    if calibrated:
+        value = gap_cut(entries, calibrated)
+        cut = f"<p>Calibration removes {'n/a' if value is None else f'{100 * value:.0f} %'} of the fitness gap (sum of |gap| over robots and terrains).</p>"
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>Reality gap</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1100px}}table{{border-collapse:collapse}}
+<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:4px 10px;text-align:right}}td:first-child,td:nth-child(2){{text-align:left}}</style></head>
 <body><h1>Reality gap</h1>
 <p>Real runs tracked by the overhead camera against the same robot simulated under the same protocol and terrain.
-Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|.</p>
-<table><tr><th>robot</th><th>terrain</th><th>runs</th><th>real mean</th><th>real median</th><th>simulated</th><th>gap</th><th>relative loss</th></tr>
+Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|. Trajectory errors are means over the
+real runs: distance between the final positions, and the dynamic-time-warping distance per matched point.</p>
+{cut}
+<table>{head}<tr><th>robot</th><th>terrain</th><th>runs</th><th>real mean</th><th>real median</th>{columns}{columns if calibrated else ""}</tr>
 {"".join(rows)}
 </table>
 <h2>Real fitness per robot and terrain</h2><img src="fitness_boxplot.png" alt="box plots">
@@ -286,31 +360,49 @@ Gap = simulated &minus; mean real fitness; relative loss = gap / |simulated|.</p
 GAP_FILES = ("fitness_boxplot.png", "trajectories.png", "gap.json", "report.html")
 
 
-def write_report(entries: list[GapEntry], out: Path) -> None:
+def write_report(
+    entries: list[GapEntry], out: Path, *, calibrated: list[GapEntry] | None = None, physics: dict | None = None
+) -> None:
     """Write gap.json, the two PNGs and report.html into ``out`` (each file atomically).
+
+    With ``calibrated`` (the same robots and terrains simulated with the fitted ``physics``
+    document), both are shown side by side.
 
     Raises:
         OutputError: ``out`` cannot be written, or holds a file of that name that sim.gap did not write.
     """
     from shared_cpg.files import write_bytes_atomic, write_json_atomic
 
-    boxes, paths = boxplot_png(entries), trajectories_png(entries)
+    boxes, paths = boxplot_png(entries), trajectories_png(entries, calibrated)
     folder = OutputFolder(out, tool="sim.gap")
     folder.create()
     folder.check_writable(GAP_FILES)
     write_bytes_atomic(out / "fitness_boxplot.png", boxes)
     write_bytes_atomic(out / "trajectories.png", paths)
-    write_json_atomic(
-        out / "gap.json", {"format": "reality-gap", "version": 1, "entries": [e.to_dict() for e in entries]}
-    )
-    write_bytes_atomic(out / "report.html", report_html(entries).encode("utf-8"))
+    doc: dict = {
+        "format": "reality-gap",
+        "version": 1,
+        "entries": [e.to_dict() for e in entries],
+        "summary": summary(entries),
+    }
+    if calibrated is not None:
+        doc["calibrated"] = {
+            "physics": physics,
+            "entries": [e.to_dict() for e in calibrated],
+            "summary": summary(calibrated),
+            "gap_cut": gap_cut(entries, calibrated),
+        }
+    write_json_atomic(out / "gap.json", doc)
+    name = (physics or {}).get("source", "physics.json")
+    write_bytes_atomic(out / "report.html", report_html(entries, calibrated, name).encode("utf-8"))
     folder.record(GAP_FILES)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(
         prog="python -m sim.gap",
-        description="Compare tracked real runs with the same robots simulated under the physical protocol.",
+        description="Compare tracked real runs with the same robots simulated under the physical protocol "
+        "(with --physics: before and after calibration, side by side).",
     )
     parser.add_argument("--robot", action="append", required=True, help="robot.json (repeat for several robots)")
     parser.add_argument(
@@ -320,31 +412,62 @@ def main(argv: list[str] | None = None) -> int:
         "--terrain", action="append", choices=TERRAINS, help="terrain(s) to compare (default: every one with runs)"
     )
     parser.add_argument("--seed", type=seed(), default=0, help="seed of the simulated rugged terrain (default 0)")
+    parser.add_argument(
+        "--physics",
+        metavar="FILE",
+        help="physics.json from python -m sim.calibrate: also simulate with it and show the gap before and after",
+    )
     parser.add_argument("--out", type=output_path, default="gap_report", help="report folder (default gap_report)")
     args = parser.parse_args(argv)
+    from .robot_physics import PhysicsFileError, load_physics, physics_to_dict, settings_with
+
     terrains = tuple(dict.fromkeys(args.terrain)) if args.terrain else None
     entries: list[GapEntry] = []
+    calibrated: list[GapEntry] | None = None
     try:
         OutputFolder(args.out, tool="sim.gap").check_writable(GAP_FILES)  # before the simulations
+        physics_file = load_physics(args.physics) if args.physics else None
         robots = [(load_robot(p), p) for p in args.robot]
-        for robot, path in robots:
-            for terrain, runs in find_real_runs(Path(args.real), robot, terrains, robot_path=path).items():
-                entries.append(compare(robot, terrain, runs, seed=args.seed))
-    except (RobotFileError, GapInputError, OutputError) as error:
+        runs = [
+            (robot, terrain, found)
+            for robot, path in robots
+            for terrain, found in find_real_runs(Path(args.real), robot, terrains, robot_path=path).items()
+        ]
+        for robot, terrain, found in runs:
+            entries.append(compare(robot, terrain, found, seed=args.seed))
+        if physics_file is not None:
+            settings = settings_with(physics_file.parameters)
+            calibrated = [
+                compare(robot, terrain, found, seed=args.seed, physics=settings) for robot, terrain, found in runs
+            ]
+    except (RobotFileError, GapInputError, OutputError, PhysicsFileError) as error:
         print(error, file=sys.stderr)
         return 2
+    physics_doc = None
+    if physics_file is not None:
+        physics_doc = {"source": str(args.physics), "parameters": physics_to_dict(physics_file)["parameters"]}
     try:
-        write_report(entries, Path(args.out))
+        write_report(entries, Path(args.out), calibrated=calibrated, physics=physics_doc)
     except OutputError as error:
         print(error, file=sys.stderr)
         return 2
-    for e in entries:
-        loss = "n/a" if e.relative_loss is None else f"{100 * e.relative_loss:.1f} %"
+    for i, e in enumerate(entries):
         note = "" if len(e.runs) == RUNS_PER_ROBOT else f" (SPEC 9 asks for {RUNS_PER_ROBOT} runs)"
+        err = e.trajectory_error
         print(
             f"sim.gap: {e.robot_id} on {e.terrain}: {len(e.runs)} real runs{note}, mean {e.real_mean:.3f}; "
-            f"simulated {e.sim_fitness:.3f}; gap {e.gap:+.3f} ({loss} loss)"
+            f"simulated {e.sim_fitness:.3f}; gap {e.gap:+.3f} ({_loss(e)} loss); "
+            f"final-position error {err['final_m']:.3f} m, DTW {err['dtw_m']:.3f} m"
         )
+        if calibrated:
+            c, cerr = calibrated[i], calibrated[i].trajectory_error
+            print(
+                f"sim.gap:   calibrated: simulated {c.sim_fitness:.3f}; gap {c.gap:+.3f} ({_loss(c)} loss); "
+                f"final-position error {cerr['final_m']:.3f} m, DTW {cerr['dtw_m']:.3f} m"
+            )
+    if calibrated:
+        cut = gap_cut(entries, calibrated)
+        print(f"sim.gap: calibration removes {'n/a' if cut is None else f'{100 * cut:.0f} %'} of the fitness gap")
     print(f"sim.gap: wrote {Path(args.out) / 'report.html'}")
     return 0
 

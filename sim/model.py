@@ -81,6 +81,22 @@ _CONDIMS = (1, 3, 4, 6)
 
 
 @dataclass(frozen=True)
+class ServoModel:
+    """The position servo's numbers (SPEC 1 by default; ``sim.calibrate`` fits them to a robot).
+
+    Attributes:
+        kp, kd: PD gains of the on-board controller (N m / rad, N m s / rad).
+        effort_nm: stall torque (the force range).
+        speed_rad_s: no-load speed (the end of the DC motor's torque-speed line).
+    """
+
+    kp: float = SERVO_KP
+    kd: float = SERVO_KV
+    effort_nm: float = SERVO_EFFORT_NM
+    speed_rad_s: float = SERVO_SPEED_RAD_S
+
+
+@dataclass(frozen=True)
 class PhysicsSettings:
     """How MuJoCo integrates the world. The defaults come from the fidelity study
     (``python -m sim.bench --fidelity``, docs/physics.md): the fastest settings that rank robots,
@@ -108,6 +124,9 @@ class PhysicsSettings:
         flat_timestep_s: the physics step on flat ground, where the fidelity study found a
             longer step ranks robots as the short one does; None = ``timestep_s``. Every
             consumer resolves it through :meth:`for_terrain`.
+        servo: the servo model of every hinge.
+        latency_ticks: control ticks between reading the pose and the servos receiving the
+            targets computed from it (``sim.evaluator``; 0 = the same tick).
     """
 
     timestep_s: float = 0.001
@@ -124,6 +143,8 @@ class PhysicsSettings:
     self_contacts: bool = True
     terrain_stride: int = 1
     flat_timestep_s: float | None = 0.0025
+    servo: ServoModel = ServoModel()
+    latency_ticks: int = 0
 
     def for_terrain(self, kind: str) -> PhysicsSettings:
         """The settings one evaluation on terrain ``kind`` runs with (``flat_timestep_s``
@@ -151,6 +172,8 @@ class PhysicsSettings:
             raise ValueError(f"flat_timestep_s: expected a positive number or None, got {self.flat_timestep_s!r}")
         if not (isinstance(self.terrain_stride, int) and 1 <= self.terrain_stride <= 8):
             raise ValueError(f"terrain_stride: expected a whole number 1..8, got {self.terrain_stride!r}")
+        if isinstance(self.latency_ticks, bool) or not isinstance(self.latency_ticks, int) or self.latency_ticks < 0:
+            raise ValueError(f"latency_ticks: expected a whole number of ticks >= 0, got {self.latency_ticks!r}")
 
 
 #: The settings of every evaluation before issue 13 (and of every database that does not record
@@ -364,7 +387,7 @@ def build_spec(
         placed[module.id] = moving
 
     for module in body.hinges:
-        _add_servo(spec, f"hinge_{module.id}")
+        _add_servo(spec, f"hinge_{module.id}", physics.servo)
     _set_contacts(spec, physics)
 
     core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
@@ -461,16 +484,16 @@ def _add_boxes(
         boxes.append((centre, half))
 
 
-def _add_servo(spec: mujoco.MjSpec, joint: str) -> None:
+def _add_servo(spec: mujoco.MjSpec, joint: str, servo: ServoModel) -> None:
     actuator = spec.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
     # A position-commanded DC motor: tau = kp (target - q) - kd qdot, delivered until the drive
     # voltage saturates, which bounds the torque by stall * (1 - qdot / no_load_speed).
     actuator.set_to_dcmotor(
         motorconst=[0.0, 0.0],
         resistance=0.0,
-        nominal=[SERVO_VOLTAGE_V, SERVO_EFFORT_NM, SERVO_SPEED_RAD_S],
-        saturation=[SERVO_EFFORT_NM, 0.0, 0.0],
-        controller=[SERVO_KP, 0.0, SERVO_KV, 0.0, 0.0, SERVO_VOLTAGE_V],
+        nominal=[SERVO_VOLTAGE_V, servo.effort_nm, servo.speed_rad_s],
+        saturation=[servo.effort_nm, 0.0, 0.0],
+        controller=[servo.kp, 0.0, servo.kd, 0.0, 0.0, SERVO_VOLTAGE_V],
         ctrlspec=int(mujoco.mjtCtrlInput.mjINPUT_POS),
     )
     actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE

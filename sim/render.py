@@ -167,7 +167,14 @@ def render_evaluation(
     try:
         outputs = cpg_outputs(robot.brain, control_hz=robot.control_hz, ticks=plan.ticks)
         result = run_closed_loop(
-            model, data, outputs=outputs, sides=_hinge_sides(robot.body), protocol=protocol, plan=plan, on_tick=frame
+            model,
+            data,
+            outputs=outputs,
+            sides=_hinge_sides(robot.body),
+            protocol=protocol,
+            plan=plan,
+            on_tick=frame,
+            latency_ticks=physics.latency_ticks,
         )
     except BaseException:
         writer.close(keep=False)

@@ -17,7 +17,7 @@ from sim.body_genotype import (
 )
 from sim.environments import terrain_schedule
 from sim.evaluator import Protocol
-from sim.model import ARENA_SIZE_M, LEGACY_PHYSICS, PhysicsSettings
+from sim.model import ARENA_SIZE_M, LEGACY_PHYSICS, PhysicsSettings, ServoModel
 
 SYSTEMS = ("lamarckian", "darwinian")
 ARENA_HALF_M = ARENA_SIZE_M / 2
@@ -162,6 +162,11 @@ def config_from_dict(
                     raise ConfigError(f"{source}: {key}.{k}: unknown field; expected one of {', '.join(sorted(sub))}")
                 if isinstance(getattr(current, k), tuple) and isinstance(v, list):
                     v = tuple(v)  # JSON and TOML arrays
+                if k == "servo" and isinstance(v, dict):  # PhysicsSettings.servo, a ServoModel
+                    try:
+                        v = ServoModel(**{n: float(x) for n, x in v.items()})
+                    except (TypeError, ValueError):
+                        raise ConfigError(f"{source}: {key}.servo: expected kp, kd, effort_nm, speed_rad_s") from None
                 _check_type(f"{source}: {key}.{k}", getattr(current, k), v)
                 values[k] = v
             try:

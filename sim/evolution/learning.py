@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shared_cpg import Robot
 from sim import brain_genotype as bg
 from sim import learners
 from sim.body_genotype import (
@@ -15,7 +16,8 @@ from sim.body_genotype import (
     develop,
 )
 from sim.evaluator import EvaluationResult
-from sim.parallel import evaluate_brains
+from sim.parallel import Job, evaluate_brains, evaluate_jobs
+from sim.robot_physics import Randomization, parameters_of, settings_with
 from sim.terrain import Terrain
 
 from .config import EvolutionConfig
@@ -29,6 +31,8 @@ class LearningJob:
     body_genotype: BodyGenotype
     start_genotype: np.ndarray
     rng: np.random.Generator = field(repr=False)
+    #: Draws each assessment's physics under domain randomization (None: not randomized).
+    physics_rng: np.random.Generator | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -57,11 +61,14 @@ def learn_all(
     config: EvolutionConfig,
     executor: Executor | None = None,
     on_evaluations: Callable[[int], None] | None = None,
+    randomization: Randomization | None = None,
 ) -> list[LearningOutcome]:
     """Run every learner's RevDE in lock-step; all candidates of a round are evaluated at once.
 
     ``on_evaluations(k)`` is called after each round with the number of assessments it counted
-    (for progress displays).
+    (for progress displays). Every assessment runs in ``config.physics``; with
+    ``randomization`` (domain randomization) each instead draws its own friction, servo and
+    latency parameters around those of ``config.physics`` from its learner's ``physics_rng``.
     """
     protocol = config.protocol
     bodies = [develop(job.body_genotype) for job in jobs]
@@ -81,12 +88,26 @@ def learn_all(
     histories: list[tuple[float, ...]] = [()] * len(jobs)
     budget = config.learning.budget
 
+    around = parameters_of(config.physics)
+
     def run_batch(i: int, vectors: np.ndarray) -> list[EvaluationResult]:
         brains = [bg.brain_parameters(slots[i], v) for v in vectors]
-        return evaluate_brains(
-            bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz,
-            physics=config.physics, executor=executor,
-        )  # fmt: skip
+        if randomization is None:
+            return evaluate_brains(
+                bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz,
+                physics=config.physics, executor=executor,
+            )  # fmt: skip
+        rng = jobs[i].physics_rng
+        if rng is None:
+            raise ValueError("domain randomization: every learning job needs a physics_rng")
+        drawn = [settings_with(randomization.draw(around, rng), config.physics) for _ in brains]
+        robots = [
+            Robot(id=f"candidate-{k}", body=bodies[i], brain=b, control_hz=config.control_hz)
+            for k, b in enumerate(brains)
+        ]
+        return evaluate_jobs(
+            [Job(r, terrain, protocol, p) for r, p in zip(robots, drawn, strict=True)], executor=executor
+        )
 
     # A body without hinges has nothing to learn: one evaluation (in the first round) stands
     # for its whole budget.

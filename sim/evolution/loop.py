@@ -26,11 +26,12 @@ from sim.body_genotype import (
 from sim.environments import environment, terrain_schedule
 from sim.evaluator import EvaluationResult
 from sim.morphology import descriptors
+from sim.robot_physics import Randomization
 from sim.terrain import Terrain
 
 from .config import SYSTEMS, EvolutionConfig, config_to_dict, normalised_config
 from .learning import LearningJob, LearningOutcome, learn_all
-from .streams import INIT, RELEARN, SELECT, child_streams, stream
+from .streams import INIT, PHYSICS, RELEARN, RELEARN_PHYSICS, SELECT, child_streams, stream
 from .variation import Individual, make_child_genotypes, select_parents, select_survivors
 
 
@@ -78,6 +79,7 @@ class Run:
         executor: Executor | None = None,
         progress: Callable[[GenerationReport], None] | None = None,
         on_evaluations: Callable[[int], None] | None = None,
+        randomization: Randomization | None = None,
     ):
         if system not in SYSTEMS:
             raise ValueError(f"system: expected one of {', '.join(SYSTEMS)}, got {system!r}")
@@ -87,6 +89,7 @@ class Run:
         self.executor = executor
         self.progress = progress
         self.on_evaluations = on_evaluations
+        self.randomization = randomization
         self.schedule = terrain_schedule(env, config.generations)
         self.terrains = {kind: Terrain(kind, seed=config.terrain_seed) for kind in set(self.schedule)}
 
@@ -188,7 +191,14 @@ class Run:
                 brain = bg.random_brain_genotype(rng, scale=c.initial_brain_scale)
                 learn_rng = child_streams(self.seed, self.env, self.run_id, 0, slot)["learn"]
                 births.append(
-                    (next_id + slot, LearningJob(("birth", next_id + slot), body, brain, learn_rng), None, None)
+                    (
+                        next_id + slot,
+                        LearningJob(
+                            ("birth", next_id + slot), body, brain, learn_rng, self._physics_rng(0, slot, PHYSICS)
+                        ),
+                        None,
+                        None,
+                    )
                 )
             survivors: list[Individual] = []
         else:
@@ -202,7 +212,13 @@ class Run:
                 births.append(
                     (
                         next_id + slot,
-                        LearningJob(("birth", next_id + slot), body, brain, streams["learn"]),
+                        LearningJob(
+                            ("birth", next_id + slot),
+                            body,
+                            brain,
+                            streams["learn"],
+                            self._physics_rng(g, slot, PHYSICS),
+                        ),
                         pair,
                         fitter,
                     )
@@ -213,11 +229,15 @@ class Run:
         if changed:
             for m in survivors:
                 rng = stream(self.seed, self.env, self.run_id, g, m.robot_id, RELEARN)
-                relearn.append(LearningJob(("reevaluation", m.robot_id), m.body_genotype, m.heritable, rng))
+                physics_rng = self._physics_rng(g, m.robot_id, RELEARN_PHYSICS)
+                relearn.append(
+                    LearningJob(("reevaluation", m.robot_id), m.body_genotype, m.heritable, rng, physics_rng)
+                )
         jobs = [job for _, job, _, _ in births] + relearn
         outcomes = learn_all(
-            jobs, terrain=terrain, config=c, executor=self.executor, on_evaluations=self.on_evaluations
-        )
+            jobs, terrain=terrain, config=c, executor=self.executor, on_evaluations=self.on_evaluations,
+            randomization=self.randomization,
+        )  # fmt: skip
         by_key = {o.job.key: o for o in outcomes}
 
         robots_rows, curves, reevaluation_rows, population_rows = [], [], [], []
@@ -281,6 +301,10 @@ class Run:
             storage.insert_rows(self.db, "population", population_rows)
             storage.set_last_generation(self.db, self.run_id, g)
         return new_population, next_id + len(births), spent
+
+    def _physics_rng(self, g: int, slot: int, purpose: int) -> np.random.Generator | None:
+        """A learner's own stream of physics draws (domain randomization only)."""
+        return stream(self.seed, self.env, self.run_id, g, slot, purpose) if self.randomization else None
 
     def _name(self, robot_id: int) -> str:
         return f"{self.env}-{self.system}-run{self.run_id}-robot{robot_id}"

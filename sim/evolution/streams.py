@@ -12,7 +12,7 @@ import numpy as np
 
 from sim.environments import stream_key
 
-INIT, SELECT, BODY, BRAIN, LEARN, RELEARN = range(6)
+INIT, SELECT, BODY, BRAIN, LEARN, RELEARN, PHYSICS, RELEARN_PHYSICS = range(8)
 
 
 def stream(seed: int, env: str, run_id: int, generation: int, slot: int, purpose: int) -> np.random.Generator:

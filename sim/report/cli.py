@@ -24,11 +24,19 @@ from .figures import (
 from .loading import Experiment, ReportInputError, find_databases, load_experiments
 from .page import what_was_run, write_html
 from .rendering import WORKER_FLAG, figure_best_robots, render_worker
+from .robustness import ROBUSTNESS_DRAWS, figure_robustness
 
 TOOL = "sim.report"
 
 
-def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: str = "auto", progress=None) -> Path:
+def build_report(
+    experiments: Sequence[Experiment],
+    out_dir: Path,
+    *,
+    render: str = "auto",
+    progress=None,
+    robustness_draws: int = ROBUSTNESS_DRAWS,
+) -> Path:
     """Write the whole report into ``out_dir`` (built in a temporary folder, then moved in).
 
     Raises:
@@ -60,6 +68,10 @@ def build_report(experiments: Sequence[Experiment], out_dir: Path, *, render: st
             ("PCA", lambda: [figure_pca(setups, tmp)]),
             ("best robots", lambda: [figure_best_robots(setups, tmp, render=render)]),
             ("trajectories", lambda: [figure_trajectories(setups, tmp)]),
+            (
+                "robustness",
+                lambda: [figure_robustness(setups, tmp, draws=robustness_draws)] if robustness_draws > 0 else [],
+            ),
             ("summary", lambda: [summary(setups, tmp)]),
             ("reproduction", lambda: [what_was_run(experiments, tmp)]),
         ]
@@ -117,6 +129,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=1,
         help="processes that load databases in parallel (one database each at a time)",
     )
+    parser.add_argument(
+        "--robustness-draws",
+        type=int,
+        default=ROBUSTNESS_DRAWS,
+        help="perturbed-physics evaluations of each setup's best robot (0: leave the section out)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == [WORKER_FLAG]:  # the child process of render_robots
@@ -132,7 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_new_folder(out, tool=TOOL)
         paths = find_databases(args.results_dir)
         experiments = load_experiments(paths, workers=args.workers, progress=say)
-        report = build_report(experiments, out, render=args.render, progress=say)
+        report = build_report(
+            experiments, out, render=args.render, progress=say, robustness_draws=max(args.robustness_draws, 0)
+        )
     except (ReportInputError, OutputError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -62,6 +62,34 @@ def test_decoded_pulses_are_the_simulated_servo_targets():
     assert math.hypot(x_end, y_end) > 0.005  # it moved
 
 
+def test_physics_file_latency_delays_what_the_simulated_servos_get():
+    from dataclasses import replace
+
+    from firmware_pi.plant_sim import SimPlant
+    from sim.model import PhysicsSettings, ServoModel
+
+    robot, _ = vector_robot("plus")
+    hw = hardware_from_dict(hardware_dict(hinge_ids(robot)))
+    physics = replace(PhysicsSettings(), latency_ticks=2, servo=ServoModel(effort_nm=0.5))
+    plant = SimPlant(robot, hw, duration_s=2.0, camera=False, compare=False, physics=physics)
+    assert plant.sim.model.actuator_forcerange[0][1] == 0.5
+    seen = []
+
+    def on_tick(record):
+        seen.append((np.array(plant.sim.data.ctrl), np.array(record.commanded_rad)))
+
+    try:
+        run(robot, hw, bus=plant.bus, clock=plant.clock, duration_s=2.0, pin_factory=MockFactory(pin_class=MockPWMPin),
+            plant=plant, on_tick=on_tick, neutral_hold_s=0.2)  # fmt: skip
+    finally:
+        plant.close()
+    tolerance = max(pwm_step_us(plant.chip.frequency_hz) / s.us_per_rad for s in plant.servos)
+    # ctrl at a tick is what was commanded three ticks before: one tick to reach the pulses, two of latency
+    for (ctrl, _), (_, commanded_before) in zip(seen[3:], seen[:-3], strict=True):
+        assert np.max(np.abs(ctrl - np.clip(commanded_before, -JOINT_RANGE_RAD, JOINT_RANGE_RAD))) <= tolerance
+    assert any(np.max(np.abs(a[0] - b[1])) > 10 * tolerance for a, b in zip(seen[1:], seen[:-1], strict=True))
+
+
 SCRIPT = """
 import json, math, sys
 from firmware_pi.plant_sim import SimPlant, CAMERA_POS_M

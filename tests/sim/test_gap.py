@@ -152,3 +152,37 @@ def test_runs_are_tied_to_robots_by_what_they_record_and_a_mismatch_is_one_line(
     assert gap.main(["--robot", str(SNAKE), "--real", str(old), "--out", str(out / "old")]) == 2
     err = capsys.readouterr().err.strip()
     assert "fitness.json: robot_sha256: expected the run's robot id, robot file hash and terrain" in err
+
+
+def test_physics_option_shows_the_gap_before_and_after_side_by_side(tmp_path, capsys):
+    from sim.robot_physics import PhysicalParameters, save_physics, settings_with
+
+    robot = load_robot(SNAKE)
+    weak = PhysicalParameters(0.6, 5.0, 0.05, 0.6, 4.0, 2)
+    real = evaluate(robot, protocol=PHYSICAL_PROTOCOL, physics=settings_with(weak))
+    for k in range(2):  # the "real" robot is the simulation with weaker servos, tracked exactly
+        _write_run(tmp_path / "runs" / robot.id / "flat" / f"run{k:02d}", list(real.trajectory))
+    physics = tmp_path / "physics.json"
+    save_physics(weak, physics)
+    out = tmp_path / "report"
+    args = ["--robot", str(SNAKE), "--real", str(tmp_path / "runs"), "--out", str(out), "--physics", str(physics)]
+    assert gap.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "calibrated" in printed and "calibration removes 100 %" in printed
+    doc = json.loads((out / "gap.json").read_text())
+    before, after = doc["entries"][0], doc["calibrated"]["entries"][0]
+    default = evaluate(robot, protocol=PHYSICAL_PROTOCOL)
+    assert before["sim_fitness"] == default.fitness and after["sim_fitness"] == real.fitness
+    assert after["gap"] == pytest.approx(0.0, abs=1e-9) and abs(before["gap"]) > 0.02
+    assert after["trajectory_error"]["final_m"] == pytest.approx(0.0, abs=1e-6)
+    assert after["trajectory_error"]["dtw_m"] == pytest.approx(0.0, abs=1e-6)
+    assert before["trajectory_error"]["final_m"] > 0.05 and before["trajectory_error"]["dtw_m"] > 0.01
+    assert doc["calibrated"]["gap_cut"] == pytest.approx(1.0)
+    assert doc["calibrated"]["physics"]["parameters"]["servo_effort_nm"] == 0.6
+    page = (out / "report.html").read_text()
+    assert "default physics" in page and "calibrated" in page and "DTW" in page
+    # a broken physics file: one line, exit 2, nothing written
+    physics.write_text('{"format": "physics-parameters", "version": 1, "parameters": {}}')
+    assert gap.main([*args[:-4], "--out", str(tmp_path / "other"), "--physics", str(physics)]) == 2
+    assert "parameters.sliding_friction" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists()

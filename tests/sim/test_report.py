@@ -35,6 +35,7 @@ FIGURES = (
     "similarity_scatter.png",
     "pca.png",
     "trajectories.png",
+    "robustness.png",
     "best_flat_5_lamarckian.png",
     "best_flat_5_darwinian.png",
 )
@@ -96,7 +97,7 @@ def test_report_end_to_end(micro_results, tmp_path, capsys):
     for name in (
         "fitness.csv", "learning_delta.csv", "transferability.csv", "transferability_tests.csv", "similarity.csv",
         "similarity_scatter.csv", "correlations.csv", "pca_scores.csv", "pca_loadings.csv", "best_robots.csv",
-        "trajectories.csv", "summary.csv", "experiments.csv",
+        "trajectories.csv", "summary.csv", "experiments.csv", "robustness.csv",
     ):  # fmt: skip
         assert name in linked, name
         assert _csv(out / name), f"{name} has no rows"
@@ -105,6 +106,19 @@ def test_report_end_to_end(micro_results, tmp_path, capsys):
         assert robot.body.modules
     assert "Mann-Whitney U" in page and "seeds" in page.lower()
     assert not list(tmp_path.glob(".report-*")), "temporary build folder left behind"
+
+
+def test_robustness_section_perturbs_the_best_robots_physics(micro_results, tmp_path):
+    out = tmp_path / "report"
+    assert report.main([str(micro_results), "--out", str(out), "--quiet", "--robustness-draws", "4"]) == 0
+    rows = _csv(out / "robustness.csv")
+    assert len(rows) == 2 * 5  # two setups: the nominal physics and four draws each
+    for system in ("lamarckian", "darwinian"):
+        mine = [r for r in rows if r["system"] == system]
+        assert mine[0]["draw"] == "0" and float(mine[0]["sliding_friction"]) == 1.0  # recorded: the defaults
+        assert len({r["sliding_friction"] for r in mine}) == 5
+        assert len({r["fitness"] for r in mine}) > 1  # the perturbations move the fitness
+    assert "perturbed physics" in (out / "report.html").read_text(encoding="utf-8")
 
 
 def _db(results: Path, system: str) -> sqlite3.Connection:

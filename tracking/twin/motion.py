@@ -72,12 +72,15 @@ def simulated_poses(
     fps: float,
     terrain: Terrain | None = None,
     targets: Sequence[Sequence[float]] | None = None,
+    physics=None,
 ) -> list[Pose]:
     """Core poses of ``robot`` simulated in MuJoCo, in its start frame, one per video frame.
 
     The brain runs closed loop as on the real robot: at every control tick theta is the heading
     error to the current target (SPEC 4), targets are taken in order once reached (SPEC 5) and
-    after the last one the robot keeps steering to it, as in ``sim.evaluator``.
+    after the last one the robot keeps steering to it, as in ``sim.evaluator``. ``physics`` (a
+    :class:`sim.model.PhysicsSettings`; None = defaults) is the world simulated, including its
+    control latency (the servos get each tick's targets ``latency_ticks`` ticks later).
     """
     from shared_cpg import PHYSICAL_TARGETS, Controller, heading_error
     from shared_cpg.fitness import REACH_RADIUS_M
@@ -85,9 +88,10 @@ def simulated_poses(
     from sim.terrain import Terrain
 
     targets = list(PHYSICAL_TARGETS if targets is None else targets)
-    sim = Simulation(robot, terrain=terrain or Terrain("flat"))
+    sim = Simulation(robot, terrain=terrain or Terrain("flat"), physics=physics)
     sim.reset()
     controller = Controller(robot)
+    delay = [[0.0] * sim.n_joints for _ in range(sim.physics.latency_ticks)]
     control_dt = 1.0 / robot.control_hz
     frame_dt = 1.0 / fps
     next_control = 0.0
@@ -107,7 +111,8 @@ def simulated_poses(
             ):
                 current += 1  # like the evaluator and the scorer: reached at a 5 Hz sample
             theta = heading_error(x, y, heading, tuple(targets[min(current, len(targets) - 1)])) if targets else None
-            sim.set_joint_targets(controller.tick(theta))
+            delay.append(controller.tick(theta))
+            sim.set_joint_targets(delay.pop(0))
             next_control += control_dt
         if sim.time_s < t_frame:
             sim.advance(t_frame - sim.time_s)

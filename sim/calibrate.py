@@ -1,0 +1,685 @@
+"""``python -m sim.calibrate``: fit the simulator's least-known parameters to tracked runs.
+
+    python -m sim.calibrate --robot best.robot.json [--robot other.robot.json] --real runs/ --out physics.json
+
+System identification: find the sliding friction, servo gains, servo torque and speed and the
+control latency (:mod:`sim.robot_physics`) under which the robots, simulated under the runs'
+physical protocol, walk the paths the overhead camera tracked. The objective is the mean
+distance between the simulated and the tracked core positions at the 5 Hz instants
+(:func:`sim.trajectory_error.aligned_position_error`; with ``--align motion``, the default, at
+each run's best start offset, since ``tracking.track --start motion`` starts a run a little
+after the controller did), averaged over each robot's runs, then over the robots: a
+trajectory, not a fitness, so a parameter that changes where a robot goes is seen even when it
+leaves the score alone. All robots and runs are fitted jointly: one parameter set must explain
+them all.
+
+The optimizer is CMA-ES (``cma``, N. Hansen's reference implementation: docs/dependencies.md
+says why) in a box: every continuous parameter in log scale between the bounds of
+:data:`SEARCH`, the latency as a continuous coordinate rounded to whole ticks; at the end every
+latency in 0..``--max-latency`` is tried at the optimum (the objective is flat in between),
+then a coordinate search polishes the optimum (the objective has kinks where CMA-ES's last steps
+can stop short).
+
+Uncertainty: ``--bootstrap B`` refits B times on the runs resampled with replacement within
+each robot (starting from the optimum, ``--bootstrap-budget`` evaluations each); the standard
+deviation of the B estimates is each parameter's uncertainty. A parameter is reported as *not
+identified* when changing it by 25 % (the latency by one tick) changes the trajectory error by
+less than 2 % (the runs do not constrain it), or when its bootstrap estimates spread by more than
+25 % (the latency: by more than half a tick). Its fitted value is then written but should not be
+trusted, and ``identified`` in the file says so.
+
+Runs are the folders of ``python -m tracking.track`` in ``sim.gap``'s layout:
+``<real>/<robot id>/<terrain>/<run>/fitness.json``. The simulated terrain is
+``Terrain(terrain, --seed)``; calibrate on flat ground (a real rugged floor is not the seeded
+height field). Progress (evaluations, rate, ETA, best error so far) goes to stderr.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared_cpg import Robot, RobotFileError, load_robot
+from shared_cpg.cli import OneLineParser
+
+from .gap import TERRAINS, GapInputError, RealRun, find_real_runs
+from .robot_physics import (
+    DEFAULT,
+    NAMES,
+    PhysicalParameters,
+    PhysicsFile,
+    PhysicsFileError,
+    load_physics,
+    save_physics,
+    settings_with,
+)
+from .trajectory_error import aligned_position_error
+
+#: Where the fit searches (log scale for the continuous parameters): a factor 3-5 either side of
+#: the SPEC 1 defaults, inside the physics file's accepted ranges.
+SEARCH: dict[str, tuple[float, float]] = {
+    "sliding_friction": (0.2, 2.0),
+    "servo_kp": (1.0, 25.0),
+    "servo_kd": (0.005, 0.5),
+    "servo_effort_nm": (0.2, 3.0),
+    "servo_speed_rad_s": (1.5, 20.0),
+}
+LATENCY = "control_latency_ticks"
+#: Start offsets tried between a tracked run and its simulation (s; see
+#: :func:`sim.trajectory_error.aligned_position_error`): the tracker's motion start is late,
+#: never much early. The simulation runs this much longer than the protocol to cover them.
+SHIFTS_S = tuple(np.round(np.arange(-0.2, 1.2001, 0.05), 6))
+EXTRA_S = 1.2
+ALIGNMENTS = {"motion": SHIFTS_S, "none": (0.0,)}
+#: Identifiability: a parameter changed by this factor ...
+PROBE_FACTOR = 1.25
+#: ... must change the trajectory error by at least this fraction ...
+MIN_SENSITIVITY = 0.02
+#: ... and its bootstrap estimates must spread by less than this (relative standard deviation).
+MAX_BOOTSTRAP_CV = 0.25
+MAX_LATENCY_STD_TICKS = 0.5
+
+
+class CalibrationError(ValueError):
+    """Input that cannot be calibrated; the message is one line."""
+
+
+@dataclass(frozen=True)
+class RunGroup:
+    """One robot on one terrain with its tracked runs, all under one protocol."""
+
+    robot: Robot
+    terrain: str
+    runs: tuple[RealRun, ...]
+
+    @property
+    def protocol(self):
+        from .evaluator import Protocol
+
+        return Protocol(self.runs[0].duration_s, self.runs[0].targets)
+
+
+def run_groups(
+    robots: Sequence[Robot],
+    roots: Sequence[Path],
+    terrains: tuple[str, ...] | None,
+    *,
+    robot_paths: Sequence[str] | None = None,
+) -> list[RunGroup]:
+    """Every robot's runs by terrain, gathered from one or more run folders (each run is tied to
+    its robot by the id and robot-file hash it records, as in ``sim.gap``)."""
+    groups = []
+    for k, robot in enumerate(robots):
+        found: dict[str, list[RealRun]] = {}
+        path = robot_paths[k] if robot_paths is not None else "--robot"
+        for root in roots:
+            for terrain, runs in find_real_runs(root, robot, terrains, robot_path=path).items():
+                found.setdefault(terrain, []).extend(runs)
+        for terrain, runs in found.items():
+            protocols = {(r.duration_s, r.targets) for r in runs}
+            if len(protocols) != 1:
+                raise GapInputError(
+                    f"{runs[0].path.parent}: protocol: expected all runs of {robot.id} on {terrain} to share one "
+                    f"duration and target list, found {len(protocols)}"
+                )
+            groups.append(RunGroup(robot, terrain, tuple(runs)))
+    return groups
+
+
+def _extended(protocol):
+    from dataclasses import replace as _replace
+
+    return _replace(protocol, duration_s=protocol.duration_s + EXTRA_S)
+
+
+class Objective:
+    """Trajectory error of a parameter set over every group's runs (deterministic, cached).
+
+    Each run is compared with the simulation at its best start offset among ``shifts_s``
+    (default :data:`SHIFTS_S`; ``(0.0,)`` when the runs' t = 0 is the controller's start),
+    chosen again for every parameter set.
+
+    Args:
+        groups: robots and their runs.
+        seed: rugged terrain seed.
+        executor: where simulations run (None: here).
+    """
+
+    def __init__(
+        self,
+        groups: Sequence[RunGroup],
+        *,
+        seed: int = 0,
+        executor: Executor | None = None,
+        shifts_s: Sequence[float] = SHIFTS_S,
+    ):
+        self.groups = list(groups)
+        self.seed = seed
+        self.executor = executor
+        self.shifts_s = tuple(shifts_s)
+        self.evaluations = 0
+        self._cache: dict[PhysicalParameters, np.ndarray] = {}
+
+    def run_errors(self, candidates: Sequence[PhysicalParameters]) -> list[list[np.ndarray]]:
+        """Per candidate, per group: the error against each run (m)."""
+        from .parallel import Job, evaluate_jobs
+        from .terrain import Terrain
+
+        todo = [p for p in dict.fromkeys(candidates) if p not in self._cache]
+        jobs = [
+            Job(g.robot, Terrain(g.terrain, self.seed), _extended(g.protocol), settings_with(p))
+            for p in todo
+            for g in self.groups
+        ]
+        results = evaluate_jobs(jobs, executor=self.executor)
+        self.evaluations += len(todo)
+        for k, p in enumerate(todo):
+            mine = results[k * len(self.groups) : (k + 1) * len(self.groups)]
+            self._cache[p] = [
+                np.array([aligned_position_error(r.trajectory, run.trajectory, self.shifts_s)[0] for run in g.runs])
+                for g, r in zip(self.groups, mine, strict=True)
+            ]
+        return [self._cache[p] for p in candidates]
+
+    def __call__(
+        self, candidates: Sequence[PhysicalParameters], weights: Sequence[np.ndarray] | None = None
+    ) -> list[float]:
+        """Mean over groups of the (weighted) mean error over the group's runs."""
+        out = []
+        for errors in self.run_errors(candidates):
+            per_group = [
+                float(np.average(e, weights=None if weights is None else weights[i])) for i, e in enumerate(errors)
+            ]
+            out.append(float(np.mean(per_group)))
+        return out
+
+
+@dataclass(frozen=True)
+class Space:
+    """The search coordinates: one per fitted parameter, each in [0, 10]."""
+
+    names: tuple[str, ...]
+    base: PhysicalParameters
+    max_latency: int
+
+    def decode(self, z: Sequence[float]) -> PhysicalParameters:
+        values: dict[str, Any] = {}
+        for name, zi in zip(self.names, z, strict=True):
+            u = min(max(float(zi) / 10.0, 0.0), 1.0)
+            if name == LATENCY:
+                values[name] = int(round(u * self.max_latency))
+            else:
+                lo, hi = SEARCH[name]
+                values[name] = float(math.exp(math.log(lo) + u * (math.log(hi) - math.log(lo))))
+        return replace(self.base, **values)
+
+    def encode(self, p: PhysicalParameters) -> np.ndarray:
+        z = []
+        for name in self.names:
+            value = getattr(p, name)
+            if name == LATENCY:
+                z.append(10.0 * value / self.max_latency if self.max_latency else 0.0)
+            else:
+                lo, hi = SEARCH[name]
+                value = min(max(value, lo), hi)
+                z.append(10.0 * (math.log(value) - math.log(lo)) / (math.log(hi) - math.log(lo)))
+        return np.array(z)
+
+
+class Progress:
+    """One line per CMA-ES iteration on stderr: what, evaluations, rate, ETA, best so far."""
+
+    def __init__(self, what: str, budget: int, *, stream=None, quiet: bool = False):
+        self.what, self.budget, self.stream, self.quiet = what, budget, stream or sys.stderr, quiet
+        self.started = time.monotonic()
+
+    def __call__(self, done: int, best_error: float, best: PhysicalParameters, names: Sequence[str]) -> None:
+        if self.quiet:
+            return
+        elapsed = time.monotonic() - self.started
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (self.budget - done) / rate if rate > 0 else float("nan")
+        values = ", ".join(f"{n} {_fmt(getattr(best, n))}" for n in names)
+        self.stream.write(
+            f"sim.calibrate: {self.what}: {done}/{self.budget} parameter sets, {rate:.2f}/s, "
+            f"ETA {_duration(eta)}, best error {best_error * 1000:.1f} mm ({values})\n"
+        )
+        self.stream.flush()
+
+
+def _fmt(value: float | int) -> str:
+    return str(value) if isinstance(value, int) else f"{value:.4g}"
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    seconds = int(max(seconds, 0))
+    return f"{seconds // 60}m{seconds % 60:02d}s"
+
+
+def cma_fit(
+    objective: Objective,
+    space: Space,
+    *,
+    start: PhysicalParameters,
+    budget: int,
+    sigma: float,
+    seed: int,
+    weights: Sequence[np.ndarray] | None = None,
+    progress: Callable[..., None] | None = None,
+) -> tuple[PhysicalParameters, float]:
+    """Minimise the objective with CMA-ES from ``start``; then try every latency at the optimum."""
+    import cma
+
+    options = {
+        "bounds": [0.0, 10.0],
+        "maxfevals": budget,
+        "seed": seed + 1,  # cma takes 0 as "seed from the clock"
+        "verbose": -9,
+        "verb_log": 0,
+        "verb_disp": 0,
+        "tolfun": 1e-6,
+        "tolx": 1e-4,
+    }
+    if len(space.names) == 1:  # one coordinate: a coarse grid, then a fine one around its best
+        coarse = max(budget // 2, 2)
+        zs = list(np.linspace(0, 10, coarse))
+        errors = objective([space.decode([z]) for z in zs], weights)
+        step = 10.0 / (coarse - 1)
+        best_z = zs[int(np.argmin(errors))]
+        fine = list(np.linspace(max(best_z - step, 0.0), min(best_z + step, 10.0), max(budget - coarse, 3)))
+        grid = [space.decode([z]) for z in zs + fine]
+        errors = objective(grid, weights)
+        if progress is not None:
+            progress(len(grid), min(errors), grid[int(np.argmin(errors))], space.names)
+        return _best_latency(objective, space, grid[int(np.argmin(errors))], weights)
+    es = cma.CMAEvolutionStrategy(space.encode(start).tolist(), sigma, options)
+    best, best_error, done = start, objective([start], weights)[0], 1
+    while not es.stop():
+        zs = es.ask()
+        candidates = [space.decode(z) for z in zs]
+        errors = objective(candidates, weights)
+        es.tell(zs, errors)
+        done += len(zs)
+        k = int(np.argmin(errors))
+        if errors[k] < best_error:
+            best, best_error = candidates[k], errors[k]
+        if progress is not None:
+            progress(done, best_error, best, space.names)
+    return _best_latency(objective, space, best, weights)
+
+
+def _best_latency(
+    objective: Objective, space: Space, best: PhysicalParameters, weights: Sequence[np.ndarray] | None
+) -> tuple[PhysicalParameters, float]:
+    candidates = [best]
+    if LATENCY in space.names:
+        candidates = [replace(best, control_latency_ticks=k) for k in range(space.max_latency + 1)]
+    errors = objective(candidates, weights)
+    k = int(np.argmin(errors))
+    return candidates[k], errors[k]
+
+
+def polish(
+    objective: Objective,
+    best: PhysicalParameters,
+    names: Sequence[str],
+    *,
+    max_latency: int,
+    rounds: int = 12,
+    factor: float = 1.08,
+    weights: Sequence[np.ndarray] | None = None,
+) -> tuple[PhysicalParameters, float]:
+    """Coordinate search after CMA-ES: each parameter times and divided by ``factor`` (the latency
+    one tick either way), the best move taken, until none helps or ``rounds`` are spent. The
+    objective has kinks (a foot that starts to slip), where CMA-ES's last steps can stop short."""
+    error = objective([best], weights)[0]
+    for _ in range(rounds):
+        moves = []
+        for name in names:
+            value = getattr(best, name)
+            if name == LATENCY:
+                moves += [replace(best, **{name: v}) for v in (value - 1, value + 1) if 0 <= v <= max_latency]
+            else:
+                lo, hi = SEARCH[name]
+                moves += [replace(best, **{name: min(max(v, lo), hi)}) for v in (value * factor, value / factor)]
+        errors = objective(moves, weights)
+        k = int(np.argmin(errors))
+        if errors[k] >= error:
+            break
+        best, error = moves[k], errors[k]
+    return best, error
+
+
+def sensitivity(objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int) -> dict:
+    """Per parameter: the smallest relative increase of the error when it is moved by
+    :data:`PROBE_FACTOR` either way (the latency: one tick)."""
+    f0 = objective([best])[0]
+    out = {}
+    for name in names:
+        value = getattr(best, name)
+        if name == LATENCY:
+            probes = [replace(best, **{name: v}) for v in (value - 1, value + 1) if 0 <= v <= max_latency]
+        else:
+            probes = [replace(best, **{name: value * PROBE_FACTOR}), replace(best, **{name: value / PROBE_FACTOR})]
+        rises = [(f - f0) / f0 if f0 > 0 else math.inf for f in objective(probes)]
+        out[name] = min(rises) if rises else 0.0
+    return out
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What a fit found."""
+
+    start: PhysicalParameters
+    fitted: PhysicalParameters
+    names: tuple[str, ...]
+    error_before_m: float
+    error_after_m: float
+    group_errors_before_m: tuple[float, ...]
+    group_errors_after_m: tuple[float, ...]
+    uncertainty: dict[str, float]
+    bootstrap: tuple[PhysicalParameters, ...]
+    sensitivity: dict[str, float]
+    identified: dict[str, bool]
+    notes: dict[str, str]
+    evaluations: int
+
+
+def calibrate(
+    groups: Sequence[RunGroup],
+    *,
+    names: Sequence[str] = NAMES,
+    start: PhysicalParameters = DEFAULT,
+    budget: int = 240,
+    bootstrap: int = 8,
+    bootstrap_budget: int = 60,
+    max_latency: int = 4,
+    seed: int = 0,
+    terrain_seed: int = 0,
+    executor: Executor | None = None,
+    align: str = "motion",
+    polish_rounds: int = 12,
+    quiet: bool = False,
+    stream=None,
+) -> Calibration:
+    """Fit ``names`` jointly over all groups; bootstrap the runs for uncertainties.
+
+    ``align``: ``"motion"`` (the runs were started at the robot's first motion, ``tracking.track
+    --start motion``: each run's start offset is fitted) or ``"none"`` (t = 0 of a run is the
+    instant its controller started: a synchronised start).
+    """
+    stream = stream or sys.stderr
+    if align not in ALIGNMENTS:
+        raise CalibrationError(f"align: expected one of {', '.join(ALIGNMENTS)}, got {align!r}")
+    names = tuple(n for n in NAMES if n in names)
+    objective = Objective(groups, seed=terrain_seed, executor=executor, shifts_s=ALIGNMENTS[align])
+    space = Space(names, start, max_latency)
+    before = objective.run_errors([start])[0]
+    error_before = float(np.mean([e.mean() for e in before]))
+    if not quiet:
+        runs = sum(len(g.runs) for g in groups)
+        stream.write(
+            f"sim.calibrate: {len(groups)} robot(s) x terrain, {runs} runs; fitting {', '.join(names)}; "
+            f"error with the starting physics {error_before * 1000:.1f} mm\n"
+        )
+    fitted, error_after = cma_fit(
+        objective,
+        space,
+        start=start,
+        budget=budget,
+        sigma=2.5,
+        seed=seed,
+        progress=Progress("fit", budget, stream=stream, quiet=quiet),
+    )
+    fitted, error_after = polish(objective, fitted, names, max_latency=max_latency, rounds=polish_rounds)
+    rng = np.random.default_rng(seed)
+    estimates = []
+    for b in range(bootstrap):
+        weights = [np.bincount(rng.integers(len(g.runs), size=len(g.runs)), minlength=len(g.runs)) for g in groups]
+        estimate, _ = cma_fit(
+            objective,
+            space,
+            start=fitted,
+            budget=bootstrap_budget,
+            sigma=1.0,
+            seed=seed + 1 + b,
+            weights=[w.astype(float) for w in weights],
+            progress=Progress(f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet),
+        )
+        estimate, _ = polish(
+            objective,
+            estimate,
+            names,
+            max_latency=max_latency,
+            rounds=polish_rounds,
+            weights=[w.astype(float) for w in weights],
+        )
+        estimates.append(estimate)
+    sens = sensitivity(objective, fitted, names, max_latency=max_latency)
+    if align == "motion" and LATENCY in names and sens[LATENCY] < MIN_SENSITIVITY and not quiet:
+        stream.write(
+            "sim.calibrate: with runs started at the first motion, latency only shows in the steering; "
+            "a synchronised start (--align none) also shows it in the start\n"
+        )
+    uncertainty, identified, notes = {}, {}, {}
+    for name in names:
+        values = np.array([getattr(e, name) for e in estimates], dtype=float)
+        std = float(values.std(ddof=1)) if len(values) > 1 else float("nan")
+        uncertainty[name] = std
+        value = float(getattr(fitted, name))
+        flat = sens[name] < MIN_SENSITIVITY
+        if name == LATENCY:
+            spread = math.isfinite(std) and std > MAX_LATENCY_STD_TICKS
+        else:
+            spread = math.isfinite(std) and value > 0 and std / value > MAX_BOOTSTRAP_CV
+        identified[name] = not (flat or spread)
+        if flat:
+            notes[name] = (
+                f"not identified: moving it by {'one tick' if name == LATENCY else '25 %'} changes the trajectory "
+                f"error by {100 * sens[name]:.1f} % (< {100 * MIN_SENSITIVITY:.0f} %)"
+            )
+        elif spread:
+            notes[name] = "not identified: its bootstrap estimates spread by more than " + (
+                f"{MAX_LATENCY_STD_TICKS} tick" if name == LATENCY else f"{100 * MAX_BOOTSTRAP_CV:.0f} %"
+            )
+    after = objective.run_errors([fitted])[0]
+    return Calibration(
+        start,
+        fitted,
+        names,
+        error_before,
+        float(error_after),
+        tuple(float(e.mean()) for e in before),
+        tuple(float(e.mean()) for e in after),
+        uncertainty,
+        tuple(estimates),
+        sens,
+        identified,
+        notes,
+        objective.evaluations,
+    )
+
+
+def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[str, Any]) -> PhysicsFile:
+    """The file ``--out`` receives: fitted values, bootstrap deviations, identifiability, provenance."""
+    import cma
+
+    return PhysicsFile(
+        c.fitted,
+        uncertainty={n: v for n, v in c.uncertainty.items() if math.isfinite(v)},
+        identified=dict(c.identified),
+        fit={
+            "tool": "python -m sim.calibrate",
+            "optimizer": f"CMA-ES (cma {cma.__version__})",
+            "fitted": list(c.names),
+            "objective": "mean distance between simulated and tracked core positions at the 5 Hz samples (m)",
+            "trajectory_error_before_m": c.error_before_m,
+            "trajectory_error_after_m": c.error_after_m,
+            "groups": [
+                {
+                    "robot_id": g.robot.id,
+                    "terrain": g.terrain,
+                    "runs": [str(r.path) for r in g.runs],
+                    "trajectory_error_before_m": b,
+                    "trajectory_error_after_m": a,
+                }
+                for g, b, a in zip(groups, c.group_errors_before_m, c.group_errors_after_m, strict=True)
+            ],
+            "sensitivity": {n: v if math.isfinite(v) else None for n, v in c.sensitivity.items()},
+            "notes": c.notes,
+            "bootstrap": [{n: getattr(e, n) for n in c.names} for e in c.bootstrap],
+            "evaluations": c.evaluations,
+            "settings": settings,
+        },
+    )
+
+
+def report_lines(c: Calibration) -> list[str]:
+    """The table the command prints: each parameter, start, fit, uncertainty, identified."""
+    lines = [f"{'parameter':<24}{'start':>10}{'fitted':>12}{'+- (bootstrap)':>16}  identified"]
+    for name in NAMES:
+        start, value = getattr(c.start, name), getattr(c.fitted, name)
+        if name not in c.names:
+            lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{'(not fitted)':>16}")
+            continue
+        std = c.uncertainty.get(name, float("nan"))
+        ident = "yes" if c.identified[name] else c.notes.get(name, "no")
+        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{std:>16.3g}  {ident}")
+    lines.append(
+        f"trajectory error (mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "
+        f"{c.error_after_m * 1000:.1f} mm after ({c.evaluations} parameter sets simulated)"
+    )
+    return lines
+
+
+def _positive_int(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineParser(
+        prog="python -m sim.calibrate",
+        description="Fit friction, servo gains, torque and speed and control latency so that simulated "
+        "physical-protocol runs follow the tracked ones; writes a physics.json for --physics.",
+    )
+    parser.add_argument("--robot", action="append", required=True, help="robot.json (repeat for several robots)")
+    parser.add_argument(
+        "--real",
+        nargs="+",
+        required=True,
+        metavar="RUNS",
+        help="folder(s) of tracked runs: RUNS/<robot id>/<terrain>/<run>/",
+    )
+    parser.add_argument(
+        "--out", required=True, help="the physics.json to write (refused if it exists, see --overwrite)"
+    )
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    parser.add_argument(
+        "--terrain", action="append", choices=TERRAINS, help="terrain(s) to fit (default: every one with runs)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rugged terrain (default 0)")
+    parser.add_argument("--start", metavar="FILE", help="physics.json to start from (default: the SPEC 1 values)")
+    parser.add_argument(
+        "--fit",
+        default=",".join(NAMES),
+        help=f"comma-separated parameters to fit (default: all: {','.join(NAMES)}); the others keep --start's values",
+    )
+    parser.add_argument(
+        "--budget", type=_positive_int, default=240, help="parameter sets the fit may simulate (default 240)"
+    )
+    parser.add_argument(
+        "--bootstrap", type=_positive_int, default=8, help="bootstrap refits over resampled runs (default 8)"
+    )
+    parser.add_argument(
+        "--bootstrap-budget", type=_positive_int, default=60, help="parameter sets per bootstrap refit (default 60)"
+    )
+    parser.add_argument(
+        "--align",
+        choices=tuple(ALIGNMENTS),
+        default="motion",
+        help="motion: the runs were tracked with --start motion, so each run's start offset is fitted (default); "
+        "none: a run's t = 0 is the instant its controller started (synchronised start)",
+    )
+    parser.add_argument(
+        "--max-latency", type=_positive_int, default=4, help="largest latency tried, in ticks (default 4)"
+    )
+    parser.add_argument("--rng-seed", type=int, default=0, help="seed of CMA-ES and the bootstrap (default 0)")
+    parser.add_argument("--workers", type=int, default=1, help="processes that simulate (default 1)")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    args = parser.parse_args(argv)
+    names = tuple(n.strip() for n in args.fit.split(",") if n.strip())
+    unknown = [n for n in names if n not in NAMES]
+    out = Path(args.out)
+    try:
+        if unknown or not names:
+            raise CalibrationError(f"--fit: expected names from {', '.join(NAMES)}, got {args.fit!r}")
+        if args.workers < 1:
+            raise CalibrationError(f"--workers: expected at least 1, got {args.workers}")
+        if out.exists() and not args.overwrite:
+            raise CalibrationError(f"--out {out}: exists; choose another file or pass --overwrite")
+        if not out.resolve().parent.is_dir():
+            raise CalibrationError(f"--out {out}: expected a file in an existing folder")
+        start = load_physics(args.start).parameters if args.start else PhysicalParameters()
+        robots = [load_robot(p) for p in args.robot]
+        terrains = tuple(dict.fromkeys(args.terrain)) if args.terrain else None
+        groups = run_groups(robots, [Path(p) for p in args.real], terrains, robot_paths=args.robot)
+    except (RobotFileError, GapInputError, PhysicsFileError, CalibrationError) as error:
+        print(f"sim.calibrate: {error}", file=sys.stderr)
+        return 2
+    from contextlib import ExitStack
+
+    from .parallel import process_pool
+
+    with ExitStack() as stack:
+        executor = stack.enter_context(process_pool(args.workers)) if args.workers > 1 else None
+        result = calibrate(
+            groups,
+            names=names,
+            start=start,
+            budget=args.budget,
+            bootstrap=args.bootstrap,
+            bootstrap_budget=args.bootstrap_budget,
+            max_latency=args.max_latency,
+            seed=args.rng_seed,
+            terrain_seed=args.seed,
+            executor=executor,
+            align=args.align,
+            quiet=args.quiet,
+        )
+    settings = {
+        "align": args.align,
+        "budget": args.budget,
+        "bootstrap": args.bootstrap,
+        "bootstrap_budget": args.bootstrap_budget,
+        "max_latency": args.max_latency,
+        "rng_seed": args.rng_seed,
+        "terrain_seed": args.seed,
+        "start": args.start,
+    }
+    save_physics(physics_file(result, groups, settings=settings), out)
+    for line in report_lines(result):
+        print(line)
+    print(f"sim.calibrate: wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""sim.calibrate: trajectory errors, the fit on runs whose physics is known, and the CLI."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared_cpg import load_robot, point_navigation_fitness, robot_sha256
+from sim import calibrate
+from sim.evaluator import Protocol, evaluate
+from sim.robot_physics import DEFAULT, load_physics, settings_with
+from sim.trajectory_error import aligned_position_error, dtw_distance, final_position_error, mean_position_error
+
+ROOT = Path(__file__).resolve().parents[2]
+SPIDER = ROOT / "examples" / "spider.robot.json"
+TARGETS = ((0.4, 0.0), (0.0, -0.4))
+DURATION_S = 4.0
+
+
+def test_trajectory_errors():
+    t = np.arange(0, 5.01, 0.2)
+    a = np.stack([t, 0.1 * t, np.sin(t)], axis=1)
+    assert mean_position_error(a, a) == 0 and dtw_distance(a, a) == 0
+    moved = a + [0, 0.03, 0.04]
+    assert mean_position_error(moved, a) == pytest.approx(0.05)
+    assert final_position_error(moved, a) == pytest.approx(0.05)
+    # the tracked run starts 0.4 s after the simulated one: the alignment finds the offset
+    late = np.stack([t, np.interp(t + 0.4, t, a[:, 1]), np.interp(t + 0.4, t, a[:, 2])], axis=1)[:-3]
+    error, shift = aligned_position_error(a, late, np.arange(-0.2, 1.01, 0.05))
+    assert shift == pytest.approx(0.4) and error < 1e-9
+    # DTW forgives a slower robot on the same path, the sample-by-sample error does not
+    slow = np.stack([t, np.interp(0.8 * t, t, a[:, 1]), np.interp(0.8 * t, t, a[:, 2])], axis=1)[:-5]
+    assert dtw_distance(slow, a[:-5]) < 0.5 * mean_position_error(slow, a[:-5])
+
+
+def _write_run(folder: Path, trajectory, *, shift_s: float = 0.0) -> None:
+    """A tracking.track run folder from a simulated path, started ``shift_s`` late."""
+    traj = np.asarray(trajectory)
+    times = np.arange(0, DURATION_S + 1e-9, 0.2)
+    x = np.interp(times + shift_s, traj[:, 0], traj[:, 1])
+    y = np.interp(times + shift_s, traj[:, 0], traj[:, 2])
+    folder.mkdir(parents=True)
+    lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
+    lines += [f"{t:.1f},{a},{b},0,{a},{b},0,0" for t, a, b in zip(times, x, y, strict=True)]
+    (folder / "trajectory.csv").write_text("\n".join(lines) + "\n")
+    score = point_navigation_fitness(list(zip(x, y, strict=True)), TARGETS)
+    doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness, "targets_reached": score.targets_reached,
+           "targets": [list(t) for t in TARGETS], "duration_s": DURATION_S, "robot_id": folder.parent.parent.name,
+           "terrain": folder.parent.name, "robot_sha256": robot_sha256(load_robot(SPIDER))}  # fmt: skip
+    (folder / "fitness.json").write_text(json.dumps(doc))
+
+
+HIDDEN = replace(DEFAULT, sliding_friction=0.5)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> Path:
+    """Two 'real' runs of the spider whose floor is half as slippery as the simulator's, each
+    started a little late by the tracker."""
+    root = tmp_path_factory.mktemp("runs")
+    robot = load_robot(SPIDER)
+    sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(HIDDEN))
+    for k, shift in enumerate((0.2, 0.35)):
+        _write_run(root / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory, shift_s=shift)
+    return root
+
+
+def test_fit_recovers_a_hidden_friction_and_cuts_the_error(runs):
+    groups = calibrate.run_groups([load_robot(SPIDER)], [runs], None)
+    result = calibrate.calibrate(
+        groups, names=("sliding_friction",), budget=24, bootstrap=2, bootstrap_budget=8, quiet=True
+    )
+    assert result.fitted.sliding_friction == pytest.approx(0.5, rel=0.1)
+    assert result.error_after_m < 0.2 * result.error_before_m
+    assert result.identified["sliding_friction"]
+    assert result.fitted.servo_kp == DEFAULT.servo_kp  # not fitted: kept
+
+
+def test_a_parameter_the_runs_do_not_constrain_is_reported(runs):
+    groups = calibrate.run_groups([load_robot(SPIDER)], [runs], None)
+    flat = calibrate.sensitivity(calibrate.Objective(groups), HIDDEN, ["servo_kd"], max_latency=2)
+    steep = calibrate.sensitivity(calibrate.Objective(groups), HIDDEN, ["sliding_friction"], max_latency=2)
+    assert steep["sliding_friction"] > calibrate.MIN_SENSITIVITY
+    # the spider's servos are mostly torque-saturated: the damping barely matters
+    assert flat["servo_kd"] < steep["sliding_friction"]
+
+
+def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
+    out = tmp_path / "physics.json"
+    args = ["--robot", str(SPIDER), "--real", str(runs), "--out", str(out), "--fit", "sliding_friction",
+            "--budget", "12", "--bootstrap", "2", "--bootstrap-budget", "6"]  # fmt: skip
+    assert calibrate.main(args) == 0
+    captured = capsys.readouterr()
+    assert "parameter sets" in captured.err and "ETA" in captured.err and "best error" in captured.err
+    assert "trajectory error" in captured.out and "before" in captured.out
+    physics = load_physics(out)
+    assert physics.parameters.sliding_friction == pytest.approx(0.5, rel=0.15)
+    assert set(physics.uncertainty) == {"sliding_friction"} and physics.identified == {"sliding_friction": True}
+    assert physics.fit["trajectory_error_after_m"] < physics.fit["trajectory_error_before_m"]
+    # never overwrites what it did not create
+    assert calibrate.main(args) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--fit", "gravity"], "--fit"),
+        (["--start", "missing.json"], "missing.json: file"),
+        (["--robot", "nope.robot.json"], "nope.robot.json"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(runs, tmp_path, capsys, extra, message):
+    args = ["--robot", str(SPIDER), "--real", str(runs), "--out", str(tmp_path / "p.json"), *extra]
+    assert calibrate.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "p.json").exists()

@@ -1,0 +1,407 @@
+"""``python -m tracking.reality_bench``: calibration validated without hardware.
+
+A *reality* whose physics differs from the simulator's defaults in ways only this module knows
+(:data:`HIDDEN`: a more slippery floor, weaker and slower servos, two ticks of control latency;
+each run varies a little more, :data:`RUN_VARIATION`, as batteries and floors do) produces
+tracked runs through the real tracking code: every run is simulated with the hidden physics,
+rendered as the overhead camera's video by the digital twin (:mod:`tracking.twin`: lens
+distortion, noise, blur, uneven light, the robot started at a random place and heading), its
+floor calibrated from the video (:mod:`tracking.floor_calibration`) and tracked by
+:func:`tracking.track.track_source` into ``tracking.track``'s files. Then
+:func:`sim.calibrate.calibrate` fits the parameters from those files alone, and
+:mod:`sim.gap` compares the fitness gap before and after.
+
+It prints the hidden against the recovered parameters with the tolerances of
+:data:`TOLERANCES`, the trajectory errors and the fitness gap per robot, and the share of the
+gap calibration removes (the issue asks for at least 70 %). The full run (three example robots,
+ten 24 s runs each, 1280 x 720 at 30 fps) takes about an hour on two busy cores: run it niced
+in the background. ``--quick`` is the small version the tests use.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
+from shared_cpg.cli import OneLineParser
+from sim.robot_physics import NAMES, PhysicalParameters, settings_with
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The reality: what the simulator does not know (defaults: friction 1.0, kp 5, kd 0.05,
+#: 0.948 N m, 6.34 rad/s, no latency).
+HIDDEN = PhysicalParameters(
+    sliding_friction=0.6,
+    servo_kp=5.0,
+    servo_kd=0.05,
+    servo_effort_nm=0.65,
+    servo_speed_rad_s=4.5,
+    control_latency_ticks=2,
+)
+#: Each run's friction, torque and speed are the hidden ones times 1 + U(-v, v).
+RUN_VARIATION = 0.03
+#: How close a recovered parameter must be to the hidden one (relative; latency: ticks). The
+#: servo gains are held to theirs only where the fit says it identified them.
+TOLERANCES = {
+    "sliding_friction": 0.15,
+    "servo_kp": 0.25,
+    "servo_kd": 0.25,
+    "servo_effort_nm": 0.15,
+    "servo_speed_rad_s": 0.20,
+    "control_latency_ticks": 0,
+}
+#: The issue's target for the share of the fitness gap calibration removes.
+MIN_GAP_CUT = 0.70
+ROBOTS = ("spider", "gecko", "snake")
+
+
+def robot_file(name: str) -> Path:
+    return ROOT / "examples" / f"{name}.robot.json"
+
+
+@dataclass(frozen=True)
+class _RunTask:
+    robot_document: dict
+    index: int
+    physics: PhysicalParameters
+    start: tuple[float, float, float]
+    folder: str
+    duration_s: float
+    targets: tuple[tuple[float, float], ...]
+    fps: float
+    image_size: tuple[int, int]
+    seed: int
+    floor_path: str
+    synchronized_folder: str | None = None
+
+
+_RENDERERS: dict = {}
+
+
+def _renderer(image_size: tuple[int, int], seed: int):
+    """One renderer per process and arena (drawing the floor takes seconds)."""
+    from tracking.twin import Imaging, TwinRenderer, default_arena
+
+    key = (image_size, seed)
+    if key not in _RENDERERS:
+        _RENDERERS[key] = TwinRenderer(default_arena(image_size=image_size), Imaging(seed=seed))
+    return _RENDERERS[key]
+
+
+def _record_one(task: _RunTask) -> float:
+    """Simulate, film and track one run of the reality; returns its tracked fitness."""
+    from shared_cpg import robot_from_dict, robot_sha256
+    from tracking.calibration_files import load_floor
+    from tracking.track import TrackSettings, track_source, write_outputs
+    from tracking.twin import Pose, place_on_floor, simulated_poses, video_writer
+
+    robot = robot_from_dict(task.robot_document)
+    renderer = _renderer(task.image_size, task.seed)
+    renderer.rng = np.random.default_rng([task.seed, task.index])  # fresh sensor noise per run
+    local = simulated_poses(
+        robot, duration_s=task.duration_s + 1.0, fps=task.fps, targets=task.targets, physics=settings_with(task.physics)
+    )
+    poses = place_on_floor(local, start=Pose(0.0, *task.start))
+    lead_in = round(LEAD_IN_S * task.fps)
+    floor = load_floor(task.floor_path)
+    settings = TrackSettings(duration_s=task.duration_s, targets=task.targets)
+    provenance = {
+        "robot_id": robot.id,
+        "robot_sha256": robot_sha256(robot),
+        "terrain": "flat",
+        "source": "tracking.reality_bench reality (tracking.twin video)",
+        "camera": "twin",
+        "floor": task.floor_path,
+    }
+    with tempfile.TemporaryDirectory(prefix="reality-") as tmp:
+        # One rendering, two videos: with a still lead-in (tracked from the first motion, as a lab
+        # does by default) and from the controller's first tick (a synchronised start).
+        size = renderer.arena.camera.image_size
+        paths = (Path(tmp) / "motion.avi", Path(tmp) / "synchronized.avi")
+        writers = [video_writer(p, task.fps, size) for p in paths]
+        try:
+            first = renderer.render(poses[0])
+            for _ in range(lead_in):
+                writers[0].write(first)
+            for pose in poses:
+                frame = renderer.render(pose)
+                for w in writers:
+                    w.write(frame)
+        finally:
+            for w in writers:
+                w.release()
+        run = track_source(str(paths[0]), renderer.arena.camera, floor, settings)
+        write_outputs(run, task.folder, provenance=provenance)
+        if task.synchronized_folder is not None:
+            synced = track_source(str(paths[1]), renderer.arena.camera, floor, replace(settings, start="now"))
+            write_outputs(
+                synced,
+                task.synchronized_folder,
+                provenance={**provenance, "start_signal": "controller start (synchronised)"},
+            )
+    return run.fitness
+
+
+#: Seconds the robot stands still in view before its controller starts.
+LEAD_IN_S = 0.6
+
+
+def record_runs(
+    robots: Sequence[Robot],
+    out: Path,
+    *,
+    hidden: PhysicalParameters = HIDDEN,
+    runs: int = 10,
+    duration_s: float = 24.0,
+    targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
+    fps: float = 30.0,
+    image_size: tuple[int, int] = (1280, 720),
+    variation: float = RUN_VARIATION,
+    seed: int = 0,
+    executor=None,
+    synchronized: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[PhysicalParameters]:
+    """Film and track ``runs`` runs of every robot in the hidden reality; writes
+    ``out/<robot id>/flat/runNN/`` (``tracking.track``'s files) and ``out/floor.json`` (the floor
+    calibrated from the twin's video). With ``synchronized``, the same runs tracked from the
+    controller's first tick (``--start now`` on a video without the still lead-in) go there.
+    Returns each run's physics. Deterministic from ``seed``."""
+    from shared_cpg import robot_to_dict
+    from tracking.calibration_files import save_floor, save_layout
+    from tracking.floor_calibration import calibrate_floor_from_source
+    from tracking.twin import Pose, render_video
+
+    say = progress or (lambda line: None)
+    rng = np.random.default_rng(seed)
+    renderer = _renderer(tuple(image_size), seed)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="reality-floor-") as tmp:
+        still = render_video(Path(tmp) / "floor.avi", renderer, [Pose(0.0, 0.0, 0.0, 0.0)] * 12, fps=fps)
+        save_layout(renderer.arena.layout, Path(tmp) / "floor_layout.json")
+        from tracking.calibration_files import load_layout
+
+        floor = calibrate_floor_from_source(
+            str(still.path), renderer.arena.camera, load_layout(Path(tmp) / "floor_layout.json")
+        )
+    save_floor(floor, out / "floor.json")
+    tasks = []
+    for robot in robots:
+        for k in range(runs):
+            f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
+            physics = replace(
+                hidden,
+                sliding_friction=hidden.sliding_friction * f,
+                servo_effort_nm=hidden.servo_effort_nm * e,
+                servo_speed_rad_s=hidden.servo_speed_rad_s * s,
+            )
+            start = (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+            tasks.append(
+                _RunTask(
+                    robot_to_dict(robot), len(tasks), physics, start, str(out / robot.id / "flat" / f"run{k + 1:02d}"),
+                    duration_s, tuple(tuple(t) for t in targets), fps, tuple(image_size), seed, str(out / "floor.json"),
+                    None if synchronized is None else str(synchronized / robot.id / "flat" / f"run{k + 1:02d}"),
+                )
+            )  # fmt: skip
+    started = time.perf_counter()
+    results = map(_record_one, tasks) if executor is None else executor.map(_record_one, tasks)
+    for k, (task, fitness) in enumerate(zip(tasks, results, strict=True)):
+        rate = (k + 1) / (time.perf_counter() - started)
+        say(
+            f"reality: {Path(task.folder).parts[-3]} {Path(task.folder).name}: tracked fitness {fitness:.3f} "
+            f"({k + 1}/{len(tasks)} runs, {rate * 60:.1f} runs/min, ETA {(len(tasks) - k - 1) / rate:.0f} s)"
+        )
+    return [t.physics for t in tasks]
+
+
+@dataclass(frozen=True)
+class Validation:
+    """What the benchmark measured."""
+
+    calibration: object  # sim.calibrate.Calibration
+    within: dict[str, bool | None]  # None: not held to a tolerance (not identified)
+    before: list  # sim.gap.GapEntry per robot, default physics
+    after: list  # the same with the fitted physics
+    gap_cut: float | None
+
+
+def validate(
+    robots: Sequence[Robot],
+    runs_dir: Path,
+    *,
+    hidden: PhysicalParameters = HIDDEN,
+    names: Sequence[str] = NAMES,
+    budget: int = 240,
+    bootstrap: int = 8,
+    bootstrap_budget: int = 60,
+    max_latency: int = 4,
+    executor=None,
+    align: str = "motion",
+    quiet: bool = False,
+) -> Validation:
+    """Calibrate from the tracked runs in ``runs_dir`` and compare with the hidden physics."""
+    from sim.calibrate import calibrate, run_groups
+    from sim.gap import compare, gap_cut
+
+    groups = run_groups(robots, [runs_dir], ("flat",))
+    c = calibrate(
+        groups,
+        names=names,
+        budget=budget,
+        bootstrap=bootstrap,
+        bootstrap_budget=bootstrap_budget,
+        max_latency=max_latency,
+        executor=executor,
+        align=align,
+        quiet=quiet,
+    )
+    within: dict[str, bool | None] = {}
+    for name in c.names:
+        true, got = getattr(hidden, name), getattr(c.fitted, name)
+        if not c.identified[name]:
+            within[name] = None
+        elif name == "control_latency_ticks":
+            within[name] = abs(got - true) <= TOLERANCES[name]
+        else:
+            within[name] = abs(got - true) <= TOLERANCES[name] * abs(true)
+    before = [compare(g.robot, g.terrain, list(g.runs)) for g in groups]
+    fitted = settings_with(c.fitted)
+    after = [compare(g.robot, g.terrain, list(g.runs), physics=fitted) for g in groups]
+    return Validation(c, within, before, after, gap_cut(before, after))
+
+
+def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
+    c = v.calibration
+    lines = [
+        f"{'parameter':<24}{'default':>9}{'hidden':>9}{'recovered':>11}{'+-':>8}{'tolerance':>11}  verdict",
+    ]
+    default = PhysicalParameters()
+    for name in NAMES:
+        d, h, got = getattr(default, name), getattr(hidden, name), getattr(c.fitted, name)
+        if name not in c.names:
+            lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{'not fitted':>11}")
+            continue
+        tol = f"{TOLERANCES[name]} tick" if name == "control_latency_ticks" else f"{100 * TOLERANCES[name]:.0f} %"
+        verdict = {True: "within", False: "OUTSIDE", None: "not identified (" + c.notes.get(name, "") + ")"}[
+            v.within[name]
+        ]
+        lines.append(
+            f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{c.uncertainty.get(name, float('nan')):>8.2g}{tol:>11}  {verdict}"
+        )
+    lines.append(
+        f"trajectory error (mean distance at the 5 Hz samples): {1000 * c.error_before_m:.1f} mm with the default "
+        f"physics, {1000 * c.error_after_m:.1f} mm calibrated"
+    )
+    lines.append(
+        f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
+        f"{'final err before/after (m)':>28}{'DTW before/after (m)':>24}"
+    )
+    for b, a in zip(v.before, v.after, strict=True):
+        eb, ea = b.trajectory_error, a.trajectory_error
+        lines.append(
+            f"{b.robot_id:<10}{b.real_mean:>10.3f}{b.sim_fitness:>11.3f}{b.gap:>+11.3f}{a.sim_fitness:>10.3f}{a.gap:>+10.3f}"
+            f"{eb['final_m']:>17.3f} / {ea['final_m']:.3f}{eb['dtw_m']:>15.3f} / {ea['dtw_m']:.3f}"
+        )
+    cut = "n/a" if v.gap_cut is None else f"{100 * v.gap_cut:.0f} %"
+    lines.append(
+        f"fitness gap removed by calibration (1 - sum|gap after| / sum|gap before|): {cut} (target {100 * MIN_GAP_CUT:.0f} %)"
+    )
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineParser(prog="python -m tracking.reality_bench", description=__doc__.split("\n\n")[1])
+    parser.add_argument("--robots", nargs="+", default=list(ROBOTS), help="example robots (default: %(default)s)")
+    parser.add_argument("--runs", type=int, default=10, help="tracked runs per robot (default 10)")
+    parser.add_argument("--duration", type=float, default=24.0, help="seconds per run (default 24, SPEC 9)")
+    parser.add_argument("--fps", type=float, default=15.0, help="video frame rate (default 15)")
+    parser.add_argument("--budget", type=int, default=240, help="parameter sets the fit may simulate (default 240)")
+    parser.add_argument("--bootstrap", type=int, default=6, help="bootstrap refits (default 6)")
+    parser.add_argument("--bootstrap-budget", type=int, default=50, help="parameter sets per refit (default 50)")
+    parser.add_argument("--workers", type=int, default=2, help="processes that film and simulate (default 2)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help="keep the tracked runs and physics files here; reused if they exist (default: a temp folder)",
+    )
+    parser.add_argument("--size", default="1280x720", help="video size WxH (default 1280x720)")
+    parser.add_argument(
+        "--align",
+        choices=("both", "none", "motion"),
+        default="both",
+        help="which fits: the synchronised runs (none), the motion-started ones (motion), or both (default)",
+    )
+    parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
+    args = parser.parse_args(argv)
+    try:
+        size = tuple(int(v) for v in args.size.lower().split("x"))
+        if len(size) != 2:
+            raise ValueError
+    except ValueError:
+        parser.error(f"--size: expected WxH like 1280x720, got {args.size!r}")
+    if args.quick:
+        args.robots, args.runs, args.duration, args.fps = ["spider", "gecko"], 3, 8.0, 15.0
+        args.budget, args.bootstrap, args.bootstrap_budget = 60, 2, 20
+    from sim.parallel import process_pool
+    from sim.robot_physics import PhysicsFile, save_physics
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    robots = [load_robot(robot_file(name)) for name in args.robots]
+    out = args.out or Path(tempfile.mkdtemp(prefix="calibrate-bench-"))
+    started = time.perf_counter()
+    validations = {}
+    try:
+        with process_pool(args.workers) as pool:
+            executor = pool if args.workers > 1 else None
+            if not (out / "runs" / "floor.json").exists():
+                record_runs(
+                    robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
+                    image_size=size, synchronized=out / "synchronized", progress=say,
+                )  # fmt: skip
+            recorded = time.perf_counter()
+            fits = [("none", "synchronized"), ("motion", "runs")]
+            for align, folder in [f for f in fits if args.align in ("both", f[0])]:
+                say(f"tracking.reality_bench: fitting the runs in {out / folder} (--align {align})")
+                v = validate(
+                    robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
+                    bootstrap_budget=args.bootstrap_budget, executor=executor, align=align,
+                )  # fmt: skip
+                c = v.calibration
+                save_physics(
+                    PhysicsFile(c.fitted, dict(c.uncertainty), dict(c.identified)), out / f"physics-{folder}.json"
+                )
+                validations[align] = v
+    finally:
+        if args.out is None:
+            shutil.rmtree(out, ignore_errors=True)
+    print(
+        f"tracking.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
+        f"({args.fps:g} fps {args.size} twin videos) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
+        f"{args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {time.perf_counter() - recorded:.0f} s "
+        f"on {args.workers} worker(s)"
+    )
+    titles = {
+        "motion": "runs tracked from the first motion (tracking.track --start motion; sim.calibrate --align motion)",
+        "none": "the same runs tracked from the controller's first tick (synchronised start; --align none)",
+    }
+    for align, v in validations.items():
+        print(f"\n== {titles[align]}: {v.calibration.evaluations} parameter sets simulated")
+        for line in report(v):
+            print(line)
+    if args.out is not None:
+        print(f"\nruns and physics files in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
