@@ -1,6 +1,6 @@
-"""Calibration validated without hardware (small version of ``python -m tracking.reality_bench``).
+"""Calibration validated without hardware (small version of ``python -m tracking.twin.reality_bench``).
 
-A reality whose physics only this test knows (``tracking.reality_bench.HIDDEN``: lower friction,
+A reality whose physics only this test knows (``tracking.twin.reality_bench.HIDDEN``: lower friction,
 weaker and slower servos, two ticks of latency) is filmed by the digital twin and tracked by the
 real tracker from the controller's first tick (a synchronised start); the fit sees nothing but
 the tracked files. Two robots, two 6 s runs each, steering to a far target (no target is
@@ -11,7 +11,7 @@ and the fitness gap cut by at least 70 %. Six seconds of walking do not separate
 torque from its speed (a weaker, faster servo walks the same short path: on these runs the fit
 lands at about -16 % torque and +28 % speed, with a lower trajectory error than the hidden
 values give), so those two are held to their tolerances only in the full benchmark
-(``python -m tracking.reality_bench``: ten 24 s runs of three robots; docs/physics.md).
+(``python -m tracking.twin.reality_bench``: ten 24 s runs of three robots; docs/physics.md).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from shared_cpg import load_robot
-from tracking.reality_bench import HIDDEN, MIN_GAP_CUT, TOLERANCES, record_runs, report, robot_file, validate
+from tracking.twin.reality_bench import HIDDEN, MIN_GAP_CUT, TOLERANCES, record_runs, report, robot_file, validate
 
 pytestmark = pytest.mark.slow
 

@@ -1,4 +1,4 @@
-"""``python -m tracking.reality_bench``: calibration validated without hardware.
+"""``python -m tracking.twin.reality_bench``: calibration validated without hardware.
 
 A *reality* whose physics differs from the simulator's defaults in ways only this module knows
 (:data:`HIDDEN`: a more slippery floor, weaker and slower servos, two ticks of control latency;
@@ -35,7 +35,7 @@ from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: The reality: what the simulator does not know (defaults: friction 1.0, kp 5, kd 0.05,
 #: 0.948 N m, 6.34 rad/s, no latency).
 HIDDEN = PhysicalParameters(
@@ -117,7 +117,7 @@ def _record_one(task: _RunTask) -> float:
         "robot_id": robot.id,
         "robot_sha256": robot_sha256(robot),
         "terrain": "flat",
-        "source": "tracking.reality_bench reality (tracking.twin video)",
+        "source": "tracking.twin.reality_bench reality (tracking.twin video)",
         "camera": "twin",
         "floor": task.floor_path,
     }
@@ -318,7 +318,7 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = OneLineParser(prog="python -m tracking.reality_bench", description=__doc__.split("\n\n")[1])
+    parser = OneLineParser(prog="python -m tracking.twin.reality_bench", description=__doc__.split("\n\n")[1])
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), help="example robots (default: %(default)s)")
     parser.add_argument("--runs", type=int, default=10, help="tracked runs per robot (default 10)")
     parser.add_argument("--duration", type=float, default=24.0, help="seconds per run (default 24, SPEC 9)")
@@ -371,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
             recorded = time.perf_counter()
             fits = [("none", "synchronized"), ("motion", "runs")]
             for align, folder in [f for f in fits if args.align in ("both", f[0])]:
-                say(f"tracking.reality_bench: fitting the runs in {out / folder} (--align {align})")
+                say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
                 v = validate(
                     robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
                     bootstrap_budget=args.bootstrap_budget, executor=executor, align=align,
@@ -385,7 +385,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.out is None:
             shutil.rmtree(out, ignore_errors=True)
     print(
-        f"tracking.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
+        f"tracking.twin.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
         f"({args.fps:g} fps {args.size} twin videos) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
         f"{args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {time.perf_counter() - recorded:.0f} s "
         f"on {args.workers} worker(s)"
