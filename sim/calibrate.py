@@ -280,11 +280,10 @@ def cma_fit(
     """Minimise the objective with CMA-ES from ``start``; then try every latency at the optimum."""
     import cma
 
-    rng = np.random.default_rng(seed)
     options = {
         "bounds": [0.0, 10.0],
         "maxfevals": budget,
-        "randn": lambda *shape: rng.standard_normal(shape),  # its own generator, not NumPy's global one
+        "seed": seed + 1,  # cma takes 0 as "seed from the clock"
         "verbose": -9,
         "verb_log": 0,
         "verb_disp": 0,
