@@ -80,7 +80,7 @@ def test_report_end_to_end(micro_results, tmp_path, capsys):
     assert report.main([str(micro_results), "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert captured.out.strip() == str(out / "report.html")
-    assert "[10/10]" in captured.err  # progress lines
+    assert "[11/11]" in captured.err  # progress lines
 
     page = (out / "report.html").read_text(encoding="utf-8")
     assert "http://" not in page and "https://" not in page and "<script" not in page  # opens offline
