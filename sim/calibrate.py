@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import Robot, RobotFileError, load_robot
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, seed, workers
 
 from .gap import TERRAINS, GapInputError, RealRun, find_real_runs
 from .robot_physics import (
@@ -562,18 +562,6 @@ def report_lines(c: Calibration) -> list[str]:
     return lines
 
 
-def _positive_int(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(
         prog="python -m sim.calibrate",
@@ -595,7 +583,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--terrain", action="append", choices=TERRAINS, help="terrain(s) to fit (default: every one with runs)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated rugged terrain (default 0)")
+    parser.add_argument("--seed", type=seed(), default=0, help="seed of the simulated rugged terrain (default 0)")
     parser.add_argument("--start", metavar="FILE", help="physics.json to start from (default: the SPEC 1 values)")
     parser.add_argument(
         "--fit",
@@ -603,13 +591,16 @@ def main(argv: list[str] | None = None) -> int:
         help=f"comma-separated parameters to fit (default: all: {','.join(NAMES)}); the others keep --start's values",
     )
     parser.add_argument(
-        "--budget", type=_positive_int, default=240, help="parameter sets the fit may simulate (default 240)"
+        "--budget", type=integer(0, 100000), default=240, help="parameter sets the fit may simulate (default 240)"
     )
     parser.add_argument(
-        "--bootstrap", type=_positive_int, default=8, help="bootstrap refits over resampled runs (default 8)"
+        "--bootstrap", type=integer(0, 100000), default=8, help="bootstrap refits over resampled runs (default 8)"
     )
     parser.add_argument(
-        "--bootstrap-budget", type=_positive_int, default=60, help="parameter sets per bootstrap refit (default 60)"
+        "--bootstrap-budget",
+        type=integer(0, 100000),
+        default=60,
+        help="parameter sets per bootstrap refit (default 60)",
     )
     parser.add_argument(
         "--align",
@@ -619,10 +610,10 @@ def main(argv: list[str] | None = None) -> int:
         "none: a run's t = 0 is the instant its controller started (synchronised start)",
     )
     parser.add_argument(
-        "--max-latency", type=_positive_int, default=4, help="largest latency tried, in ticks (default 4)"
+        "--max-latency", type=integer(0, 20), default=4, help="largest latency tried, in ticks (default 4)"
     )
-    parser.add_argument("--rng-seed", type=int, default=0, help="seed of CMA-ES and the bootstrap (default 0)")
-    parser.add_argument("--workers", type=int, default=1, help="processes that simulate (default 1)")
+    parser.add_argument("--rng-seed", type=seed(), default=0, help="seed of CMA-ES and the bootstrap (default 0)")
+    parser.add_argument("--workers", type=workers(), default=1, help="processes that simulate (default 1)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     args = parser.parse_args(argv)
     names = tuple(n.strip() for n in args.fit.split(",") if n.strip())

@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--physics",
-        type=Path,
+        type=existing_file,
         metavar="FILE",
         help="physics.json of fitted friction, servo and latency parameters (python -m sim.calibrate; default: SPEC 1 values)",
     )

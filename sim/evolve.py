@@ -35,7 +35,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from shared_cpg.cli import OneLineParser, existing_file, integer, max_workers, output_path, seed, workers
+from shared_cpg.cli import OneLineParser, existing_file, integer, max_workers, number, output_path, seed, workers
 from shared_cpg.files import atomic_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error, writer_lock
 from shared_cpg.provenance import git_version
@@ -130,12 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
         "all spend the same assessments. Recorded in the database; --resume uses the recorded one",
     )  # fmt: skip
     parser.add_argument(
-        "--physics", type=Path, metavar="FILE",
+        "--physics", type=existing_file, metavar="FILE",
         help="physics.json of fitted friction, servo gains, torque, speed and control latency (python -m sim.calibrate); "
         "recorded with the config, and a --resume uses the recorded physics (default: SPEC 1 values)",
     )  # fmt: skip
     parser.add_argument(
-        "--randomize", type=float, default=0.0, metavar="SPREAD",
+        "--randomize", type=number(0.0, 2.0), default=0.0, metavar="SPREAD",
         help="domain randomization: every assessment draws friction, servo gains, torque and speed log-uniformly "
         "within a factor 1+SPREAD of the --physics values, and the latency within +-1 tick (0 = off; e.g. 0.2); "
         "recorded in the database, the draws follow from --seed",

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
-from shared_cpg.cli import OneLineParser
+from shared_cpg.cli import OneLineParser, integer, number, workers
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -320,13 +320,19 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m tracking.twin.reality_bench", description=__doc__.split("\n\n")[1])
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), help="example robots (default: %(default)s)")
-    parser.add_argument("--runs", type=int, default=10, help="tracked runs per robot (default 10)")
-    parser.add_argument("--duration", type=float, default=24.0, help="seconds per run (default 24, SPEC 9)")
-    parser.add_argument("--fps", type=float, default=15.0, help="video frame rate (default 15)")
-    parser.add_argument("--budget", type=int, default=240, help="parameter sets the fit may simulate (default 240)")
-    parser.add_argument("--bootstrap", type=int, default=6, help="bootstrap refits (default 6)")
-    parser.add_argument("--bootstrap-budget", type=int, default=50, help="parameter sets per refit (default 50)")
-    parser.add_argument("--workers", type=int, default=2, help="processes that film and simulate (default 2)")
+    parser.add_argument("--runs", type=integer(1, 1000), default=10, help="tracked runs per robot (default 10)")
+    parser.add_argument(
+        "--duration", type=number(1.0, 600.0), default=24.0, help="seconds per run (default 24, SPEC 9)"
+    )
+    parser.add_argument("--fps", type=number(1.0, 120.0), default=15.0, help="video frame rate (default 15)")
+    parser.add_argument(
+        "--budget", type=integer(1, 100000), default=240, help="parameter sets the fit may simulate (default 240)"
+    )
+    parser.add_argument("--bootstrap", type=integer(0, 1000), default=6, help="bootstrap refits (default 6)")
+    parser.add_argument(
+        "--bootstrap-budget", type=integer(1, 100000), default=50, help="parameter sets per refit (default 50)"
+    )
+    parser.add_argument("--workers", type=workers(), default=2, help="processes that film and simulate (default 2)")
     parser.add_argument(
         "--out",
         type=Path,
