@@ -7,7 +7,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from shared_cpg.cli import OneLineParser, output_path, workers
+from shared_cpg.cli import OneLineParser, integer, output_path, workers
 from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
 from .claims import paper_claims
@@ -131,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--robustness-draws",
-        type=int,
+        type=integer(0, 1000),
         default=ROBUSTNESS_DRAWS,
         help="perturbed-physics evaluations of each setup's best robot (0: leave the section out)",
     )
@@ -151,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         paths = find_databases(args.results_dir)
         experiments = load_experiments(paths, workers=args.workers, progress=say)
         report = build_report(
-            experiments, out, render=args.render, progress=say, robustness_draws=max(args.robustness_draws, 0)
+            experiments, out, render=args.render, progress=say, robustness_draws=args.robustness_draws
         )
     except (ReportInputError, OutputError) as error:
         print(f"error: {error}", file=sys.stderr)
