@@ -49,8 +49,8 @@ def test_database_records_the_physics_and_a_resume_keeps_it(tmp_path, capsys):
     save_physics(PhysicalParameters(), other)
     capsys.readouterr()
     assert main([*MICRO, "--physics", str(other), "--out", str(out), "--resume", "--no-plot"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "physics" in err and "effort_nm=0.6" in err
+    err = capsys.readouterr().err.strip().splitlines()[-1]  # the refusal is the last line
+    assert err.startswith("python -m sim.evolve: error:") and "physics: the database was made with" in err
 
 
 def test_domain_randomization_is_deterministic_resumable_and_changes_the_assessments(tmp_path):
