@@ -60,7 +60,7 @@ import numpy as np
 
 from shared_cpg import SIM_TARGETS
 from shared_cpg.cli import OneLineParser, output_path
-from sim import analysis
+from sim import analysis, storage
 from sim.environments import ENVIRONMENTS
 
 SYSTEM_ORDER = ("lamarckian", "darwinian")
@@ -574,6 +574,15 @@ def json_config(e: Any) -> str:
     )
 
 
+def _has_a_generation(path: Path) -> bool:
+    """Whether a database (of a study in progress, say) holds a committed generation."""
+    connection = storage.connect(path)
+    try:
+        return any(r["last_generation"] >= 0 for r in storage.runs(connection))
+    finally:
+        connection.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(
         prog="python -m sim.reproduction",
@@ -585,8 +594,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     from sim.report import ReportInputError, find_databases, load_experiments
 
     try:
-        experiments = load_experiments(find_databases(args.results_dir))
-    except ReportInputError as error:
+        paths = find_databases(args.results_dir)
+        started = [p for p in paths if _has_a_generation(p)]
+        if not started:
+            raise ReportInputError(args.results_dir, "expected a database with a committed generation, found none")
+        for p in sorted(set(paths) - set(started)):
+            print(f"{p}: no committed generation yet, left out", file=sys.stderr)
+        experiments = load_experiments(started)
+    except (ReportInputError, storage.StorageError) as error:
         print(f"python -m sim.reproduction: error: {error}", file=sys.stderr)
         return 2
     result = write_all(experiments, args.out)

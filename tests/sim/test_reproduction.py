@@ -144,3 +144,31 @@ def test_the_report_has_the_claims_section_with_its_figures(tmp_path):
     assert "Does it reproduce the paper?" in text and "Vargha-Delaney" in text
     assert (tmp_path / "report" / "reproduction" / "fitness.png").is_file()
     assert "reproduction/claims.csv" in text and "rugged_5" in text
+
+
+def test_the_command_leaves_out_databases_without_a_generation_and_refuses_an_empty_folder(tmp_path, capsys):
+    args = [
+        "--preset",
+        "micro",
+        "--env",
+        "flat_0",
+        "--system",
+        "lamarckian",
+        "--no-export",
+        "--no-plot",
+        "--workers",
+        "1",
+    ]
+    assert evolve([*args, "--out", str(tmp_path / "r")]) == 0
+    from sim import storage
+
+    storage.connect(tmp_path / "r" / "rugged_5-darwinian.sqlite", create=True).close()  # created, never started
+    capsys.readouterr()
+    assert reproduction.main([str(tmp_path / "r"), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert "rugged_5-darwinian.sqlite: no committed generation yet, left out" in err
+    assert (tmp_path / "out" / "summary.csv").read_text().count("\nflat_0,lamarckian,0,") == 4
+    (tmp_path / "empty").mkdir()
+    storage.connect(tmp_path / "empty" / "flat_0-lamarckian.sqlite", create=True).close()
+    assert reproduction.main([str(tmp_path / "empty"), "--out", str(tmp_path / "out2")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
