@@ -235,3 +235,9 @@ def test_joint_targets_are_tanh_scaled_to_the_joint_range():
     peak = math.tanh(1.0) * JOINT_RANGE_RAD
     assert max(abs(t) for t in targets) <= peak + 1e-15
     assert max(targets) > 0.99 * peak and min(targets) < -0.99 * peak
+
+
+def test_a_network_keeps_its_parameters_and_control_period():
+    params = BrainParameters((1.0, -0.5), (Connection(0, 1, 0.25),))
+    network = CpgNetwork(params, dt_s=0.05)
+    assert network.params is params and network.dt_s == 0.05 and network.n == 2

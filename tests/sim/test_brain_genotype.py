@@ -277,3 +277,12 @@ def test_random_genotype_is_seeded_and_bounded():
     a = random_brain_genotype(np.random.default_rng(5), scale=2.0)
     assert np.array_equal(a, random_brain_genotype(np.random.default_rng(5), scale=2.0))
     assert a.min() >= -2.0 and a.max() <= 2.0 and a.std() > 1.0
+
+
+def test_inverse_writes_floats_into_an_integer_genotype():
+    body = _plus()
+    slots = gene_slots(body)
+    learned = np.linspace(-0.75, 0.75, slots.size)
+    written = inverse(np.zeros(SHAPE, dtype=int), slots, learned)
+    assert written.dtype == np.float64
+    np.testing.assert_array_equal(brain_vector(written, slots), learned)

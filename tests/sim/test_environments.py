@@ -6,6 +6,7 @@ import pytest
 
 from sim.environments import (
     ENVIRONMENTS,
+    Environment,
     block_length,
     change_generations,
     environment,
@@ -107,3 +108,11 @@ def test_two_different_environments_never_share_a_stream():
 def test_an_environment_has_one_spelling(name):
     with pytest.raises(ValueError, match="flat_N or rugged_N"):
         environment(name)
+
+
+def test_stream_keys_keep_the_paper_s_six_and_give_every_other_name_its_own():
+    assert [stream_key(name) for name in ENVIRONMENTS] == [0, 1, 2, 3, 4, 5]
+    # 6 + 2 N, +1 for a rugged start.
+    assert [stream_key(n) for n in ("flat_1", "rugged_1", "flat_3", "rugged_3", "flat_10")] == [8, 9, 12, 13, 26]
+    assert environment("flat_3") == Environment("flat_3", "flat", 3)
+    assert environment("rugged_7").name == "rugged_7"
