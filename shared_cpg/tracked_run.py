@@ -22,7 +22,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from .files import write_bytes_atomic, write_json_atomic
 
@@ -55,7 +55,10 @@ class TrackedRunError(ValueError):
     """A tracked-run folder that cannot be read; the message is one line naming the file and field."""
 
 
-class TrajectorySample(Protocol):
+@dataclass(frozen=True)
+class TrajectorySample:
+    """One sample of the scored trajectory: start-frame pose, floor pose, and whether it is in a gap."""
+
     t_s: float
     x_m: float
     y_m: float

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared_cpg.tracked_run import TrajectorySample as Sample
+
 
 @dataclass(frozen=True)
 class Observation:
@@ -52,20 +54,6 @@ class Gap:
     @property
     def duration_s(self) -> float:
         return self.before_s - self.after_s
-
-
-@dataclass(frozen=True)
-class Sample:
-    """One sample of the scored trajectory: start-frame pose, floor pose, and whether it is in a gap."""
-
-    t_s: float
-    x_m: float
-    y_m: float
-    heading_rad: float
-    floor_x_m: float
-    floor_y_m: float
-    floor_heading_rad: float
-    gap: bool
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
