@@ -5,7 +5,9 @@ reference measured in the same run, so the ratios hold on any machine.
 Speed (default): for a 10-module robot on flat and rugged ground, 60 s simulated,
 
 * the default physics against the settings before issue 13 (``sim.model.LEGACY_PHYSICS``),
-  CPU seconds per evaluation and their ratio, timed alternately in the same run;
+  CPU seconds per evaluation and their ratio, timed alternately in the same run, and the
+  projected core-hours of one paper-scale run in each environment from those CPU seconds
+  (``--physics-only`` prints only this);
 
 * wall seconds per evaluation, compile time, and the ratio of the full evaluation to a bare
   loop of ``mj_step(model, data, nstep)`` over the same compiled model replaying the same
@@ -18,7 +20,7 @@ Speed (default): for a 10-module robot on flat and rugged ground, 60 s simulated
 
 Fidelity (``--fidelity``, :mod:`sim.fidelity`): whether cheaper settings rank random robots and
 the candidates of a RevDE iteration as the reference does; resumable (``--cache``), ``--quick``
-for a smoke test.
+for a smoke test, ``--first-rows N`` / ``--rows 1-7,21-24`` for some of the settings.
 
 Convergence (``--convergence``): 20 fixed random robots (seeded), each evaluated on flat and
 rugged ground with every (integrator, timestep) candidate and with the fine reference (RK4,
@@ -28,6 +30,7 @@ on each terrain, the wall time per evaluation, and picks the fastest setting wit
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import resource
@@ -179,9 +182,46 @@ def _physics_table(robot: Robot, terrains: Sequence[str], repeats: int) -> None:
     print(f"the default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}), same robot, same run")
     print("| terrain | physics | evaluation CPU (s) | evaluation wall (s) | fitness | speed-up (CPU) |")
     print("|---|---|---|---|---|---|")
+    cpu: dict[str, dict[str, float]] = {}
     for kind in terrains:
-        for line in _default_rows(robot, Terrain(kind), repeats):
+        lines, cpu[kind] = _default_rows(robot, Terrain(kind), repeats)
+        for line in lines:
             print(line, flush=True)
+    if set(cpu) == set(TERRAIN_KINDS):
+        print()
+        for line in paper_projection(cpu):
+            print(line)
+
+
+def paper_projection(cpu: dict[str, dict[str, float]]) -> list[str]:
+    """Projected core-hours of one paper-scale run per environment (SPEC 7-8: the ``paper``
+    preset's learners x 280 assessments, each terrain's share from its schedule), from CPU
+    seconds per 60 s evaluation ``cpu[terrain][name]`` for ``legacy`` and ``default``."""
+    from .environments import ENVIRONMENTS
+    from .evolution import PRESETS
+    from .evolve_bench import planned_by_terrain
+
+    paper = PRESETS["paper"]
+    scale = paper.evaluation_duration_s / 60.0
+    lines = [
+        "projected core-hours of one paper-scale run, from this robot's CPU seconds per evaluation "
+        "(a projection, not a measurement)",
+        "| environment | flat evaluations | rugged evaluations | before (core-hours) | default (core-hours) | speed-up |",
+        "|---|---|---|---|---|---|",
+    ]
+    totals = {"legacy": 0.0, "default": 0.0}
+    for env in ENVIRONMENTS:
+        planned = planned_by_terrain(paper, env)
+        hours = {
+            name: sum(planned[kind] * cpu[kind][name] * scale for kind in planned) / 3600 for name in totals
+        }
+        for name in totals:
+            totals[name] += hours[name]
+        lines.append(f"| {env} | {planned['flat']} | {planned['rugged']} | {hours['legacy']:.1f} | "
+                     f"{hours['default']:.1f} | {hours['legacy'] / hours['default']:.2f}x |")  # fmt: skip
+    lines.append(f"| all {len(ENVIRONMENTS)} environments | | | {totals['legacy']:.1f} | {totals['default']:.1f} | "
+                 f"{totals['legacy'] / totals['default']:.2f}x |")  # fmt: skip
+    return lines
 
 
 def _short(physics: PhysicsSettings) -> str:
@@ -193,8 +233,9 @@ def _short(physics: PhysicsSettings) -> str:
     return text
 
 
-def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> list[str]:
-    """Today's default and the legacy settings on one robot, timed alternately (best of ``repeats``)."""
+def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> tuple[list[str], dict[str, float]]:
+    """Today's default and the legacy settings on one robot, timed alternately (best of
+    ``repeats``): the table rows, and the CPU seconds per evaluation of each."""
     evaluators = {
         "legacy": BodyEvaluator(robot.body, terrain=terrain, physics=LEGACY_PHYSICS),
         "default": BodyEvaluator(robot.body, terrain=terrain),
@@ -211,7 +252,7 @@ def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> list[str]:
         rows.append(
             f"| {terrain.kind} | {label} | {cpu:.3f} | {wall:.3f} | {fitness[name]:.4f} | {best['legacy'][1] / cpu:.2f}x |"
         )
-    return rows
+    return rows, {name: cpu for name, (_, cpu) in best.items()}
 
 
 def _throughput_rows(
@@ -415,6 +456,21 @@ def convergence(
         )
 
 
+def _row_list(text: str) -> tuple[int, ...]:
+    """``1-7,21,23-24`` -> the row numbers (1-based), sorted, without repeats."""
+    rows: set[int] = set()
+    for part in text.split(","):
+        low, _, high = part.strip().partition("-")
+        try:
+            first, last = int(low), int(high or low)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected row numbers like 1-7,21, got {text!r}") from None
+        if not 1 <= first <= last:
+            raise argparse.ArgumentTypeError(f"expected row numbers >= 1, low before high, got {text!r}")
+        rows.update(range(first, last + 1))
+    return tuple(sorted(rows))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m sim.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -447,6 +503,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=integer(1, 1000),
         metavar="N",
         help="fidelity: only the first N settings of the study (stage 1 is the first 7)",
+    )
+    parser.add_argument(
+        "--rows",
+        type=_row_list,
+        metavar="LIST",
+        help="fidelity: only these settings, by row number of the study (e.g. 1-7,21-24; row 1, the reference, "
+        "is always included)",
     )
     parser.add_argument("--workers", type=workers(), default=2, help="worker processes (default: 2)")
     parser.add_argument(

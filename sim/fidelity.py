@@ -43,7 +43,7 @@ from sim import revde
 from sim.body_genotype import develop, random_body_genotype
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
-from .model import LEGACY_PHYSICS, PhysicsSettings
+from .model import LEGACY_PHYSICS, PhysicsSettings, ServoModel
 from .parallel import process_pool
 from .terrain import Terrain
 
@@ -109,6 +109,18 @@ def candidates() -> tuple[Candidate, ...]:
         Candidate("2 ms, elliptic cones", two(cone="elliptic")),
         Candidate("2 ms, condim 6 (torsional + rolling)", two(condim=6)),
         Candidate("2 ms, height field 40 x 40 (not SPEC 6)", two(terrain_stride=2), eligible=False),
+        # Stage 3, added after the decision on rows 1-7 (rugged stayed at 1 ms, 1.09x): cheaper
+        # rugged steps and contacts, rugged only (flat keeps its 2.5 ms rows). MuJoCo's
+        # convex-collision settings (what the height field's narrow phase runs), intermediate
+        # steps between the passing 1 ms and the failing 2 ms, and a looser Newton tolerance.
+        Candidate("1.67 ms (30 steps per tick), no islands, no frame contacts", at(0.05 / 30, **cheap),
+                  terrains=("rugged",)),  # fmt: skip
+        Candidate("1 ms, no islands, no frame contacts, ccd tolerance 1e-4, 10 iterations",
+                  at(0.001, **cheap, ccd_tolerance=1e-4, ccd_iterations=10), terrains=("rugged",)),  # fmt: skip
+        Candidate("1.25 ms (40 steps per tick), no islands, no frame contacts", at(0.05 / 40, **cheap),
+                  terrains=("rugged",)),  # fmt: skip
+        Candidate("1 ms, no islands, no frame contacts, Newton tolerance 1e-5", at(0.001, **cheap, tolerance=1e-5),
+                  terrains=("rugged",)),  # fmt: skip
     )
 
 
@@ -211,12 +223,26 @@ class Cache:
             self._file.close()
 
 
+#: Fields added after the study's first results, with the value every earlier result ran with
+#: (left out of a stamp when they have it, so those results stay valid).
+_NEUTRAL = {
+    "servo": dataclasses.asdict(ServoModel()),
+    "latency_ticks": 0,
+    "ccd_tolerance": 1e-6,
+    "ccd_iterations": 35,
+    "nativeccd": True,
+}
+
+
 def _stamp(physics: PhysicsSettings, perturbation: float, terrain: Terrain, protocol: Protocol, robot: Robot) -> str:
     """What a cached result was computed from (a digest: the same inputs give the same stamp)."""
     # The settings as that terrain runs them; fields added since with their neutral value are
     # left out, so results computed before a field existed keep their stamp.
     resolved = dataclasses.asdict(physics.for_terrain(terrain.kind))
     del resolved["flat_timestep_s"]
+    for field, neutral in _NEUTRAL.items():
+        if resolved[field] == neutral:
+            del resolved[field]
     inputs = {
         "physics": resolved,
         "perturbation": perturbation,
@@ -479,6 +505,12 @@ def main(args) -> int:
     rows = candidates()[:3] if quick else candidates()
     if args.first_rows is not None:
         rows = rows[: args.first_rows]
+    if getattr(args, "rows", None):
+        if args.rows[-1] > len(rows):
+            print(f"python -m sim.bench: error: --rows: expected row numbers 1..{len(rows)}, got {args.rows[-1]}",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        rows = tuple(rows[i - 1] for i in sorted({1, *args.rows}))
     try:
         text, _ = study(
             cache_path=cache_path,

@@ -121,6 +121,13 @@ class PhysicsSettings:
         self_contacts: robot parts collide with each other; off, they collide with the ground only.
         terrain_stride: the rugged height field keeps every ``terrain_stride``-th sample (1 =
             SPEC 6's 80 x 80; 2 = 40 x 40, a coarser terrain, not SPEC 6's).
+        ccd_tolerance: the convex-collision solver's tolerance (m; MuJoCo's ``ccd_tolerance``,
+            default 1e-6). It is what the height field's narrow phase runs: each box against
+            the terrain's triangular prisms.
+        ccd_iterations: the convex-collision solver's iteration limit (MuJoCo's
+            ``ccd_iterations``, default 35).
+        nativeccd: MuJoCo's native GJK/EPA convex collision (its default); off, the legacy
+            libccd (MPR) pipeline.
         flat_timestep_s: the physics step on flat ground, where the fidelity study found a
             longer step ranks robots as the short one does; None = ``timestep_s``. Every
             consumer resolves it through :meth:`for_terrain`.
@@ -142,6 +149,9 @@ class PhysicsSettings:
     hinge_frame_contacts: bool = False
     self_contacts: bool = True
     terrain_stride: int = 1
+    ccd_tolerance: float = 1e-6
+    ccd_iterations: int = 35
+    nativeccd: bool = True
     flat_timestep_s: float | None = 0.0025
     servo: ServoModel = ServoModel()
     latency_ticks: int = 0
@@ -170,6 +180,10 @@ class PhysicsSettings:
             raise ValueError(f"tolerance: expected a number >= 0, got {self.tolerance!r}")
         if self.flat_timestep_s is not None and not self.flat_timestep_s > 0:
             raise ValueError(f"flat_timestep_s: expected a positive number or None, got {self.flat_timestep_s!r}")
+        if not self.ccd_tolerance > 0:
+            raise ValueError(f"ccd_tolerance: expected a positive number, got {self.ccd_tolerance!r}")
+        if isinstance(self.ccd_iterations, bool) or not isinstance(self.ccd_iterations, int) or self.ccd_iterations < 1:
+            raise ValueError(f"ccd_iterations: expected a whole number >= 1, got {self.ccd_iterations!r}")
         if not (isinstance(self.terrain_stride, int) and 1 <= self.terrain_stride <= 8):
             raise ValueError(f"terrain_stride: expected a whole number 1..8, got {self.terrain_stride!r}")
         if isinstance(self.latency_ticks, bool) or not isinstance(self.latency_ticks, int) or self.latency_ticks < 0:
@@ -192,6 +206,9 @@ LEGACY_PHYSICS = PhysicsSettings(
     hinge_frame_contacts=True,
     self_contacts=True,
     terrain_stride=1,
+    ccd_tolerance=1e-6,
+    ccd_iterations=35,
+    nativeccd=True,
     flat_timestep_s=None,
 )
 
@@ -317,6 +334,10 @@ def build_spec(
     spec.option.solver = _SOLVERS[physics.solver]
     spec.option.tolerance = physics.tolerance
     spec.option.cone = _CONES[physics.cone]
+    spec.option.ccd_tolerance = physics.ccd_tolerance
+    spec.option.ccd_iterations = physics.ccd_iterations
+    if not physics.nativeccd:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_NATIVECCD)
     if not physics.islands:
         spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     # The midphase (bounding-volume tree) only prunes collision pairs; for a 10-module robot it

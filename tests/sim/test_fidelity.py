@@ -86,3 +86,32 @@ def test_a_file_that_is_not_a_cache_is_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "notes.txt" in err[0] and "line 1" in err[0]
     assert bad.read_text() == "my notes\nmore notes\n"
+
+
+def test_a_cached_result_keeps_its_stamp_when_physics_fields_are_added():
+    """The stamp of a result computed before the servo, latency and convex-collision fields
+    existed (this digest is in the study's cache) is unchanged while they keep the values that
+    result ran with; a field set otherwise changes it."""
+    from sim.evaluator import SIM_PROTOCOL, Protocol
+    from sim.fidelity import _random_robots, _stamp
+    from sim.terrain import Terrain
+
+    robot, _ = _random_robots(1, 0)[0]
+    protocol = Protocol(60.0, SIM_PROTOCOL.targets)
+    stamp = _stamp(LEGACY_PHYSICS, 0.0, Terrain("rugged", seed=0), protocol, robot)
+    assert stamp == "a12c603aa9e03af5"
+    for change in ({"ccd_tolerance": 1e-4}, {"ccd_iterations": 10}, {"nativeccd": False}, {"latency_ticks": 1}):
+        changed = dataclasses.replace(LEGACY_PHYSICS, **change)
+        assert _stamp(changed, 0.0, Terrain("rugged", seed=0), protocol, robot) != stamp
+
+
+@pytest.mark.parametrize("rows", ["0", "3-1", "x", "99"])
+def test_bad_rows_are_refused_in_one_line(tmp_path, capsys, rows):
+    cache = tmp_path / "fidelity.jsonl"
+    with pytest.raises(SystemExit) as stop:
+        code = bench_main(["--fidelity", "--quick", "--cache", str(cache), "--rows", rows])
+        raise SystemExit(code)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rows" in err[0]
+    assert not cache.exists()

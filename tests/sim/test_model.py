@@ -256,6 +256,22 @@ def test_physics_settings_reach_the_compiled_model():
         PhysicsSettings(condim=2)
 
 
+def test_convex_collision_settings_reach_the_compiled_model():
+    """The height field's narrow phase is MuJoCo's convex collision: its tolerance, iteration
+    limit and pipeline are PhysicsSettings fields, MuJoCo's defaults unless set."""
+    body = vector_robot("snake").body
+    default = build_model(body, terrain=RUGGED)
+    assert (default.opt.ccd_tolerance, default.opt.ccd_iterations) == (1e-6, 35)
+    assert not default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+    physics = PhysicsSettings(ccd_tolerance=1e-4, ccd_iterations=10, nativeccd=False)
+    model = build_model(body, terrain=RUGGED, physics=physics)
+    assert (model.opt.ccd_tolerance, model.opt.ccd_iterations) == (1e-4, 10)
+    assert model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+    for bad in ({"ccd_tolerance": 0.0}, {"ccd_iterations": 0}, {"ccd_iterations": True}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            PhysicsSettings(**bad)
+
+
 def _collides(model: mujoco.MjModel, a: int, b: int) -> bool:
     return bool(model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a])
 
