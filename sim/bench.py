@@ -212,9 +212,7 @@ def paper_projection(cpu: dict[str, dict[str, float]]) -> list[str]:
     totals = {"legacy": 0.0, "default": 0.0}
     for env in ENVIRONMENTS:
         planned = planned_by_terrain(paper, env)
-        hours = {
-            name: sum(planned[kind] * cpu[kind][name] * scale for kind in planned) / 3600 for name in totals
-        }
+        hours = {name: sum(planned[kind] * cpu[kind][name] * scale for kind in planned) / 3600 for name in totals}
         for name in totals:
             totals[name] += hours[name]
         lines.append(f"| {env} | {planned['flat']} | {planned['rugged']} | {hours['legacy']:.1f} | "
