@@ -193,12 +193,16 @@ def _physics_table(robot: Robot, terrains: Sequence[str], repeats: int) -> None:
             print(line)
 
 
+#: Runs per experiment in the paper (docs/spec.md: 6 environments x 2 systems, 10 repetitions each).
+PAPER_RUNS = 10
+
+
 def paper_projection(cpu: dict[str, dict[str, float]]) -> list[str]:
     """Projected core-hours of one paper-scale run per environment (SPEC 7-8: the ``paper``
     preset's learners x 280 assessments, each terrain's share from its schedule), from CPU
     seconds per 60 s evaluation ``cpu[terrain][name]`` for ``legacy`` and ``default``."""
     from .environments import ENVIRONMENTS
-    from .evolution import PRESETS
+    from .evolution import PRESETS, SYSTEMS
     from .evolve_bench import planned_by_terrain
 
     paper = PRESETS["paper"]
@@ -219,6 +223,12 @@ def paper_projection(cpu: dict[str, dict[str, float]]) -> list[str]:
                      f"{hours['default']:.1f} | {hours['legacy'] / hours['default']:.2f}x |")  # fmt: skip
     lines.append(f"| all {len(ENVIRONMENTS)} environments | | | {totals['legacy']:.1f} | {totals['default']:.1f} | "
                  f"{totals['legacy'] / totals['default']:.2f}x |")  # fmt: skip
+    runs = len(SYSTEMS) * PAPER_RUNS
+    lines.append(
+        f"the paper's campaign ({len(ENVIRONMENTS)} environments x {len(SYSTEMS)} systems x {PAPER_RUNS} runs = "
+        f"{len(ENVIRONMENTS) * runs} runs): {totals['legacy'] * runs:,.0f} core-hours before, "
+        f"{totals['default'] * runs:,.0f} with the default"
+    )
     return lines
 
 
@@ -245,7 +255,11 @@ def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> tuple[list[st
             times[name].append(_timed(lambda e=evaluator: e.evaluate(robot.brain)))
     best = {name: (min(t[0] for t in ts), min(t[1] for t in ts)) for name, ts in times.items()}
     rows = []
-    for name, label in (("legacy", _short(LEGACY_PHYSICS) + " (before)"), ("default", _short(PhysicsSettings()))):
+    labels = (
+        ("legacy", _short(LEGACY_PHYSICS.for_terrain(terrain.kind)) + " (before)"),
+        ("default", _short(PhysicsSettings().for_terrain(terrain.kind))),
+    )
+    for name, label in labels:
         wall, cpu = best[name]
         rows.append(
             f"| {terrain.kind} | {label} | {cpu:.3f} | {wall:.3f} | {fitness[name]:.4f} | {best['legacy'][1] / cpu:.2f}x |"
@@ -357,7 +371,7 @@ def servo_speeds(paths: Sequence[str], *, physics_rows: Sequence[PhysicsSettings
                     mujoco.mj_step(model, data)
                     speeds[row] = np.abs(data.actuator_velocity)
                     row += 1
-            print(f"| {Path(path).stem.removesuffix('.robot')} | {_short(physics)} | {speeds.max():.2f} | "
+            print(f"| {Path(path).stem.removesuffix('.robot')} | {_short(physics.for_terrain('flat'))} | {speeds.max():.2f} | "
                   f"{np.mean(speeds > SERVO_SPEED_RAD_S):.3%} | {np.mean(speeds > 1.1 * SERVO_SPEED_RAD_S):.3%} |",
                   flush=True)  # fmt: skip
 

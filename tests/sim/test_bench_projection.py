@@ -32,3 +32,11 @@ def test_projection_weighs_each_terrain_by_the_evaluations_a_paper_run_spends_th
     assert rows["flat_0"][5] == "3.00x" and rows["rugged_0"][5] == "1.00x"
     total = rows[f"all {len(ENVIRONMENTS)} environments"]
     assert float(total[3]) == pytest.approx(sum(float(rows[e][3]) for e in ENVIRONMENTS), abs=0.3)
+    # The campaign: every environment's run for both systems, 10 times (120 runs).
+    campaign = lines[-1]
+    assert "120 runs" in campaign
+    legacy_hours = sum(
+        (planned_by_terrain(paper, e)["flat"] * 0.6 + planned_by_terrain(paper, e)["rugged"] * 1.2) / 3600
+        for e in ENVIRONMENTS
+    )
+    assert f"{legacy_hours * 20:,.0f} core-hours before" in campaign
