@@ -18,6 +18,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 import venv
 from pathlib import Path
 
@@ -89,11 +90,20 @@ def mutation_modules() -> dict[str, list[str]]:
     return modules
 
 
-def mutant_results(files: list[str]) -> dict[str, int | None]:
-    """Every mutant of ``files`` with its exit code (None: not run yet), from mutants/*.meta."""
+def mutation_tests() -> dict[str, list[str]]:
+    """Module name -> the test files (and pytest options) its mutants run against
+    (``[tool.dev-mutate.tests]`` in pyproject.toml)."""
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["dev-mutate"]["tests"]
+
+
+def mutant_results(name: str, files: list[str]) -> dict[str, int | None]:
+    """Every mutant of module ``name`` (its ``files``) with its exit code (None: not run yet),
+    from mutants/NAME/*.meta."""
     results: dict[str, int | None] = {}
     for f in files:
-        meta = MUTANTS / (f + ".meta")
+        meta = MUTANTS / name / (f + ".meta")
         if meta.exists():
             results.update(json.loads(meta.read_text())["exit_code_by_key"])
     return results
@@ -121,17 +131,30 @@ def mutate(python: Path, argv: list[str]) -> int:
     parser.add_argument(
         "--recheck", action="store_true", help="test the surviving mutants again (after adding tests to kill them)"
     )
+    parser.add_argument("--show", metavar="MUTANT", help="print the change MUTANT makes (of the one MODULE given)")
     args = parser.parse_args(argv)
+    if args.show and len(args.modules) != 1:
+        print("dev.py mutate: --show: expected exactly one MODULE (the mutant's)", file=sys.stderr)
+        return 2
     unknown = [m for m in args.modules if m not in modules]
     if unknown:
         print(f"dev.py mutate: MODULE: expected one of {', '.join(modules)}, got {', '.join(unknown)}", file=sys.stderr)
         return 2
     chosen = args.modules or list(modules)
-    mutmut = [str(python.parent / "mutmut"), "run", "--max-children", str(args.children)]
+    tests = mutation_tests()
+    missing = [m for m in chosen if m not in tests]
+    if missing:
+        print(
+            f"dev.py mutate: pyproject.toml [tool.dev-mutate.tests]: no tests for {', '.join(missing)}", file=sys.stderr
+        )
+        return 2
+    if args.show:
+        return mutmut(python, chosen[0], modules, tests, ["show", args.show], nice=0)
     for name in chosen if not args.report else ():
         tried: set[str] = set()
+        started = time.monotonic()
         while True:
-            results = mutant_results(modules[name])
+            results = mutant_results(name, modules[name])
             again = ("pending", "survived", "no tests") if args.recheck else ("pending",)
             pending = sorted(k for k, v in results.items() if mutant_status(v) in again and k not in tried)
             if results and not pending:
@@ -139,16 +162,46 @@ def mutate(python: Path, argv: list[str]) -> int:
             # Before the first run no mutant exists yet: a pattern makes mutmut create them.
             names = pending or [f"{name}.*"]
             print(f"dev.py mutate: {name}: {len(pending) or 'all'} mutants to test", flush=True)
-            code = subprocess.run(
-                mutmut + names, cwd=ROOT, preexec_fn=(lambda: os.nice(args.nice)) if args.nice else None
-            ).returncode
+            run = ["run", "--max-children", str(args.children), *names]
+            code = mutmut(python, name, modules, tests, run, nice=args.nice)
             if code != 0:
                 print(f"dev.py mutate: mutmut stopped with exit code {code} on {name}", file=sys.stderr)
                 return code
             tried.update(pending or results)
             if not pending:
-                tried.update(mutant_results(modules[name]))
+                tried.update(mutant_results(name, modules[name]))
+        print(f"dev.py mutate: {name}: done in {time.monotonic() - started:.0f} s", flush=True)
     return report(modules, chosen)
+
+
+#: Runs mutmut for one module: [tool.mutmut] in pyproject.toml, with the module's own mutants
+#: directory, its files only and its tests (mutmut reads one configuration per project; its
+#: ``Config`` is set here before the command runs). Arguments: one JSON list [module, files,
+#: tests, mutmut arguments].
+MUTMUT_DRIVER = """
+import json, sys
+from pathlib import Path
+from mutmut import configuration
+from mutmut.__main__ import cli
+name, files, tests, argv = json.loads(sys.argv[1])
+config = configuration.config()
+config.mutants_dir = Path("mutants") / name
+config.resolved_mutated_source_paths = [(Path.cwd() / config.mutants_dir / p).resolve() for p in config.source_paths]
+config.log_file_path = str(config.mutants_dir / "mutmut-debug.log")
+config.only_mutate = files
+config.pytest_add_cli_args_test_selection = tests
+cli.main(args=argv, prog_name="mutmut")
+"""
+
+
+def mutmut(
+    python: Path, name: str, modules: dict[str, list[str]], tests: dict[str, list[str]], argv: list[str], *, nice: int
+) -> int:
+    """Run ``mutmut ARGV`` on module ``name`` alone, against its own tests, in mutants/NAME."""
+    payload = json.dumps([name, modules[name], tests[name], argv])
+    return subprocess.run(
+        [str(python), "-c", MUTMUT_DRIVER, payload], cwd=ROOT, preexec_fn=(lambda: os.nice(nice)) if nice else None
+    ).returncode
 
 
 def report(modules: dict[str, list[str]], chosen: list[str]) -> int:
@@ -159,7 +212,7 @@ def report(modules: dict[str, list[str]], chosen: list[str]) -> int:
     alive: list[str] = []
     known: set[str] = set()
     for name in chosen:
-        results = mutant_results(modules[name])
+        results = mutant_results(name, modules[name])
         known |= set(results)
         status = {k: mutant_status(v) for k, v in results.items()}
         killed = sum(1 for v in status.values() if v == "killed")
@@ -172,9 +225,11 @@ def report(modules: dict[str, list[str]], chosen: list[str]) -> int:
         print(line, flush=True)
         alive += [f"  {v:<10} {k}" for v, k in left]
     if alive:
-        print(f"\nNot killed and not in {EQUIVALENTS.relative_to(ROOT)} (`mutmut show NAME` shows one):")
+        print(
+            f"\nNot killed and not in {EQUIVALENTS.relative_to(ROOT)} (`dev.py mutate MODULE --show NAME` shows one):"
+        )
         print("\n".join(alive))
-    prefixes = tuple(f"{name}." for name in chosen)
+    prefixes = tuple(f"{name}." for name in chosen if mutant_results(name, modules[name]))  # modules that have run
     stale = sorted(k for k in equivalents if k.startswith(prefixes) and k not in known)
     if stale:
         print("\nListed as equivalent but not a mutant any more (renumbered after a code change?):")

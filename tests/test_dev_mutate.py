@@ -32,6 +32,16 @@ def test_every_module_of_the_core_is_mutated_and_exists():
         assert all((dev.ROOT / f).is_file() for f in files)
 
 
+def test_every_module_runs_against_existing_test_files_of_its_own():
+    tests = dev.mutation_tests()
+    assert set(tests) == set(dev.mutation_modules())
+    for name, args in tests.items():
+        files = [a.split("::")[0].removeprefix("--deselect=") for a in args]
+        assert files and all((dev.ROOT / f).is_file() for f in files), name
+        # Narrow selections: never the whole suite, never the end-to-end MuJoCo evolution.
+        assert "tests" not in files and "tests/sim/test_evolution.py" not in files, name
+
+
 @pytest.mark.parametrize(
     ("code", "status"),
     [(1, "killed"), (3, "killed"), (-24, "killed"), (36, "killed"), (0, "survived"), (33, "no tests"),
@@ -43,9 +53,9 @@ def test_exit_codes_are_grouped_like_mutmut_does(code, status):
 
 def test_the_score_leaves_out_equivalent_and_pending_mutants(tmp_path, monkeypatch, capsys):
     mutants = tmp_path / "mutants"
-    (mutants / "pkg").mkdir(parents=True)
+    (mutants / "pkg.mod" / "pkg").mkdir(parents=True)
     codes = {f"pkg.mod.x_f__mutmut_{i}": code for i, code in enumerate([1, 1, 1, 1, 1, 1, 0, 0, 33, None], 1)}
-    (mutants / "pkg" / "mod.py.meta").write_text(json.dumps({"exit_code_by_key": codes}))
+    (mutants / "pkg.mod" / "pkg" / "mod.py.meta").write_text(json.dumps({"exit_code_by_key": codes}))
     equivalents = tmp_path / "equivalents.toml"
     equivalents.write_text('[equivalent]\n"pkg.mod.x_f__mutmut_7" = "same result"\n"pkg.mod.x_g__mutmut_1" = "gone"\n')
     monkeypatch.setattr(dev, "MUTANTS", mutants)
