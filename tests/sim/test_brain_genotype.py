@@ -263,6 +263,30 @@ def test_a_hinge_above_the_core_reads_no_gene():
     assert forward(inverse(genotype, slots, learned), body) == brain_parameters(slots, learned)
 
 
+def test_a_connection_held_by_a_hinge_in_the_core_s_cell_reads_no_gene():
+    # The mirror image of the body above, on the core's back: the hinge above the core, (0,0,1),
+    # now has the larger cell index (the centre's, 220, against (-1,0)'s 219), so the pair's gene
+    # would sit in the centre's row, which does not exist: the connection reads no gene, weight 0.
+    body = build_body(
+        [
+            ModuleSpec(0, "core"),
+            ModuleSpec(1, "brick", 0, "back", 90),
+            ModuleSpec(2, "brick", 1, "left"),
+            ModuleSpec(3, "hinge", 2, "left"),
+            ModuleSpec(4, "hinge", 2, "front"),
+        ]
+    )
+    assert [(h.id, h.position) for h in body.hinges] == [(4, (-1, 0, 2)), (3, (0, 0, 1))]
+    slots = gene_slots(body)
+    assert slots.genes == ((cell_index(-1, 0), 0),)
+    assert slots.hinge_gene == (0, NO_GENE)
+    assert slots.connection_gene == ((0, 1, NO_GENE, -1),)
+    genotype = random_brain_genotype(np.random.default_rng(0))
+    params = forward(genotype, body)
+    assert params.hinge_weights == (genotype[cell_index(-1, 0), 0], 0.0)
+    assert [(c.a, c.b, c.weight) for c in params.connections] == [(0, 1, 0.0)]
+
+
 def test_mutation_follows_the_spec_and_the_seed():
     genotype = random_brain_genotype(np.random.default_rng(1))
     child = mutate(genotype, np.random.default_rng(2))
@@ -274,6 +298,9 @@ def test_mutation_follows_the_spec_and_the_seed():
 
 
 def test_random_genotype_is_seeded_and_bounded():
+    # The default scale is 1: every gene uniform in [-1, 1], the generator's first draws.
+    default = random_brain_genotype(np.random.default_rng(5))
+    np.testing.assert_array_equal(default, np.random.default_rng(5).uniform(-1.0, 1.0, size=SHAPE))
     a = random_brain_genotype(np.random.default_rng(5), scale=2.0)
     assert np.array_equal(a, random_brain_genotype(np.random.default_rng(5), scale=2.0))
     assert a.min() >= -2.0 and a.max() <= 2.0 and a.std() > 1.0
