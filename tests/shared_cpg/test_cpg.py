@@ -24,7 +24,7 @@ from shared_cpg import (
     cpg_matrix,
     neighbour_pairs,
 )
-from shared_cpg.linalg import expm, identity, matmul, matvec
+from shared_cpg.linalg import expm, identity, matmul, matvec, norm_1
 from tests.strategies import bodies, robots
 
 
@@ -63,11 +63,29 @@ def test_expm_of_special_matrices():
     assert expm([[0.0, 5.0], [0.0, 0.0]]) == [[1.0, 5.0], [0.0, 1.0]]
 
 
+@pytest.mark.parametrize("x", [-1.5, -1.0, 0.2, 0.9, 1.5, 3.0])
+def test_expm_is_accurate_to_a_few_ulp_at_every_norm(x):
+    # The Taylor series runs on the matrix scaled to norm <= 1/2 (module docstring): without the
+    # scaling a norm of 1.5 loses about 2e-14 to truncation, a hundred times the rounding.
+    eps = 2.0**-52
+    assert abs(expm([[x]])[0][0] - math.exp(x)) <= 4 * eps * math.exp(x)
+    rotation = expm([[0.0, x], [-x, 0.0]])
+    assert abs(rotation[0][0] - math.cos(x)) <= 4 * eps and abs(rotation[0][1] - math.sin(x)) <= 4 * eps
+
+
 def test_linalg_helpers():
     a = [[1.0, 2.0], [3.0, 4.0]]
     assert matmul(a, identity(2)) == a
     assert matmul(a, a) == [[7.0, 10.0], [15.0, 22.0]]
     assert matvec(a, [1.0, -1.0]) == [-1.0, -1.0]
+    assert norm_1(a) == 6.0 and norm_1([[-1.0, 0.5], [-2.5, 0.0]]) == 3.5 and norm_1([]) == 0.0
+    # A state of the wrong length is an error, not a silently shortened product.
+    with pytest.raises(ValueError):
+        matvec(a, [1.0])
+    with pytest.raises(ValueError):
+        matmul(a, [[1.0], [2.0], [3.0]])
+    with pytest.raises(ValueError):
+        matmul(a, [[1.0, 2.0], [3.0]])  # a ragged matrix
 
 
 @settings(max_examples=60, deadline=None)
