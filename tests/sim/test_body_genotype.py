@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
+import math
 
 import numpy as np
 import pytest
@@ -10,13 +13,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared_cpg import BRICK, HINGE, MAX_MODULES, build_body
+from sim import body_genotype
 from sim.body_genotype import (
+    ACTIVATIONS,
+    DEFAULT_NEAT,
     INPUT_IDS,
     OUTPUT_IDS,
     BodyGenotype,
     BodyGenotypeError,
     ConnectionGene,
     Cppn,
+    NeatParameters,
     NodeGene,
     _add_node,
     activate,
@@ -28,6 +35,7 @@ from sim.body_genotype import (
     innovation_number,
     mutate,
     random_body_genotype,
+    split_node_id,
 )
 
 X, Y, Z, D, BIAS = INPUT_IDS
@@ -218,3 +226,294 @@ def test_a_cycle_is_rejected():
     ]
     with pytest.raises(BodyGenotypeError, match="cycle"):
         genotype_from_dict(data)
+
+
+# --- each operator exactly, replayed from the generator (issue 12) ------------------------------
+#
+# Each test below draws from a seeded generator and replays the same draws by hand with the
+# SPEC 2 settings, so a changed rate, bound, power, order of draws or tie rule fails exactly.
+
+ONLY = {
+    "add_node": NeatParameters(add_node=1.0, add_connection=0, remove_connection=0, weight_mutation=0, activation_change=0),
+    "add_connection": NeatParameters(add_node=0, add_connection=1, remove_connection=0, weight_mutation=0, activation_change=0),
+    "remove_connection": NeatParameters(add_node=0, add_connection=0, remove_connection=1, weight_mutation=0, activation_change=0),
+    "weights": NeatParameters(add_node=0, add_connection=0, remove_connection=0, weight_mutation=1, activation_change=0),
+    "activation": NeatParameters(add_node=0, add_connection=0, remove_connection=0, weight_mutation=0, activation_change=1),
+}  # fmt: skip
+
+
+def _replay_operator(rng: np.random.Generator, neat: NeatParameters) -> int:
+    weights = np.array(
+        [neat.add_node, neat.add_connection, neat.remove_connection, neat.weight_mutation, neat.activation_change]
+    )
+    return int(rng.choice(5, p=weights / weights.sum()))
+
+
+def test_the_activation_functions_of_spec_2_exactly():
+    assert activate("tanh", 0.5) == math.tanh(0.5)
+    assert activate("signed_step", 0.0) == -1.0  # a step up only for x > 0
+    assert activate("signed_step", 1e-300) == 1.0
+    assert activate("signed_gauss", 0.5) == 2.0 * math.exp(-2.5 * 0.25) - 1.0
+    assert activate("signed_sine", 0.25) == math.sin(math.pi / 4)
+    assert activate("linear", -2.25) == -2.25
+
+
+def test_the_cppn_sums_enabled_links_through_hidden_nodes_in_order():
+    h = 1000
+    nodes = (
+        tuple(NodeGene(i, "input") for i in INPUT_IDS)
+        + tuple(NodeGene(o, "output", "linear") for o in OUTPUT_IDS)
+        + (NodeGene(h, "hidden", "tanh"),)
+    )
+    links = [
+        ConnectionGene(1, X, h, 2.0),
+        ConnectionGene(2, Y, h, -1.0),
+        ConnectionGene(3, h, BRICK_OUT, 3.0),
+        ConnectionGene(4, BIAS, BRICK_OUT, 0.5),
+        ConnectionGene(5, Z, BRICK_OUT, 100.0, enabled=False),  # disabled: not summed
+        ConnectionGene(6, D, HINGE_OUT, -4.0),
+    ]
+    cppn = Cppn(BodyGenotype(nodes, tuple(links)))
+    out = cppn(0.5, 0.25, 7.0, 2.0)
+    assert out == (3.0 * math.tanh(2.0 * 0.5 - 0.25) + 0.5, -8.0, 0.0, 0.0, 0.0)
+
+
+def test_output_ties_go_to_the_first_output_and_the_module_limit_is_honoured():
+    # brick = hinge: bricks; rotation 0 = rotation 90: rotation 0 (SPEC 2.1 ties).
+    specs = develop_specs(hand_made({(BIAS, BRICK_OUT): 1.0, (BIAS, HINGE_OUT): 1.0, (BIAS, ROT90_OUT): 0.0}))
+    assert all(s.type == BRICK and s.rotation == 0 for s in specs[1:])
+    # hinge = empty > brick: a hinge (the earlier of the tied outputs), never empty.
+    specs = develop_specs(hand_made({(BIAS, HINGE_OUT): 1.0, (BIAS, EMPTY_OUT): 1.0}))
+    assert len(specs) > 1 and all(s.type == HINGE for s in specs[1:])
+    # rotation 90 strictly larger: rotated.
+    specs = develop_specs(hand_made({(BIAS, BRICK_OUT): 1.0, (BIAS, ROT90_OUT): 1.0}), max_modules=3)
+    assert [(s.id, s.parent, s.face, s.rotation) for s in specs] == [
+        (0, None, None, 0), (1, 0, "front", 90), (2, 0, "back", 90)
+    ]  # fmt: skip
+    assert [m.id for m in develop(hand_made({(BIAS, BRICK_OUT): 1.0}), max_modules=4).modules] == [0, 1, 2, 3]
+
+
+def test_a_fresh_cppn_links_every_input_to_every_output_before_its_mutations():
+    rng = np.random.default_rng(11)
+    genotype = random_body_genotype(rng, neat=NeatParameters(initial_mutations=0))
+    replay = np.random.default_rng(11)
+    activations = [ACTIVATIONS[int(replay.integers(len(ACTIVATIONS)))] for _ in OUTPUT_IDS]
+    weights = {(i, o): replay.uniform(-1.0, 1.0) for i in INPUT_IDS for o in OUTPUT_IDS}
+    assert genotype.nodes == tuple(NodeGene(i, "input") for i in INPUT_IDS) + tuple(
+        NodeGene(o, "output", a) for o, a in zip(OUTPUT_IDS, activations, strict=True)
+    )
+    assert {(c.source, c.target): c.weight for c in genotype.connections} == weights
+    assert all(c.enabled and c.innovation == innovation_number(c.source, c.target) for c in genotype.connections)
+    assert [c.innovation for c in genotype.connections] == sorted(c.innovation for c in genotype.connections)
+    # The default: ten mutations after that, the same generator going on.
+    mutated = random_body_genotype(np.random.default_rng(11))
+    again = np.random.default_rng(11)
+    expected = random_body_genotype(again, neat=NeatParameters(initial_mutations=0))
+    for _ in range(10):
+        expected = mutate(expected, again)
+    assert mutated == expected
+
+
+@pytest.mark.parametrize(
+    "neat",
+    [DEFAULT_NEAT, NeatParameters(weight_mutation_power=0.5, weight_replacement_probability=0.4,
+                                  weight_replacement_power=3.0, max_weight=1.0)],
+)  # fmt: skip
+def test_weight_mutation_perturbs_or_replaces_every_weight_and_clips(neat):
+    base = hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 7.9, (Y, EMPTY_OUT): -7.95, (Z, ROT0_OUT): 0.9})
+    only = dataclasses.replace(ONLY["weights"], **{f: getattr(neat, f) for f in (
+        "weight_mutation_power", "weight_replacement_probability", "weight_replacement_power", "max_weight")})  # fmt: skip
+    replaced = 0
+    for seed in range(40):
+        child = mutate(base, np.random.default_rng(seed), neat=only)
+        replay = np.random.default_rng(seed)
+        assert _replay_operator(replay, only) == 3
+        expected = []
+        for c in base.connections:
+            if replay.random() < neat.weight_replacement_probability:
+                w = replay.uniform(-neat.weight_replacement_power, neat.weight_replacement_power)
+                replaced += 1
+            else:
+                w = c.weight + replay.uniform(-neat.weight_mutation_power, neat.weight_mutation_power)
+            expected.append(min(max(w, -neat.max_weight), neat.max_weight))
+        assert [c.weight for c in child.connections] == expected
+        assert child.nodes == base.nodes
+        assert [(c.innovation, c.source, c.target, c.enabled) for c in child.connections] == [
+            (c.innovation, c.source, c.target, c.enabled) for c in base.connections
+        ]
+    assert 0 < replaced < 160
+    clipped = [c.weight for seed in range(40) for c in mutate(base, np.random.default_rng(seed), neat=only).connections]
+    assert max(clipped) == neat.max_weight and min(clipped) == -neat.max_weight
+
+
+def test_add_connection_picks_any_new_feed_forward_link_and_only_those():
+    # 4 -> h -> 5 after a split; h2 hangs on h: 4 -> h -> h2 -> 6.
+    h, h2 = 1000, 1001
+    nodes = (
+        tuple(NodeGene(i, "input") for i in INPUT_IDS)
+        + tuple(NodeGene(o, "output", "linear") for o in OUTPUT_IDS)
+        + (NodeGene(h, "hidden", "tanh"), NodeGene(h2, "hidden", "tanh"))
+    )
+    links = [(BIAS, BRICK_OUT, False), (BIAS, h, True), (h, BRICK_OUT, True), (h, h2, True), (h2, HINGE_OUT, True)]
+    base = BodyGenotype(nodes, tuple(sorted(
+        (ConnectionGene(innovation_number(s, t), s, t, 0.5, e) for s, t, e in links), key=lambda c: c.innovation)))  # fmt: skip
+    existing = {(s, t) for s, t, _ in links}
+    sources = [*INPUT_IDS, h, h2]
+    targets = [*OUTPUT_IDS, h, h2]
+    # (h2, h) would close the loop h -> h2 -> h; a node never links to itself.
+    allowed = {(s, t) for s in sources for t in targets if s != t and (s, t) not in existing} - {(h2, h)}
+    seen = set()
+    for seed in range(400):
+        child = mutate(base, np.random.default_rng(seed), neat=ONLY["add_connection"])
+        new = [c for c in child.connections if (c.source, c.target) not in existing]
+        assert len(new) == 1 and len(child.connections) == len(base.connections) + 1
+        (c,) = new
+        assert c.innovation == innovation_number(c.source, c.target) and c.enabled and -1.0 <= c.weight <= 1.0
+        assert [x.innovation for x in child.connections] == sorted(x.innovation for x in child.connections)
+        seen.add((c.source, c.target))
+    assert seen == allowed
+    # A CPPN in which every feed-forward link exists is left as it is.
+    full = hand_made({(i, o): 0.1 for i in INPUT_IDS for o in OUTPUT_IDS})
+    assert mutate(full, np.random.default_rng(0), neat=ONLY["add_connection"]) == full
+
+
+def test_remove_connection_drops_one_link_and_the_hidden_nodes_it_orphans():
+    split = _add_node(hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 1.0}), np.random.default_rng(1))
+    hidden = next(n for n in split.nodes if n.kind == "hidden")
+    # The hidden node keeps one link of the two (4 -> h is gone): removing that one orphans it.
+    a = BodyGenotype(split.nodes, tuple(c for c in split.connections if c.target != hidden.id))
+    orphaned = 0
+    for seed in range(30):
+        child = mutate(a, np.random.default_rng(seed), neat=ONLY["remove_connection"])
+        replay = np.random.default_rng(seed)
+        _replay_operator(replay, ONLY["remove_connection"])
+        drop = int(replay.integers(len(a.connections)))
+        kept = a.connections[:drop] + a.connections[drop + 1 :]
+        assert child.connections == kept
+        still_linked = any(hidden.id in (c.source, c.target) for c in kept)
+        assert (hidden in child.nodes) == still_linked
+        orphaned += not still_linked
+        assert [n for n in child.nodes if n.kind != "hidden"] == [n for n in a.nodes if n.kind != "hidden"]
+    assert 0 < orphaned < 30
+    # The last link is never removed.
+    single = hand_made({(BIAS, BRICK_OUT): 0.3})
+    assert mutate(single, np.random.default_rng(0), neat=ONLY["remove_connection"]) == single
+
+
+def test_add_node_splits_a_random_enabled_link():
+    base = hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 1.5, (Y, EMPTY_OUT): -0.5})
+    base = BodyGenotype(base.nodes, tuple(c if c.source != Y else dataclasses.replace(c, enabled=False)
+                                          for c in base.connections))  # fmt: skip
+    split_ends = set()
+    for seed in range(40):
+        child = mutate(base, np.random.default_rng(seed), neat=ONLY["add_node"])
+        replay = np.random.default_rng(seed)
+        _replay_operator(replay, ONLY["add_node"])
+        enabled = [c for c in base.connections if c.enabled]
+        split = enabled[int(replay.integers(len(enabled)))]
+        activation = ACTIVATIONS[int(replay.integers(len(ACTIVATIONS)))]
+        (node,) = [n for n in child.nodes if n.kind == "hidden"]
+        assert node == NodeGene(split_node_id(split, 0), "hidden", activation)
+        by_ends = {(c.source, c.target): c for c in child.connections}
+        assert by_ends[(split.source, split.target)].enabled is False
+        assert (
+            by_ends[(split.source, node.id)].weight == 1.0 and by_ends[(node.id, split.target)].weight == split.weight
+        )
+        assert len(child.connections) == len(base.connections) + 2
+        assert [n.id for n in child.nodes] == sorted(n.id for n in child.nodes)
+        split_ends.add((split.source, split.target))
+    assert split_ends == {(BIAS, BRICK_OUT), (X, HINGE_OUT)}  # never the disabled link
+    nothing = BodyGenotype(base.nodes, tuple(dataclasses.replace(c, enabled=False) for c in base.connections))
+    assert mutate(nothing, np.random.default_rng(0), neat=ONLY["add_node"]) == nothing
+
+
+def test_activation_change_redraws_one_non_input_node():
+    base = _add_node(hand_made({(BIAS, BRICK_OUT): 0.3}), np.random.default_rng(1))
+    mutable = [i for i, n in enumerate(base.nodes) if n.kind != "input"]
+    touched = set()
+    for seed in range(60):
+        child = mutate(base, np.random.default_rng(seed), neat=ONLY["activation"])
+        replay = np.random.default_rng(seed)
+        _replay_operator(replay, ONLY["activation"])
+        i = mutable[int(replay.integers(len(mutable)))]
+        activation = ACTIVATIONS[int(replay.integers(len(ACTIVATIONS)))]
+        expected = list(base.nodes)
+        expected[i] = dataclasses.replace(expected[i], activation=activation)
+        assert child == BodyGenotype(tuple(expected), base.connections)
+        touched.add(i)
+    assert touched == set(mutable)  # outputs and hidden nodes alike, never an input
+
+
+def test_the_neat_settings_are_the_published_ones():
+    assert dataclasses.asdict(DEFAULT_NEAT) == {
+        "add_node": 0.01, "add_connection": 0.08, "remove_connection": 0.02, "weight_mutation": 0.9,
+        "activation_change": 0.03, "weight_mutation_power": 0.2, "weight_replacement_probability": 0.1,
+        "weight_replacement_power": 1.0, "max_weight": 8.0, "initial_mutations": 10,
+    }  # fmt: skip
+    assert dataclasses.asdict(NeatParameters()) == dataclasses.asdict(DEFAULT_NEAT)
+
+
+def test_one_mutation_applies_the_one_operator_the_roulette_picks():
+    base = _add_node(hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 0.5}), np.random.default_rng(1))
+    rates = np.array([0.01, 0.08, 0.02, 0.9, 0.03])  # SPEC 2.3
+    picked = [0] * 5
+    for seed in range(600):
+        replay = np.random.default_rng(seed)
+        operator = int(replay.choice(5, p=rates / rates.sum()))
+        picked[operator] += 1
+        assert mutate(base, np.random.default_rng(seed)) == OPERATORS[operator](base, replay)
+    assert all(picked), picked
+
+
+OPERATORS = (
+    body_genotype._add_node,
+    body_genotype._add_connection,
+    body_genotype._remove_connection,
+    lambda genotype, rng: body_genotype._mutate_weights(genotype, rng, DEFAULT_NEAT),
+    body_genotype._change_activation,
+)
+
+
+def test_crossover_takes_each_shared_gene_from_either_parent_and_keeps_a_disabled_one_off_at_three_in_four():
+    fitter = _add_node(hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 0.5, (Y, EMPTY_OUT): 0.7}),
+                       np.random.default_rng(1))  # fmt: skip
+    other = hand_made({(BIAS, BRICK_OUT): -2.0, (X, HINGE_OUT): -1.0, (Z, ROT0_OUT): 4.0}, activation="tanh")
+    other = BodyGenotype(other.nodes, tuple(c if c.source != X else dataclasses.replace(c, enabled=False)
+                                            for c in other.connections))  # fmt: skip
+    theirs = {c.innovation: c for c in other.connections}
+    their_nodes = {n.id: n for n in other.nodes}
+    kept_off = 0
+    for seed in range(200):
+        child = crossover(fitter, other, np.random.default_rng(seed))
+        replay = np.random.default_rng(seed)
+        expected_links = []
+        for c in fitter.connections:
+            match = theirs.get(c.innovation)
+            if match is None:
+                expected_links.append(c)  # disjoint and excess genes: the fitter parent's
+                continue
+            weight = c.weight if replay.random() < 0.5 else match.weight
+            enabled = True
+            if not (c.enabled and match.enabled):
+                enabled = replay.random() >= 0.75
+                kept_off += not enabled
+            expected_links.append(dataclasses.replace(c, weight=weight, enabled=enabled))
+        expected_nodes = []
+        for n in fitter.nodes:
+            if n.kind != "input" and n.id in their_nodes and replay.random() < 0.5:
+                n = dataclasses.replace(n, activation=their_nodes[n.id].activation)
+            expected_nodes.append(n)
+        assert child == BodyGenotype(tuple(expected_nodes), tuple(expected_links))
+    # Two shared genes are disabled in a parent (the split BIAS -> brick, and X -> hinge).
+    assert 0.65 < kept_off / 400 < 0.85
+
+
+def test_innovation_numbers_and_split_ids_are_fixed_52_bit_hashes():
+    # Stored in every database and read back on resume: they must never change.
+    assert innovation_number(4, 5) == int.from_bytes(
+        hashlib.blake2b(b"connection:4->5", digest_size=8).digest(), "little") >> 12  # fmt: skip
+    link = ConnectionGene(innovation_number(4, 5), 4, 5, 1.0)
+    assert split_node_id(link, 2) == int.from_bytes(
+        hashlib.blake2b(f"node:{link.innovation}:2".encode(), digest_size=8).digest(), "little") >> 12  # fmt: skip
+    assert all(0 <= innovation_number(s, t) < 2**52 for s in range(10) for t in range(10))
+    assert split_node_id(link, 0) != split_node_id(link, 1)

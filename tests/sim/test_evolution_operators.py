@@ -266,6 +266,7 @@ def _score(genotype: np.ndarray, body_document: dict, kind: str) -> float:
     return landscape(bg.forward(genotype, body), kind)
 
 
+@pytest.mark.loop
 @pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
 def test_births_score_the_inherited_and_the_learned_brain(tmp_path, known_landscape, system):
     db, _ = _evolve(tmp_path, system, "flat_2")
@@ -302,6 +303,7 @@ def _heritable_before(db, system: str, robot_id: int, generation: int) -> np.nda
     return storage.robot(db, 0, robot_id)["brain_learned"]
 
 
+@pytest.mark.loop
 @pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
 def test_children_start_from_the_fitter_parent_s_written_back_or_inherited_brain(tmp_path, known_landscape, system):
     db, _ = _evolve(tmp_path, system, "flat_2")
@@ -323,6 +325,7 @@ def test_children_start_from_the_fitter_parent_s_written_back_or_inherited_brain
         np.testing.assert_array_equal(storage.robot(db, 0, row["robot_id"])["brain_inherited"], start)
 
 
+@pytest.mark.loop
 @pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
 def test_survivors_are_the_best_by_fitness_after_and_relearn_at_every_change(tmp_path, known_landscape, system):
     env = "flat_2"
@@ -361,6 +364,7 @@ def test_survivors_are_the_best_by_fitness_after_and_relearn_at_every_change(tmp
             assert not np.array_equal(m.heritable, m.brain_inherited)
 
 
+@pytest.mark.loop
 def test_no_reevaluation_without_a_terrain_change(tmp_path, known_landscape):
     db, _ = _evolve(tmp_path, "lamarckian", "flat_0")
     assert storage.reevaluations(db, 0) == []
@@ -371,6 +375,7 @@ def test_no_reevaluation_without_a_terrain_change(tmp_path, known_landscape):
         assert (p["fitness_before"], p["fitness_after"]) == (r["fitness_before"], r["fitness_after"])
 
 
+@pytest.mark.loop
 def test_both_systems_differ_only_in_what_is_passed_on(tmp_path, known_landscape):
     lamarckian, _ = _evolve(tmp_path, "lamarckian", "flat_2")
     darwinian, _ = _evolve(tmp_path, "darwinian", "flat_2")
@@ -393,6 +398,7 @@ def _tables(connection) -> dict[str, list[tuple]]:
     return tables
 
 
+@pytest.mark.loop
 @pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
 def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
     tmp_path, known_landscape, monkeypatch, system
