@@ -199,3 +199,121 @@ def test_linear_trend_and_generations_to_reach():
     assert math.isnan(analysis.linear_trend([1, 1], [0.0, 2.0]))
     assert analysis.generations_to_reach([0.1, 0.3, 0.2, 0.5], 0.3) == 1.0
     assert analysis.generations_to_reach([0.1, 0.2], 0.3) == 2.0  # never: censored at the length
+
+
+# --- the rest of each statistic's contract (issue 12) ------------------------------------------
+
+
+def test_confidence_band_at_another_level_and_a_single_row():
+    values = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 9.0]])
+    mean, lower, upper, n = confidence_band(values, confidence=0.9)
+    se = np.array([2.0, math.sqrt(13.0)]) / math.sqrt(3.0)
+    np.testing.assert_allclose(upper - mean, stats.t.ppf(0.95, 2) * se, rtol=1e-12)
+    np.testing.assert_allclose(mean - lower, stats.t.ppf(0.95, 2) * se, rtol=1e-12)
+    # One run (a 1-D input is one row): the mean is that run, no band.
+    mean, lower, upper, n = confidence_band(np.array([2.0, math.nan]))
+    assert mean[0] == 2.0 and math.isnan(mean[1]) and n.tolist() == [1, 0]
+    assert np.isnan(lower).all() and np.isnan(upper).all()
+
+
+@pytest.mark.filterwarnings("error")  # a report prints no NumPy or SciPy warnings
+def test_per_run_generation_leaves_all_missing_cells_nan_and_orders_runs_by_label_text():
+    runs = [10, 9, 9, 10]
+    gens = [1, 0, 1, 0]
+    vals = [math.nan, 2.0, math.nan, 4.0]
+    labels, g, matrix = per_run_generation(runs, gens, vals, reducer="max")
+    assert labels == [10, 9] and g.tolist() == [0, 1]  # "10" < "9"
+    assert matrix[0, 0] == 4.0 and matrix[1, 0] == 2.0
+    assert np.isnan(matrix[:, 1]).all()
+    _, _, mean = per_run_generation(["a", "a"], [0, 0], [1.0, math.nan])
+    assert mean.tolist() == [[1.0]]  # NaN ignored within a cell
+    band = generation_band(["a", "b", "b"], [0, 0, 1], [1.0, 3.0, 5.0])
+    assert band.generations.tolist() == [0, 1] and band.n.tolist() == [2, 1]
+    assert band.mean.tolist() == [2.0, 5.0]
+    assert band.upper[0] - band.mean[0] == pytest.approx(12.706, rel=1e-3) and math.isnan(band.lower[1])
+
+
+def test_transferability_groups_sorts_and_refuses_disagreeing_survivors():
+    rows = [
+        dict(run="b", generation=20, terrain_before="rugged", terrain_after="flat", fitness_before=2.0,
+             fitness_after=1.0),
+        dict(run="a", generation=10, terrain_before="flat", terrain_after="rugged", fitness_before=0.0,
+             fitness_after=1.0),
+        dict(run="b", generation=10, terrain_before="flat", terrain_after="rugged", fitness_before=1.0,
+             fitness_after=3.0),
+    ]  # fmt: skip
+    transfers = transferability(rows)
+    assert [(t.run, t.generation) for t in transfers] == [("a", 10), ("b", 10), ("b", 20)]
+    assert math.isnan(transfers[0].ratio)  # a mean of exactly 0 before the change: no ratio
+    assert (transfers[1].mean_before, transfers[1].mean_after, transfers[1].ratio) == (1.0, 3.0, 3.0)
+    assert transfers[2] == analysis.Transfer("b", 20, COMPLEX_TO_EASY, 2.0, 1.0, 0.5, 1)
+    by = transfer_by_direction(transfers)
+    assert by["easy_to_complex"].tolist() == [3.0] and by["all"].tolist() == [3.0, 0.5]
+    disagreeing = rows[1:2] + [dict(rows[1], terrain_before="rugged", terrain_after="flat")]
+    with pytest.raises(ValueError, match="disagree"):
+        transferability(disagreeing)
+    with pytest.raises(ValueError, match="'flat' and 'rugged'"):
+        analysis.change_direction("rugged", "rugged")
+
+
+@pytest.mark.filterwarnings("error")  # a report prints no NumPy or SciPy warnings
+def test_compare_systems_drops_nan_and_needs_two_values_a_side_for_welch():
+    r = compare_systems([1.0, math.nan, 2.0, 3.0], [4.0, 5.0, 6.0, math.nan])
+    assert (r.n_a, r.n_b, r.statistic) == (3, 3, 0.0) and r.p_value == pytest.approx(0.1)
+    r = compare_systems([1.0, 2.0], [3.0], test="welch")
+    assert r.test == WELCH and math.isnan(r.statistic) and math.isnan(r.p_value) and (r.n_a, r.n_b) == (2, 1)
+    r = compare_systems([1.0], [3.0, 4.0], test="welch")
+    assert math.isnan(r.p_value) and (r.n_a, r.n_b) == (1, 2)
+    r = compare_systems([1.0, 2.0], [], test="mann-whitney")
+    assert r.test == MANN_WHITNEY and math.isnan(r.statistic) and (r.n_a, r.n_b) == (2, 0)
+    expected = stats.ttest_ind([1.0, 2.0, 4.0], [3.0, 5.0, 9.0], equal_var=False)
+    r = compare_systems([1.0, 2.0, 4.0], [3.0, 5.0, 9.0], test="welch")
+    assert (r.statistic, r.p_value) == (float(expected.statistic), float(expected.pvalue))
+    assert compare_systems([1.0, 2.0], [3.0, 4.0]).p_value == float(
+        stats.mannwhitneyu([1.0, 2.0], [3.0, 4.0], alternative="two-sided").pvalue
+    )
+
+
+@pytest.mark.filterwarnings("error")  # a report prints no NumPy or SciPy warnings
+def test_correlation_values_are_scipy_s_and_need_spread_in_both():
+    x, y = [1.0, 2.0, 3.0, 4.0, 5.0], [2.0, 1.0, 4.0, 3.0, 6.0]
+    c = correlation(x, y)
+    pearson, spearman = stats.pearsonr(x, y), stats.spearmanr(x, y)
+    assert c == analysis.Correlation(5, float(pearson.statistic), float(pearson.pvalue),
+                                     float(spearman.statistic), float(spearman.pvalue))  # fmt: skip
+    assert math.isnan(correlation([1.0, 1.0, 1.0], [1.0, 2.0, 3.0]).spearman_rho)
+    flat_y = correlation([1.0, 2.0, 3.0], [5.0, 5.0, 5.0])
+    assert flat_y.n == 3 and math.isnan(flat_y.pearson_p) and math.isnan(flat_y.spearman_p)
+    assert correlation([1.0, 2.0, 3.0], [1.0, math.nan, 3.0]).n == 2
+
+
+def test_pca_scores_loadings_and_scale_of_a_worked_example():
+    traits = np.array([[2.0, 0.0], [0.0, 0.0], [4.0, 3.0], [2.0, 3.0]])
+    r = pca(traits, n_components=1)
+    np.testing.assert_allclose(r.mean, [2.0, 1.5])
+    np.testing.assert_allclose(r.scale, [np.std([2.0, 0.0, 4.0, 2.0], ddof=1), np.std([0, 0, 3, 3], ddof=1)])
+    z = (traits - r.mean) / r.scale
+    u, s, vt = np.linalg.svd(z, full_matrices=False)
+    direction = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])
+    np.testing.assert_allclose(r.scores[:, 0], z @ direction, atol=1e-12)
+    np.testing.assert_allclose(r.loadings[:, 0], direction * s[0] / math.sqrt(3), atol=1e-12)
+    np.testing.assert_allclose(r.explained_variance_ratio, [s[0] ** 2 / np.sum(s**2)])
+    assert r.scores.shape == (4, 1) and r.loadings.shape == (2, 1)
+    # The component's largest loading is positive, whatever the sign of the data.
+    assert r.loadings[np.argmax(np.abs(r.loadings[:, 0])), 0] > 0
+    flipped = pca(-traits, n_components=1)
+    np.testing.assert_allclose(flipped.loadings, r.loadings, atol=1e-12)
+    np.testing.assert_allclose(flipped.scores, -r.scores, atol=1e-12)
+    assert pca(np.zeros((3, 2))).explained_variance_ratio.tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError, match="traits"):
+        pca(np.ones(4))
+
+
+def test_ratio_of_means_and_trends_drop_missing_values():
+    assert ratio_of_means([math.nan, 3.0], [2.0]) == 1.5
+    assert math.isnan(ratio_of_means([], [1.0])) and math.isnan(ratio_of_means([1.0], [math.nan]))
+    assert analysis.vargha_delaney_a([math.nan, 3.0], [1.0, math.nan]) == 1.0
+    assert math.isnan(analysis.vargha_delaney_a([1.0], []))
+    assert analysis.linear_trend([0.0, math.nan, 2.0], [1.0, 5.0, 5.0]) == 2.0
+    assert analysis.generations_to_reach([math.nan, 0.2, 0.4], 0.3) == 2.0
+    assert analysis.generations_to_reach([0.5], 0.5) == 0.0
