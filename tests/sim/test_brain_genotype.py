@@ -297,6 +297,24 @@ def test_mutation_follows_the_spec_and_the_seed():
     assert not np.array_equal(child, mutate(genotype, np.random.default_rng(3)))
 
 
+class ZeroDraws:
+    """A generator whose uniform draws are all 0.0 (the smallest ``random()`` returns) and whose
+    normal draws are all one standard deviation."""
+
+    def random(self, size):
+        return np.zeros(size)
+
+    def normal(self, loc, scale, size):
+        return np.full(size, loc + scale)
+
+
+def test_a_mutation_probability_of_zero_never_changes_a_gene():
+    genotype = random_brain_genotype(np.random.default_rng(3))
+    np.testing.assert_array_equal(mutate(genotype, ZeroDraws(), probability=0.0), genotype)
+    # Any positive probability takes a draw of 0.0: every gene gets its N(0, sigma) step.
+    np.testing.assert_array_equal(mutate(genotype, ZeroDraws(), probability=1e-9, sigma=0.25), genotype + 0.25)
+
+
 def test_random_genotype_is_seeded_and_bounded():
     # The default scale is 1: every gene uniform in [-1, 1], the generator's first draws.
     default = random_brain_genotype(np.random.default_rng(5))
