@@ -148,10 +148,6 @@ def _matmul(a: Mat3, b: Mat3) -> Mat3:
     return tuple(tuple(sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)) for i in range(3))  # type: ignore[return-value]
 
 
-def _matvec(a: Mat3, v: Vec3) -> Vec3:
-    return tuple(sum(a[i][k] * v[k] for k in range(3)) for i in range(3))  # type: ignore[return-value]
-
-
 def child_frame(parent: PlacedModule, face: str, rotation: int) -> tuple[Vec3, Mat3]:
     """Grid cell and orientation of a module attached to ``face`` of ``parent``."""
     orientation = _matmul(parent.orientation, _matmul(_FACE_YAW[face], _ROLL[rotation]))

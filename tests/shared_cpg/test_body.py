@@ -146,6 +146,7 @@ def test_bad_bodies_name_the_module(specs, field, words):
         build_body(specs)
     assert caught.value.field == field
     assert words in caught.value.message
+    assert str(caught.value) == f"{field}: {caught.value.message}"  # the one line a CLI prints
 
 
 def test_a_module_on_an_occupied_cell_is_refused():
