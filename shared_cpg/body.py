@@ -156,7 +156,8 @@ def child_frame(parent: PlacedModule, face: str, rotation: int) -> tuple[Vec3, M
     return position, orientation  # type: ignore[return-value]
 
 
-def core_module(module_id: int = 0) -> PlacedModule:
+def core_module(module_id: int) -> PlacedModule:
+    """The core, with id ``module_id``, at the origin in the body frame."""
     return PlacedModule(module_id, CORE, None, None, 0, (0, 0, 0), IDENTITY, 0)
 
 
