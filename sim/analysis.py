@@ -2,6 +2,7 @@
 
 Nothing here reads a database or draws a figure: :mod:`sim.report` loads experiments and hands
 these functions NumPy arrays, so every number in the report can be checked on hand-made inputs.
+A missing value is NaN; None (a NULL read from a database) is read as NaN too.
 
 * Confidence bands: sample mean +- t(0.975, n - 1) x standard error over independent runs (the
   paper's "Sample Mean +- t-value x Standard Error"), per generation.

@@ -317,3 +317,69 @@ def test_ratio_of_means_and_trends_drop_missing_values():
     assert analysis.linear_trend([0.0, math.nan, 2.0], [1.0, 5.0, 5.0]) == 2.0
     assert analysis.generations_to_reach([math.nan, 0.2, 0.4], 0.3) == 2.0
     assert analysis.generations_to_reach([0.5], 0.5) == 0.0
+
+
+@pytest.mark.filterwarnings("error")
+def test_none_is_a_missing_value_like_nan():
+    # A NULL read from a database arrives as None: every statistic reads it as NaN (missing).
+    mean, _, _, n = confidence_band(np.array([[1.0, None], [3.0, 2.0]], dtype=object))
+    assert mean.tolist() == [2.0, 2.0] and n.tolist() == [2, 1]
+    delta = learning_delta([None, 1.0], [2.0, None])
+    assert delta.dtype == np.float64 and np.isnan(delta).all()
+    r = compare_systems([1.0, None, 2.0, 3.0], [None, 4.0, 5.0, 6.0])
+    assert (r.n_a, r.n_b, r.statistic) == (3, 3, 0.0)
+    assert correlation([1.0, 2.0, None, 4.0], [4.0, 3.0, 9.0, 1.0]).n == 3
+    assert correlation([4.0, 3.0, 9.0, 1.0], [1.0, 2.0, None, 4.0]).n == 3
+    assert ratio_of_means([None, 3.0], [2.0, None]) == 1.5
+    assert analysis.vargha_delaney_a([None, 3.0], [1.0, None]) == 1.0
+    assert analysis.linear_trend([0.0, None, 2.0], [1.0, 5.0, 5.0]) == 2.0
+    assert analysis.linear_trend([0.0, 1.0, 2.0], [1.0, None, 5.0]) == 2.0
+    assert analysis.generations_to_reach([None, 0.2, 0.4], 0.3) == 2.0
+
+
+@pytest.mark.filterwarnings("error")
+def test_confidence_band_skips_missing_entries_in_the_spread_without_warnings():
+    values = np.array([[1.0, 2.0, math.nan], [3.0, math.nan, math.nan], [5.0, 4.0, math.nan]])
+    mean, lower, upper, n = confidence_band(values)
+    assert n.tolist() == [3, 2, 0] and mean[1] == 3.0 and math.isnan(mean[2])
+    # column 1: values 2 and 4, sd sqrt(2), se 1
+    assert upper[1] - mean[1] == pytest.approx(stats.t.ppf(0.975, 1), rel=1e-12)
+    assert np.isnan(lower[2]) and np.isnan(upper[2])
+
+
+def test_per_run_generation_needs_one_run_generation_and_value_each():
+    with pytest.raises(ValueError):
+        per_run_generation(["a", "a"], [0, 1], [1.0])
+    with pytest.raises(ValueError):
+        per_run_generation(["a"], [0, 1], [1.0, 2.0])
+
+
+def test_transferability_orders_by_run_label_text_then_generation():
+    def row(run, generation):
+        # the generation first: an order taken from the rows themselves would differ
+        return dict(generation=generation, run=run, terrain_before="flat", terrain_after="rugged",
+                    fitness_before=1.0, fitness_after=2.0)  # fmt: skip
+
+    transfers = transferability([row(9, 10), row(10, 20), row(10, 5)])
+    assert [(t.run, t.generation) for t in transfers] == [(10, 5), (10, 20), (9, 10)]
+    transfers = transferability([row("b", 5), row("a", 30)])
+    assert [(t.run, t.generation) for t in transfers] == [("a", 30), ("b", 5)]
+
+
+def test_pca_of_two_samples_and_of_a_single_varying_trait():
+    r = pca(np.array([[0.0, 1.0], [2.0, 3.0]]), n_components=1)
+    np.testing.assert_allclose(r.explained_variance_ratio, [1.0])
+    # One varying trait of two samples: the standardised variances sum to exactly 1.
+    single = pca(np.array([[-1.0, 5.0], [1.0, 5.0]]))
+    np.testing.assert_allclose(single.explained_variance_ratio, [1.0, 0.0], atol=1e-12)
+
+
+def test_cosine_similarity_of_small_arrays():
+    assert cosine_similarity(np.array([0.3, 0.0]), np.array([0.2, 0.0])) == pytest.approx(1.0)
+    assert cosine_similarity(np.array([0.1, 0.1]), np.array([-0.1, 0.1])) == pytest.approx(0.0)
+
+
+@pytest.mark.filterwarnings("error")
+def test_an_empty_side_gives_nan_without_warnings():
+    assert math.isnan(ratio_of_means([], [1.0])) and math.isnan(ratio_of_means([1.0], []))
+    assert math.isnan(analysis.vargha_delaney_a([], [1.0])) and math.isnan(analysis.vargha_delaney_a([1.0], []))
