@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from sim import brain_genotype as bg
-from sim import storage
+from sim import learners, storage
 from sim.body_genotype import NeatParameters, crossover, develop, genotype_from_dict, random_body_genotype
 from sim.body_genotype import mutate as mutate_body
 from sim.environments import change_generations, terrain_schedule
@@ -25,13 +25,20 @@ from sim.evaluator import BodyEvaluator, EvaluationResult
 from sim.evolution import (
     PRESETS,
     Individual,
+    LearningJob,
     Run,
     child_streams,
+    learn_all,
     make_child_genotypes,
     select_parents,
     select_survivors,
 )
+from sim.model import PhysicsSettings
 from sim.revde import RevDEParameters
+from sim.robot_physics import Randomization, parameters_of, settings_with
+from sim.terrain import Terrain
+from tests.sim.test_body_genotype import BIAS, BRICK_OUT, HINGE_OUT, hand_made
+from tests.sim.test_body_genotype import X as X_IN
 
 
 class ScriptedRng:
@@ -450,3 +457,115 @@ def test_a_probability_of_zero_never_varies_the_body_and_the_neat_settings_reach
     body = make_child_genotypes((a, b), _streams(8), grow)[0]  # default NEAT settings: a weight change here
     assert len(body.nodes) == len(a.body_genotype.nodes) + 1
     assert len(body.connections) == len(a.body_genotype.connections) + 2
+
+
+# --- lifetime learning of a batch (SPEC 7), learner by learner ----------------------------------
+
+
+@pytest.fixture
+def recorded(monkeypatch):
+    """Every evaluation scores :func:`landscape` and is recorded with the terrain, protocol and
+    physics its evaluator was built with (the body is compiled in MuJoCo as usual)."""
+    calls = []
+
+    def evaluate(self, brain, *, control_hz=20.0, on_tick=None):
+        calls.append((self.terrain.kind, self.protocol, self.physics, brain))
+        return EvaluationResult(landscape(brain, self.terrain.kind), 0, 0.0, ((0.0, 0.0, 0.0),))
+
+    monkeypatch.setattr(BodyEvaluator, "evaluate", evaluate)
+    return calls
+
+
+def _replay_learner(config, genotype, start, seed, kind):
+    """The learner of one job run by hand: its history, first best vector and assessments."""
+    slots = bg.gene_slots(develop(genotype))
+    learner = learners.make_learner(
+        config.learner, bg.brain_vector(start, slots), params=config.learning, rng=np.random.default_rng(seed),
+        scale=config.initial_brain_scale,
+    )  # fmt: skip
+    best, best_vector, count = None, None, 0
+    while not learner.done:
+        candidates = learner.ask()
+        rewards = np.array([landscape(bg.brain_parameters(slots, v), kind) for v in candidates])
+        learner.tell(rewards)
+        count += len(rewards)
+        for v, r in zip(candidates, rewards, strict=True):
+            if best is None or r > best:
+                best, best_vector = r, v.copy()
+    return learner.history, best_vector, best, count
+
+
+#: Physics other than the default in a setting domain randomization does not draw.
+SOLVER_ITERATIONS_7 = dataclasses.replace(PhysicsSettings(), iterations=7)
+HINGES = hand_made({(BIAS, HINGE_OUT): 1.0})  # the core and hinges only
+SNAKE = hand_made({(BIAS, HINGE_OUT): 1.0, (BIAS, BRICK_OUT): 0.5, (X_IN, BRICK_OUT): 1.0})
+BRICKS = hand_made({(BIAS, BRICK_OUT): 1.0})  # no hinge: nothing to learn
+
+
+@pytest.mark.parametrize("learner", ["revde", "random"])
+def test_learn_all_runs_every_learner_in_lock_step_and_keeps_its_first_best(recorded, learner):
+    config = dataclasses.replace(LOOP, learner=learner, initial_brain_scale=0.25, physics=SOLVER_ITERATIONS_7)
+    assert develop(HINGES).hinges and develop(SNAKE).hinges and not develop(BRICKS).hinges
+    starts = [bg.random_brain_genotype(np.random.default_rng(k)) for k in range(3)]
+    jobs = [
+        LearningJob(("birth", 0), HINGES, starts[0], np.random.default_rng(10)),
+        LearningJob(("birth", 1), BRICKS, starts[1], np.random.default_rng(11)),
+        LearningJob(("reevaluation", 2), SNAKE, starts[2], np.random.default_rng(12)),
+    ]
+    rounds = []
+    outcomes = learn_all(jobs, terrain=Terrain("rugged"), config=config, on_evaluations=rounds.append)
+    budget = config.learning.budget
+    assert [o.job for o in outcomes] == jobs
+    for outcome, genotype, start, seed in ((outcomes[0], HINGES, starts[0], 10), (outcomes[2], SNAKE, starts[2], 12)):
+        history, best_vector, best, count = _replay_learner(config, genotype, start, seed, "rugged")
+        assert outcome.rewards == history and len(history) == budget
+        np.testing.assert_array_equal(outcome.best_vector, best_vector)
+        assert outcome.fitness_after == best == max(history) and outcome.fitness_before == history[0]
+        assert outcome.evaluations == count == budget
+        assert outcome.best.fitness == landscape(
+            bg.brain_parameters(bg.gene_slots(develop(genotype)), best_vector), "rugged"
+        )
+    static = outcomes[1]
+    assert static.evaluations == 1 and static.rewards == (static.fitness_after,) * budget
+    assert static.best_vector.size == 0 and static.fitness_before == static.fitness_after == 0.0
+    # Each round reports what it assessed; the body without hinges counts its whole budget once.
+    per_round = config.learning.population_size
+    assert sum(rounds) == 3 * budget and rounds[0] == budget + 2 * per_round
+    assert len(recorded) == 2 * budget + 1
+    assert {(kind, protocol, physics) for kind, protocol, physics, _ in recorded} == {
+        ("rugged", config.protocol, config.physics.for_terrain("rugged"))
+    }
+
+
+def test_domain_randomization_draws_each_assessment_s_physics_from_the_job_s_stream(recorded):
+    randomization = Randomization(spread=0.3)
+    config = dataclasses.replace(
+        LOOP, learning=RevDEParameters(population_size=4, iterations=1), physics=SOLVER_ITERATIONS_7
+    )
+    job = LearningJob(("birth", 0), HINGES, bg.random_brain_genotype(np.random.default_rng(0)),
+                      np.random.default_rng(10), physics_rng=np.random.default_rng(99))  # fmt: skip
+    (outcome,) = learn_all([job], terrain=Terrain("flat"), config=config, randomization=randomization)
+    replay = np.random.default_rng(99)
+    around = parameters_of(config.physics)
+    expected = [settings_with(randomization.draw(around, replay), config.physics).for_terrain("flat") for _ in recorded]
+    assert [physics for _, _, physics, _ in recorded] == expected
+    assert len(recorded) == config.learning.budget == outcome.evaluations
+    assert len({physics for _, _, physics, _ in recorded}) == len(recorded)  # a fresh draw each time
+    unseeded = dataclasses.replace(job, physics_rng=None)
+    with pytest.raises(ValueError, match="physics_rng"):
+        learn_all([unseeded], terrain=Terrain("flat"), config=config, randomization=randomization)
+
+
+def test_on_a_plateau_the_learned_brain_is_the_first_candidate_assessed(monkeypatch):
+    def evaluate(self, brain, *, control_hz=20.0, on_tick=None):
+        return EvaluationResult(1.0, 0, 0.0, ((0.0, 0.0, 0.0),))
+
+    monkeypatch.setattr(BodyEvaluator, "evaluate", evaluate)
+    start = bg.random_brain_genotype(np.random.default_rng(0))
+    (outcome,) = learn_all([LearningJob(("birth", 0), HINGES, start, np.random.default_rng(10))],
+                           terrain=Terrain("flat"), config=LOOP)  # fmt: skip
+    slots = bg.gene_slots(develop(HINGES))
+    first = learners.make_learner("revde", bg.brain_vector(start, slots), params=LOOP.learning,
+                                  rng=np.random.default_rng(10)).ask()[0]  # fmt: skip
+    np.testing.assert_array_equal(outcome.best_vector, first)
+    assert outcome.rewards == (1.0,) * LOOP.learning.budget
