@@ -16,6 +16,7 @@ import json
 import numpy as np
 import pytest
 
+from shared_cpg import robot_from_dict
 from sim import brain_genotype as bg
 from sim import learners, storage
 from sim.body_genotype import NeatParameters, crossover, develop, genotype_from_dict, random_body_genotype
@@ -34,6 +35,7 @@ from sim.evolution import (
     select_survivors,
 )
 from sim.model import PhysicsSettings
+from sim.morphology import descriptors
 from sim.revde import RevDEParameters
 from sim.robot_physics import Randomization, parameters_of, settings_with
 from sim.terrain import Terrain
@@ -569,3 +571,104 @@ def test_on_a_plateau_the_learned_brain_is_the_first_candidate_assessed(monkeypa
                                   rng=np.random.default_rng(10)).ask()[0]  # fmt: skip
     np.testing.assert_array_equal(outcome.best_vector, first)
     assert outcome.rewards == (1.0,) * LOOP.learning.budget
+
+
+# --- what a run stores and reports, column by column ------------------------------------------
+
+
+@pytest.fixture
+def traced_landscape(monkeypatch):
+    """:func:`landscape` with the other outcome fields derived from the brain too, so a stored
+    column taken from the wrong evaluation (or none) shows."""
+
+    def evaluate(self, brain, *, control_hz=20.0, on_tick=None):
+        f = landscape(brain, self.terrain.kind)
+        hinges = len(brain.hinge_weights)
+        return EvaluationResult(f, 1 + hinges % 2, 2.0 * f + 1.0, ((0.0, f, 1.0), (1.0, f, -1.0)))
+
+    monkeypatch.setattr(BodyEvaluator, "evaluate", evaluate)
+
+
+def _outcome_of(brain_genotype, body_document, kind):
+    body = develop(genotype_from_dict(body_document))
+    brain = bg.forward(brain_genotype, body)
+    f = landscape(brain, kind)
+    return body, brain, f, 1 + len(body.hinges) % 2, 2.0 * f + 1.0, [[0.0, f, 1.0], [1.0, f, -1.0]]
+
+
+@pytest.mark.loop
+def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landscape):
+    reports, counted = [], []
+    connection = storage.connect(tmp_path / "run.sqlite", create=True)
+    run = Run(connection, system="lamarckian", env="flat_2", run_id=3, seed=SEED, config=LOOP,
+              progress=reports.append, on_evaluations=counted.append)  # fmt: skip
+    final = run.run()
+    schedule = terrain_schedule("flat_2", LOOP.generations)
+    (row,) = storage.runs(connection)
+    assert (row["run_id"], row["system"], row["env"], row["seed"]) == (3, "lamarckian", "flat_2", SEED)
+    assert list(row["schedule"]) == list(schedule)
+    assert (row["last_generation"], row["finished"]) == (LOOP.generations - 1, 1) and row["finished_utc"]
+    budget = LOOP.learning.budget
+    for r in storage.robots(connection, 3):
+        robot = storage.robot(connection, 3, r["robot_id"])
+        kind = schedule[robot["generation"]]
+        body, brain, f, reached, length, trajectory = _outcome_of(robot["brain_learned"], robot["body_genotype"], kind)
+        assert (robot["n_modules"], robot["n_hinges"]) == (len(body.modules), len(body.hinges))
+        assert robot["brain_size"] == bg.gene_slots(body).size
+        assert robot["evaluations"] == (budget if body.hinges else 1)
+        assert (robot["fitness_after"], robot["targets_reached"], robot["path_length"]) == (f, reached, length)
+        assert storage.trajectory(connection, 3, r["robot_id"]).tolist() == trajectory
+        traits = descriptors(body)
+        assert all(robot[name] == float(traits[name]) for name in storage.DESCRIPTOR_COLUMNS)
+        document = robot["robot_json"] if isinstance(robot["robot_json"], dict) else json.loads(robot["robot_json"])
+        phenotype = robot_from_dict(document)
+        assert phenotype.id == f"flat_2-lamarckian-run3-robot{r['robot_id']}"
+        assert phenotype.control_hz == LOOP.control_hz and phenotype.brain == brain
+        assert phenotype.body.specs() == body.specs()
+        assert document["meta"]["provenance"] == {
+            "env": "flat_2", "system": "lamarckian", "run": 3, "robot_id": r["robot_id"],
+            "generation": robot["generation"], "seed": SEED,
+        }  # fmt: skip
+    reevaluations = storage.reevaluations(connection, 3, arrays=True)
+    assert reevaluations
+    for e in reevaluations:
+        body_document = storage.robot(connection, 3, e["robot_id"])["body_genotype"]
+        kind = schedule[e["generation"]]
+        body, brain, f, reached, length, _ = _outcome_of(e["brain_learned"], body_document, kind)
+        assert (e["fitness_after"], e["targets_reached"], e["path_length"]) == (f, reached, length)
+        assert e["evaluations"] == (budget if body.hinges else 1)
+        document = e["robot_json"] if isinstance(e["robot_json"], dict) else json.loads(e["robot_json"])
+        assert robot_from_dict(document).brain == brain
+        assert document["meta"]["provenance"]["generation"] == e["generation"]
+    # One report per generation: what it spent so far, on which terrain, the population's fitness.
+    population = {g: storage.population(connection, 3, g) for g in range(LOOP.generations)}
+    spent = 0
+    for g, report in enumerate(reports):
+        born = [storage.robot(connection, 3, p["robot_id"]) for p in population[g] if p["role"] == "offspring"]
+        again = [e for e in reevaluations if e["generation"] == g]
+        spent += sum(r["evaluations"] for r in born) + sum(e["evaluations"] for e in again)
+        fitness = [p["fitness_after"] for p in population[g]]
+        assert (report.system, report.env, report.run_id, report.generation) == ("lamarckian", "flat_2", 3, g)
+        assert (report.generations, report.terrain, report.evaluations) == (LOOP.generations, schedule[g], spent)
+        assert report.best_fitness == max(fitness) and report.mean_fitness == pytest.approx(np.mean(fitness))
+        assert report.elapsed_s >= 0.0
+    assert len(reports) == LOOP.generations
+    # The progress count: every learner its whole budget (a body without hinges too).
+    assert sum(counted) == budget * (len(storage.robots(connection, 3)) + len(reevaluations))
+    assert [m.robot_id for m in final] == sorted(p["robot_id"] for p in population[LOOP.generations - 1])
+
+
+@pytest.mark.loop
+def test_a_database_of_another_run_is_not_resumed(tmp_path, known_landscape):
+    connection = storage.connect(tmp_path / "run.sqlite", create=True)
+    short = dataclasses.replace(LOOP, generations=1)
+    Run(connection, system="darwinian", env="flat_2", run_id=0, seed=SEED, config=short).run()
+    for changes in (dict(system="lamarckian"), dict(env="rugged_2"), dict(seed=SEED + 1),
+                    dict(config=dataclasses.replace(short, offspring_size=2))):  # fmt: skip
+        arguments = dict(system="darwinian", env="flat_2", run_id=0, seed=SEED, config=short) | changes
+        with pytest.raises(storage.StorageError, match="another system, environment, seed or config"):
+            Run(connection, **arguments).run()
+    # The same run again is finished already: nothing new is stored.
+    before = _tables(connection)
+    Run(connection, system="darwinian", env="flat_2", run_id=0, seed=SEED, config=short).run()
+    assert _tables(connection) == before
