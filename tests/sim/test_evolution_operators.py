@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -471,7 +472,7 @@ def recorded(monkeypatch):
     calls = []
 
     def evaluate(self, brain, *, control_hz=20.0, on_tick=None):
-        calls.append((self.terrain.kind, self.protocol, self.physics, brain))
+        calls.append((self.terrain.kind, self.protocol, self.physics, brain, control_hz))
         return EvaluationResult(landscape(brain, self.terrain.kind), 0, 0.0, ((0.0, 0.0, 0.0),))
 
     monkeypatch.setattr(BodyEvaluator, "evaluate", evaluate)
@@ -506,7 +507,9 @@ BRICKS = hand_made({(BIAS, BRICK_OUT): 1.0})  # no hinge: nothing to learn
 
 @pytest.mark.parametrize("learner", ["revde", "random"])
 def test_learn_all_runs_every_learner_in_lock_step_and_keeps_its_first_best(recorded, learner):
-    config = dataclasses.replace(LOOP, learner=learner, initial_brain_scale=0.25, physics=SOLVER_ITERATIONS_7)
+    config = dataclasses.replace(
+        LOOP, learner=learner, initial_brain_scale=0.25, physics=SOLVER_ITERATIONS_7, control_hz=10.0
+    )
     assert develop(HINGES).hinges and develop(SNAKE).hinges and not develop(BRICKS).hinges
     starts = [bg.random_brain_genotype(np.random.default_rng(k)) for k in range(3)]
     jobs = [
@@ -534,8 +537,8 @@ def test_learn_all_runs_every_learner_in_lock_step_and_keeps_its_first_best(reco
     per_round = config.learning.population_size
     assert sum(rounds) == 3 * budget and rounds[0] == budget + 2 * per_round
     assert len(recorded) == 2 * budget + 1
-    assert {(kind, protocol, physics) for kind, protocol, physics, _ in recorded} == {
-        ("rugged", config.protocol, config.physics.for_terrain("rugged"))
+    assert {(kind, protocol, physics, hz) for kind, protocol, physics, _, hz in recorded} == {
+        ("rugged", config.protocol, config.physics.for_terrain("rugged"), 10.0)
     }
 
 
@@ -546,13 +549,18 @@ def test_domain_randomization_draws_each_assessment_s_physics_from_the_job_s_str
     )
     job = LearningJob(("birth", 0), HINGES, bg.random_brain_genotype(np.random.default_rng(0)),
                       np.random.default_rng(10), physics_rng=np.random.default_rng(99))  # fmt: skip
-    (outcome,) = learn_all([job], terrain=Terrain("flat"), config=config, randomization=randomization)
+    with CountingExecutor() as executor:
+        (outcome,) = learn_all(
+            [job], terrain=Terrain("flat"), config=config, randomization=randomization, executor=executor
+        )
+    assert executor.submitted == config.learning.budget  # randomized assessments run on the executor too
     replay = np.random.default_rng(99)
     around = parameters_of(config.physics)
     expected = [settings_with(randomization.draw(around, replay), config.physics).for_terrain("flat") for _ in recorded]
-    assert [physics for _, _, physics, _ in recorded] == expected
+    # (threads of the executor record in any order)
+    assert sorted(map(repr, (physics for _, _, physics, _, _ in recorded))) == sorted(map(repr, expected))
     assert len(recorded) == config.learning.budget == outcome.evaluations
-    assert len({physics for _, _, physics, _ in recorded}) == len(recorded)  # a fresh draw each time
+    assert len({physics for _, _, physics, _, _ in recorded}) == len(recorded)  # a fresh draw each time
     unseeded = dataclasses.replace(job, physics_rng=None)
     with pytest.raises(ValueError, match="physics_rng"):
         learn_all([unseeded], terrain=Terrain("flat"), config=config, randomization=randomization)
@@ -672,3 +680,29 @@ def test_a_database_of_another_run_is_not_resumed(tmp_path, known_landscape):
     before = _tables(connection)
     Run(connection, system="darwinian", env="flat_2", run_id=0, seed=SEED, config=short).run()
     assert _tables(connection) == before
+
+
+class CountingExecutor(ThreadPoolExecutor):
+    """A thread pool that counts the evaluations handed to it."""
+
+    def __init__(self):
+        super().__init__(max_workers=2)
+        self.submitted = 0
+
+    def submit(self, fn, /, *args, **kwargs):
+        self.submitted += 1
+        return super().submit(fn, *args, **kwargs)
+
+
+def test_with_an_executor_every_assessment_runs_there_and_the_outcomes_are_the_same(recorded):
+    jobs = lambda: [  # noqa: E731
+        LearningJob(("birth", 0), HINGES, bg.random_brain_genotype(np.random.default_rng(0)), np.random.default_rng(10)),
+        LearningJob(("birth", 1), BRICKS, bg.random_brain_genotype(np.random.default_rng(1)), np.random.default_rng(11)),
+    ]  # fmt: skip
+    serial = learn_all(jobs(), terrain=Terrain("flat"), config=LOOP)
+    with CountingExecutor() as executor:
+        pooled = learn_all(jobs(), terrain=Terrain("flat"), config=LOOP, executor=executor)
+    assert executor.submitted == LOOP.learning.budget + 1
+    for a, b in zip(serial, pooled, strict=True):
+        assert (a.rewards, a.evaluations, a.best) == (b.rewards, b.evaluations, b.best)
+        np.testing.assert_array_equal(a.best_vector, b.best_vector)
