@@ -545,7 +545,7 @@ def test_learn_all_runs_every_learner_in_lock_step_and_keeps_its_first_best(reco
 def test_domain_randomization_draws_each_assessment_s_physics_from_the_job_s_stream(recorded):
     randomization = Randomization(spread=0.3)
     config = dataclasses.replace(
-        LOOP, learning=RevDEParameters(population_size=4, iterations=1), physics=SOLVER_ITERATIONS_7
+        LOOP, learning=RevDEParameters(population_size=4, iterations=1), physics=SOLVER_ITERATIONS_7, control_hz=10.0
     )
     job = LearningJob(("birth", 0), HINGES, bg.random_brain_genotype(np.random.default_rng(0)),
                       np.random.default_rng(10), physics_rng=np.random.default_rng(99))  # fmt: skip
@@ -554,6 +554,7 @@ def test_domain_randomization_draws_each_assessment_s_physics_from_the_job_s_str
             [job], terrain=Terrain("flat"), config=config, randomization=randomization, executor=executor
         )
     assert executor.submitted == config.learning.budget  # randomized assessments run on the executor too
+    assert {hz for *_, hz in recorded} == {10.0}
     replay = np.random.default_rng(99)
     around = parameters_of(config.physics)
     expected = [settings_with(randomization.draw(around, replay), config.physics).for_terrain("flat") for _ in recorded]
@@ -706,3 +707,14 @@ def test_with_an_executor_every_assessment_runs_there_and_the_outcomes_are_the_s
     for a, b in zip(serial, pooled, strict=True):
         assert (a.rewards, a.evaluations, a.best) == (b.rewards, b.evaluations, b.best)
         np.testing.assert_array_equal(a.best_vector, b.best_vector)
+
+
+def test_a_body_with_a_single_gene_learns_for_its_whole_budget(recorded):
+    one_gene = random_body_genotype(np.random.default_rng(6))
+    assert bg.gene_slots(develop(one_gene)).size == 1
+    start = bg.random_brain_genotype(np.random.default_rng(0))
+    (outcome,) = learn_all([LearningJob(("birth", 0), one_gene, start, np.random.default_rng(10))],
+                           terrain=Terrain("flat"), config=LOOP)  # fmt: skip
+    history, best_vector, best, count = _replay_learner(LOOP, one_gene, start, 10, "flat")
+    assert outcome.rewards == history and outcome.evaluations == count == LOOP.learning.budget
+    np.testing.assert_array_equal(outcome.best_vector, best_vector)
