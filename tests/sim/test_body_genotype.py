@@ -517,3 +517,51 @@ def test_innovation_numbers_and_split_ids_are_fixed_52_bit_hashes():
         hashlib.blake2b(f"node:{link.innovation}:2".encode(), digest_size=8).digest(), "little") >> 12  # fmt: skip
     assert all(0 <= innovation_number(s, t) < 2**52 for s in range(10) for t in range(10))
     assert split_node_id(link, 0) != split_node_id(link, 1)
+
+
+def _document(**changes):
+    data = genotype_to_dict(hand_made({(BIAS, BRICK_OUT): 1.0, (X, HINGE_OUT): 0.5}))
+    data.update(changes)
+    return data
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (lambda d: d.update(format="neat"), "expected format 'cppn', version 1"),
+        (lambda d: d.update(version="1"), "expected format 'cppn', version 1"),
+        (lambda d: d["nodes"][0].pop("kind"), "expected nodes and connections (KeyError"),
+        (lambda d: d.update(connections=[{"innovation": 1}]), "expected nodes and connections (KeyError"),
+        (lambda d: d["nodes"][0].update(id="x"), "expected nodes and connections (ValueError"),
+        (lambda d: d.update(nodes=None), "expected nodes and connections (TypeError"),
+        (lambda d: d["connections"][0].update(weight=[1]), "expected nodes and connections (TypeError"),
+        (lambda d: d["nodes"][5].update(kind="bias"), "node 5.kind: expected input, output or hidden, got 'bias'"),
+        (lambda d: d["nodes"][6].update(activation="relu"), "node 6.activation: expected one of tanh,"),
+        (lambda d: d["nodes"][6].update(activation=None), "node 6.activation: expected one of"),
+        (lambda d: d["nodes"].append({"id": 99, "kind": "hidden", "activation": "relu"}), "node 99.activation"),
+        (lambda d: d["nodes"].pop(9), "nodes: expected the 5 input and 5 output nodes"),
+        (lambda d: d["nodes"].pop(0), "nodes: expected the 5 input and 5 output nodes"),
+        (lambda d: d["connections"][0].update(source=77), "expected existing source and target nodes"),
+        (lambda d: d["connections"][0].update(target=77), "expected existing source and target nodes"),
+    ],
+)
+def test_every_malformed_document_is_one_line_naming_what_is_wrong(change, words):
+    data = _document()
+    change(data)
+    with pytest.raises(BodyGenotypeError) as error:
+        genotype_from_dict(data)
+    message = str(error.value)
+    assert message.startswith("body genotype: ") and words in message and "\n" not in message
+
+
+def test_a_document_reads_back_sorted_with_inputs_without_activation():
+    genotype = _add_node(hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): -1.5}), np.random.default_rng(2))
+    data = genotype_to_dict(genotype)
+    assert data["format"] == "cppn" and data["version"] == 1
+    assert data["nodes"][0] == {"id": 0, "kind": "input", "activation": None}
+    data["nodes"].reverse()
+    data["connections"].reverse()
+    back = genotype_from_dict(data)
+    assert back == genotype  # sorted again: nodes by id, connections by innovation
+    disabled = [c for c in back.connections if not c.enabled]
+    assert len(disabled) == 1 and isinstance(back.connections[0].weight, float)
