@@ -74,3 +74,9 @@ def test_an_unknown_module_is_one_line_and_exit_code_2(capsys):
     assert dev.mutate(dev.ROOT / ".venv" / "bin" / "python", ["sim.nothing"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "MODULE: expected one of" in err and "sim.nothing" in err
+
+
+def test_show_needs_exactly_one_module(capsys):
+    assert dev.mutate(dev.ROOT / ".venv" / "bin" / "python", ["--show", "sim.revde.x_tell__mutmut_5"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--show: expected exactly one MODULE" in err
