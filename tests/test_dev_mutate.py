@@ -36,7 +36,12 @@ def test_every_module_runs_against_existing_test_files_of_its_own():
     tests = dev.mutation_tests()
     assert set(tests) == set(dev.mutation_modules())
     for name, args in tests.items():
-        files = [a.split("::")[0].removeprefix("--deselect=") for a in args]
+        files, options = [], iter(args)
+        for a in options:
+            if a in ("-m", "-k"):
+                next(options)  # a marker or keyword expression
+            elif not a.startswith("-") or a.startswith("--deselect="):
+                files.append(a.split("::")[0].removeprefix("--deselect="))
         assert files and all((dev.ROOT / f).is_file() for f in files), name
         # Narrow selections: never the whole suite, never the end-to-end MuJoCo evolution.
         assert "tests" not in files and "tests/sim/test_evolution.py" not in files, name
