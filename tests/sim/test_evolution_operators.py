@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -34,7 +35,9 @@ from sim.evolution import (
     make_child_genotypes,
     select_parents,
     select_survivors,
+    stream,
 )
+from sim.evolution.streams import INIT
 from sim.model import PhysicsSettings
 from sim.morphology import descriptors
 from sim.revde import RevDEParameters
@@ -415,7 +418,7 @@ def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
 ):
     whole, final = _evolve(tmp_path, system, "flat_2")
     generation = Run._generation
-    for stop in range(1, LOOP.generations):
+    for stop in range(LOOP.generations):  # 0: stopped before generation 0 was committed
         calls = []
 
         def crash(self, g, *args, _stop=stop, _calls=calls):
@@ -593,9 +596,12 @@ def traced_landscape(monkeypatch):
     def evaluate(self, brain, *, control_hz=20.0, on_tick=None):
         f = landscape(brain, self.terrain.kind)
         hinges = len(brain.hinge_weights)
+        terrains.add(self.terrain)
         return EvaluationResult(f, 1 + hinges % 2, 2.0 * f + 1.0, ((0.0, f, 1.0), (1.0, f, -1.0)))
 
+    terrains = set()
     monkeypatch.setattr(BodyEvaluator, "evaluate", evaluate)
+    return terrains
 
 
 def _outcome_of(brain_genotype, body_document, kind):
@@ -608,16 +614,29 @@ def _outcome_of(brain_genotype, body_document, kind):
 @pytest.mark.loop
 def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landscape):
     reports, counted = [], []
+    config = dataclasses.replace(LOOP, initial_brain_scale=0.5, terrain_seed=7,
+                                 neat=NeatParameters(initial_mutations=3, add_connection=0.5))  # fmt: skip
     connection = storage.connect(tmp_path / "run.sqlite", create=True)
-    run = Run(connection, system="lamarckian", env="flat_2", run_id=3, seed=SEED, config=LOOP,
+    run = Run(connection, system="lamarckian", env="flat_2", run_id=3, seed=SEED, config=config,
               progress=reports.append, on_evaluations=counted.append)  # fmt: skip
+    started = time.monotonic()
     final = run.run()
-    schedule = terrain_schedule("flat_2", LOOP.generations)
+    wall = time.monotonic() - started
+    assert traced_landscape == {Terrain("flat", seed=7), Terrain("rugged", seed=7)}
+    # Generation 0: each slot's body and brain come from its own INIT stream, in that order.
+    for slot in range(config.population_size):
+        rng = stream(SEED, "flat_2", 3, 0, slot, INIT)
+        body = random_body_genotype(rng, neat=config.neat)
+        brain = bg.random_brain_genotype(rng, scale=config.initial_brain_scale)
+        born = storage.robot(connection, 3, slot)
+        assert born["generation"] == 0 and genotype_from_dict(born["body_genotype"]) == body
+        np.testing.assert_array_equal(born["brain_inherited"], brain)
+    schedule = terrain_schedule("flat_2", config.generations)
     (row,) = storage.runs(connection)
     assert (row["run_id"], row["system"], row["env"], row["seed"]) == (3, "lamarckian", "flat_2", SEED)
     assert list(row["schedule"]) == list(schedule)
-    assert (row["last_generation"], row["finished"]) == (LOOP.generations - 1, 1) and row["finished_utc"]
-    budget = LOOP.learning.budget
+    assert (row["last_generation"], row["finished"]) == (config.generations - 1, 1) and row["finished_utc"]
+    budget = config.learning.budget
     for r in storage.robots(connection, 3):
         robot = storage.robot(connection, 3, r["robot_id"])
         kind = schedule[robot["generation"]]
@@ -632,7 +651,7 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
         document = robot["robot_json"] if isinstance(robot["robot_json"], dict) else json.loads(robot["robot_json"])
         phenotype = robot_from_dict(document)
         assert phenotype.id == f"flat_2-lamarckian-run3-robot{r['robot_id']}"
-        assert phenotype.control_hz == LOOP.control_hz and phenotype.brain == brain
+        assert phenotype.control_hz == config.control_hz and phenotype.brain == brain
         assert phenotype.body.specs() == body.specs()
         assert document["meta"]["provenance"] == {
             "env": "flat_2", "system": "lamarckian", "run": 3, "robot_id": r["robot_id"],
@@ -650,7 +669,7 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
         assert robot_from_dict(document).brain == brain
         assert document["meta"]["provenance"]["generation"] == e["generation"]
     # One report per generation: what it spent so far, on which terrain, the population's fitness.
-    population = {g: storage.population(connection, 3, g) for g in range(LOOP.generations)}
+    population = {g: storage.population(connection, 3, g) for g in range(config.generations)}
     spent = 0
     for g, report in enumerate(reports):
         born = [storage.robot(connection, 3, p["robot_id"]) for p in population[g] if p["role"] == "offspring"]
@@ -658,13 +677,13 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
         spent += sum(r["evaluations"] for r in born) + sum(e["evaluations"] for e in again)
         fitness = [p["fitness_after"] for p in population[g]]
         assert (report.system, report.env, report.run_id, report.generation) == ("lamarckian", "flat_2", 3, g)
-        assert (report.generations, report.terrain, report.evaluations) == (LOOP.generations, schedule[g], spent)
+        assert (report.generations, report.terrain, report.evaluations) == (config.generations, schedule[g], spent)
         assert report.best_fitness == max(fitness) and report.mean_fitness == pytest.approx(np.mean(fitness))
-        assert report.elapsed_s >= 0.0
-    assert len(reports) == LOOP.generations
+        assert 0.0 <= report.elapsed_s <= wall and report.elapsed_s >= (reports[g - 1].elapsed_s if g else 0.0)
+    assert len(reports) == config.generations
     # The progress count: every learner its whole budget (a body without hinges too).
     assert sum(counted) == budget * (len(storage.robots(connection, 3)) + len(reevaluations))
-    assert [m.robot_id for m in final] == sorted(p["robot_id"] for p in population[LOOP.generations - 1])
+    assert [m.robot_id for m in final] == sorted(p["robot_id"] for p in population[config.generations - 1])
 
 
 @pytest.mark.loop
