@@ -12,7 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shared_cpg import BRICK, HINGE, MAX_MODULES, build_body
+from shared_cpg import BRICK, FACES, HINGE, MAX_MODULES, PlacedModule, build_body
+from shared_cpg.body import child_frame, core_module
 from sim import body_genotype
 from sim.body_genotype import (
     ACTIVATIONS,
@@ -92,6 +93,75 @@ def test_distance_input_is_the_tree_depth():
     # empty when d >= 2: only the core's direct children exist.
     body = develop(hand_made({(BIAS, BRICK_OUT): 1.5, (D, EMPTY_OUT): 1.0}))
     assert len(body.modules) == 5 and {m.depth for m in body.modules[1:]} == {1}
+    # empty when d >= 3: children and grandchildren of the core, up to the module limit.
+    body = develop(hand_made({(BIAS, BRICK_OUT): 2.5, (D, EMPTY_OUT): 1.0}))
+    assert len(body.modules) == MAX_MODULES and {m.depth for m in body.modules[1:]} == {1, 2}
+
+
+def _grow(genotype: BodyGenotype, max_modules: int) -> list[tuple[int, str, str, int]]:
+    """SPEC 2.2 restated as a reference: breadth first from the core, faces in FACE_ORDER, a
+    taken cell skipped and every other face of the same module still tried, the type the argmax
+    of (brick, hinge, empty) and the rotation of (0, 90), ties to the first; (parent, face, type,
+    rotation) of each module after the core."""
+    cppn = Cppn(genotype)
+    core = core_module(0)
+    out, taken, queue = [], {core.position}, [core]
+    while queue and len(out) + 1 < max_modules:
+        parent = queue.pop(0)
+        for face in ("front", "back", "left", "right"):
+            if face not in FACES[parent.type] or len(out) + 1 >= max_modules:
+                continue
+            cell, _ = child_frame(parent, face, 0)
+            if cell in taken:
+                continue
+            o = cppn(*(float(c) for c in cell), float(parent.depth + 1))
+            kind = (BRICK, HINGE, None)[max(range(3), key=lambda k: (o[k], -k))]
+            if kind is None:
+                continue
+            rotation = 90 if o[4] > o[3] else 0
+            position, orientation = child_frame(parent, face, rotation)
+            out.append((parent.id, face, kind, rotation))
+            taken.add(position)
+            queue.append(
+                PlacedModule(len(out), kind, parent.id, face, rotation, position, orientation, parent.depth + 1)
+            )
+    return out
+
+
+def test_development_follows_the_reference_on_random_genotypes():
+    differs_from_all_faces = 0
+    for seed in range(60):
+        genotype = random_body_genotype(np.random.default_rng(seed))
+        specs = develop_specs(genotype)
+        assert [(s.parent, s.face, s.type, s.rotation) for s in specs[1:]] == _grow(genotype, MAX_MODULES), seed
+        assert [s.id for s in specs] == list(range(len(specs)))
+        differs_from_all_faces += len(specs) < MAX_MODULES
+    assert differs_from_all_faces > 5  # bodies that stop before the limit (no free face left)
+
+
+def _all_bricks(max_modules: int) -> list[tuple[int, str, tuple[int, int, int]]]:
+    """(parent, face, cell) of each brick of the all-bricks CPPN (:func:`_grow`)."""
+    grown = _grow(hand_made({(BIAS, BRICK_OUT): 1.0}), max_modules)
+    placed = {0: core_module(0)}
+    out = []
+    for k, (parent, face, kind, rotation) in enumerate(grown, start=1):
+        position, orientation = child_frame(placed[parent], face, rotation)
+        placed[k] = PlacedModule(k, kind, parent, face, rotation, position, orientation, placed[parent].depth + 1)
+        out.append((parent, face, position))
+    return out
+
+
+@pytest.mark.parametrize("max_modules", [10, 16])
+def test_development_skips_taken_cells_and_tries_every_other_face(max_modules):
+    specs = develop_specs(hand_made({(BIAS, BRICK_OUT): 1.0}), max_modules=max_modules)
+    body = build_body(specs) if max_modules <= MAX_MODULES else None
+    expected = _all_bricks(max_modules)
+    assert [(s.parent, s.face) for s in specs[1:]] == [(p, f) for p, f, _ in expected]
+    assert len(specs) == max_modules
+    if body is not None:
+        assert [m.position for m in body.modules[1:]] == [c for _, _, c in expected]
+    # the left and right faces of bricks are used (a brick has no back face)
+    assert {"left", "right"} <= {f for p, f, _ in expected if p != 0}
 
 
 def test_occupied_cells_are_skipped():
@@ -395,6 +465,8 @@ def test_remove_connection_drops_one_link_and_the_hidden_nodes_it_orphans():
         orphaned += not still_linked
         assert [n for n in child.nodes if n.kind != "hidden"] == [n for n in a.nodes if n.kind != "hidden"]
     assert 0 < orphaned < 30
+    two = hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 1.0})
+    assert len(mutate(two, np.random.default_rng(0), neat=ONLY["remove_connection"]).connections) == 1
     # The last link is never removed.
     single = hand_made({(BIAS, BRICK_OUT): 0.3})
     assert mutate(single, np.random.default_rng(0), neat=ONLY["remove_connection"]) == single
@@ -477,11 +549,15 @@ OPERATORS = (
 def test_crossover_takes_each_shared_gene_from_either_parent_and_keeps_a_disabled_one_off_at_three_in_four():
     fitter = _add_node(hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 0.5, (Y, EMPTY_OUT): 0.7}),
                        np.random.default_rng(1))  # fmt: skip
-    other = hand_made({(BIAS, BRICK_OUT): -2.0, (X, HINGE_OUT): -1.0, (Z, ROT0_OUT): 4.0}, activation="tanh")
+    other = hand_made({(BIAS, BRICK_OUT): -2.0, (X, HINGE_OUT): -1.0, (Z, ROT0_OUT): 4.0, (Y, EMPTY_OUT): -0.7},
+                      activation="tanh")  # fmt: skip
     other = BodyGenotype(other.nodes, tuple(c if c.source != X else dataclasses.replace(c, enabled=False)
                                             for c in other.connections))  # fmt: skip
     theirs = {c.innovation: c for c in other.connections}
     their_nodes = {n.id: n for n in other.nodes}
+    # a gene both parents carry enabled, one disabled in either, and one only the fitter carries
+    assert any(c.enabled and theirs[c.innovation].enabled for c in fitter.connections if c.innovation in theirs)
+    assert any(c.innovation not in theirs for c in fitter.connections)
     kept_off = 0
     for seed in range(200):
         child = crossover(fitter, other, np.random.default_rng(seed))
@@ -565,3 +641,55 @@ def test_a_document_reads_back_sorted_with_inputs_without_activation():
     assert back == genotype  # sorted again: nodes by id, connections by innovation
     disabled = [c for c in back.connections if not c.enabled]
     assert len(disabled) == 1 and isinstance(back.connections[0].weight, float)
+
+
+def test_splitting_one_link_again_numbers_the_new_nodes_by_split_count():
+    genotype = hand_made({(BIAS, BRICK_OUT): 0.3})
+    link = genotype.connections[0]
+    for nth in range(3):
+        genotype = _add_node(genotype, np.random.default_rng(nth))
+        hidden = [n.id for n in genotype.nodes if n.kind == "hidden"]
+        assert sorted(hidden) == sorted(split_node_id(link, k) for k in range(nth + 1))
+        # only that link enabled again, so the next split takes it once more
+        genotype = BodyGenotype(
+            genotype.nodes,
+            tuple(dataclasses.replace(c, enabled=c.innovation == link.innovation) for c in genotype.connections),
+        )
+
+
+def test_the_cycle_check_goes_on_past_a_node_it_has_seen():
+    # t -> b -> c, t -> a, a -> s listed before a -> c: the search meets c again before s.
+    t, a, b, c, s = 1001, 1002, 1003, 1004, 1005
+    nodes = tuple(NodeGene(i, "hidden", "linear") for i in (t, a, b, c, s))
+    links = [(t, a), (t, b), (b, c), (a, s), (a, c)]
+    genotype = BodyGenotype(nodes, tuple(ConnectionGene(k, u, v, 1.0) for k, (u, v) in enumerate(links)))
+    assert body_genotype._creates_cycle(genotype, s, t)  # s -> t would close t -> a -> s
+    assert not body_genotype._creates_cycle(genotype, t, s)
+
+
+class Halves:
+    """A generator whose every uniform draw is the given value."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def random(self):
+        return self.value
+
+
+def test_a_crossover_draw_equal_to_the_odds_takes_the_other_parent():
+    fitter = hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): 0.5})
+    other = hand_made({(BIAS, BRICK_OUT): -2.0, (X, HINGE_OUT): -1.0}, activation="tanh")
+    other = BodyGenotype(other.nodes, tuple(c if c.source != X else dataclasses.replace(c, enabled=False)
+                                            for c in other.connections))  # fmt: skip
+    # u = 0.5 is not below 1/2: the other parent's weight, the fitter parent's activation (a
+    # weight is the fitter's below 1/2, an activation the other's: either with equal chance)
+    child = crossover(fitter, other, Halves(0.5))
+    assert [c.weight for c in child.connections] == [c.weight for c in other.connections]
+    assert {n.activation for n in child.nodes if n.kind == "output"} == {"linear"}
+    assert {n.activation for n in crossover(fitter, other, Halves(0.49)).nodes if n.kind == "output"} == {"tanh"}
+    # u = 0.75 is not below 3/4: a gene disabled in a parent is enabled again
+    assert all(c.enabled for c in crossover(fitter, other, Halves(0.75)).connections)
+    assert [c.enabled for c in crossover(fitter, other, Halves(0.74)).connections] == [
+        c.source != X for c in fitter.connections
+    ]
