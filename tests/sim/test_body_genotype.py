@@ -432,16 +432,18 @@ def test_add_connection_picks_any_new_feed_forward_link_and_only_those():
     targets = [*OUTPUT_IDS, h, h2]
     # (h2, h) would close the loop h -> h2 -> h; a node never links to itself.
     allowed = {(s, t) for s in sources for t in targets if s != t and (s, t) not in existing} - {(h2, h)}
-    seen = set()
+    seen, added = set(), []
     for seed in range(400):
         child = mutate(base, np.random.default_rng(seed), neat=ONLY["add_connection"])
         new = [c for c in child.connections if (c.source, c.target) not in existing]
         assert len(new) == 1 and len(child.connections) == len(base.connections) + 1
         (c,) = new
         assert c.innovation == innovation_number(c.source, c.target) and c.enabled and -1.0 <= c.weight <= 1.0
+        added.append(c.weight)
         assert [x.innovation for x in child.connections] == sorted(x.innovation for x in child.connections)
         seen.add((c.source, c.target))
     assert seen == allowed
+    assert min(added) < -0.9 and max(added) > 0.9 and abs(np.mean(added)) < 0.1  # U(-1, 1)
     # A CPPN in which every feed-forward link exists is left as it is.
     full = hand_made({(i, o): 0.1 for i in INPUT_IDS for o in OUTPUT_IDS})
     assert mutate(full, np.random.default_rng(0), neat=ONLY["add_connection"]) == full
@@ -693,3 +695,22 @@ def test_a_crossover_draw_equal_to_the_odds_takes_the_other_parent():
     assert [c.enabled for c in crossover(fitter, other, Halves(0.74)).connections] == [
         c.source != X for c in fitter.connections
     ]
+
+
+class Lowest:
+    """A generator whose uniform draws in [0, 1) are 0.0 and whose U(low, high) draws are high."""
+
+    def random(self):
+        return 0.0
+
+    def uniform(self, low, high):
+        return high
+
+
+def test_a_replacement_probability_of_zero_only_perturbs():
+    base = hand_made({(BIAS, BRICK_OUT): 0.3, (X, HINGE_OUT): -0.5})
+    never = NeatParameters(weight_replacement_probability=0.0)
+    child = body_genotype._mutate_weights(base, Lowest(), never)
+    assert [c.weight for c in child.connections] == [c.weight + 0.2 for c in base.connections]
+    always = NeatParameters(weight_replacement_probability=1e-9)
+    assert [c.weight for c in body_genotype._mutate_weights(base, Lowest(), always).connections] == [1.0, 1.0]
