@@ -412,11 +412,15 @@ def _tables(connection) -> dict[str, list[tuple]]:
 
 
 @pytest.mark.loop
-@pytest.mark.parametrize("system", ["lamarckian", "darwinian"])
+@pytest.mark.parametrize(
+    ("system", "env"), [("lamarckian", "flat_2"), ("darwinian", "flat_2"), ("lamarckian", "flat_0")]
+)
 def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
-    tmp_path, known_landscape, monkeypatch, system
+    tmp_path, known_landscape, monkeypatch, system, env
 ):
-    whole, final = _evolve(tmp_path, system, "flat_2")
+    # flat_2 changes terrain at every generation here, flat_0 never: survivors carry their
+    # stored fitness on without a re-evaluation.
+    whole, final = _evolve(tmp_path, system, env)
     generation = Run._generation
     for stop in range(LOOP.generations):  # 0: stopped before generation 0 was committed
         calls = []
@@ -427,22 +431,23 @@ def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
             _calls.append(g)
             return generation(self, g, *args)
 
-        path = tmp_path / f"stopped-{system}-{stop}.sqlite"
+        path = tmp_path / f"stopped-{system}-{env}-{stop}.sqlite"
         connection = storage.connect(path, create=True)
         monkeypatch.setattr(Run, "_generation", crash)
         with pytest.raises(KeyboardInterrupt):
-            Run(connection, system=system, env="flat_2", run_id=0, seed=SEED, config=LOOP).run()
+            Run(connection, system=system, env=env, run_id=0, seed=SEED, config=LOOP).run()
         monkeypatch.setattr(Run, "_generation", generation)
         assert calls == list(range(stop))
-        resumed = Run(connection, system=system, env="flat_2", run_id=0, seed=SEED, config=LOOP).run()
+        resumed = Run(connection, system=system, env=env, run_id=0, seed=SEED, config=LOOP).run()
         assert _tables(connection) == _tables(whole)
         assert [m.robot_id for m in resumed] == sorted(final)
-        for m in resumed:
-            np.testing.assert_array_equal(m.heritable, final[m.robot_id].heritable)
-            assert (m.fitness_before, m.fitness_after) == (
-                final[m.robot_id].fitness_before,
-                final[m.robot_id].fitness_after,
-            )
+        for m in resumed:  # every field of every member, as the uninterrupted run left it
+            whole_m = final[m.robot_id]
+            np.testing.assert_array_equal(m.heritable, whole_m.heritable)
+            np.testing.assert_array_equal(m.brain_inherited, whole_m.brain_inherited)
+            assert (m.generation, m.body_genotype, m.fitness_before, m.fitness_after) == (
+                whole_m.generation, whole_m.body_genotype, whole_m.fitness_before, whole_m.fitness_after
+            )  # fmt: skip
 
 
 class ZeroDraws:
@@ -614,7 +619,7 @@ def _outcome_of(brain_genotype, body_document, kind):
 @pytest.mark.loop
 def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landscape):
     reports, counted = [], []
-    config = dataclasses.replace(LOOP, initial_brain_scale=0.5, terrain_seed=7,
+    config = dataclasses.replace(LOOP, initial_brain_scale=0.5, terrain_seed=7, control_hz=10.0,
                                  neat=NeatParameters(initial_mutations=3, add_connection=0.5))  # fmt: skip
     connection = storage.connect(tmp_path / "run.sqlite", create=True)
     run = Run(connection, system="lamarckian", env="flat_2", run_id=3, seed=SEED, config=config,
