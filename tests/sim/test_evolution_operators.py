@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from shared_cpg import robot_from_dict
+from shared_cpg import robot_from_dict, robot_to_dict
 from sim import brain_genotype as bg
 from sim import learners, storage
 from sim.body_genotype import NeatParameters, crossover, develop, genotype_from_dict, random_body_genotype
@@ -438,6 +438,8 @@ def test_a_run_stopped_after_any_generation_resumes_to_the_same_database(
             Run(connection, system=system, env=env, run_id=0, seed=SEED, config=LOOP).run()
         monkeypatch.setattr(Run, "_generation", generation)
         assert calls == list(range(stop))
+        row = storage.run_row(connection, 0)
+        assert (row["last_generation"], row["finished"], row["finished_utc"]) == (stop - 1, 0, None)
         resumed = Run(connection, system=system, env=env, run_id=0, seed=SEED, config=LOOP).run()
         assert _tables(connection) == _tables(whole)
         assert [m.robot_id for m in resumed] == sorted(final)
@@ -655,6 +657,7 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
         assert all(robot[name] == float(traits[name]) for name in storage.DESCRIPTOR_COLUMNS)
         document = robot["robot_json"] if isinstance(robot["robot_json"], dict) else json.loads(robot["robot_json"])
         phenotype = robot_from_dict(document)
+        assert list(document) == list(robot_to_dict(phenotype))  # the canonical key order of robot.json
         assert phenotype.id == f"flat_2-lamarckian-run3-robot{r['robot_id']}"
         assert phenotype.control_hz == config.control_hz and phenotype.brain == brain
         assert phenotype.body.specs() == body.specs()
@@ -742,3 +745,14 @@ def test_a_body_with_a_single_gene_learns_for_its_whole_budget(recorded):
     history, best_vector, best, count = _replay_learner(LOOP, one_gene, start, 10, "flat")
     assert outcome.rewards == history and outcome.evaluations == count == LOOP.learning.budget
     np.testing.assert_array_equal(outcome.best_vector, best_vector)
+
+
+@pytest.mark.loop
+def test_a_run_with_an_executor_evaluates_there_and_stores_the_same(tmp_path, known_landscape):
+    serial, _ = _evolve(tmp_path, "lamarckian", "flat_2")
+    connection = storage.connect(tmp_path / "pooled.sqlite", create=True)
+    with CountingExecutor() as executor:
+        Run(connection, system="lamarckian", env="flat_2", run_id=0, seed=SEED, config=LOOP, executor=executor).run()
+    assert executor.submitted > 0
+    strip = lambda tables: {k: v for k, v in tables.items() if k != "runs"}  # noqa: E731 (runs: timestamps)
+    assert strip(_tables(connection)) == strip(_tables(serial))
