@@ -5,13 +5,23 @@
 System identification: find the sliding friction, servo gains, servo torque and speed and the
 control latency (:mod:`sim.robot_physics`) under which the robots, simulated under the runs'
 physical protocol, walk the paths the overhead camera tracked. The objective is the mean
-distance between the simulated and the tracked core positions at the 5 Hz instants
-(:func:`sim.trajectory_error.aligned_position_error`; with ``--align motion``, the default, at
-each run's best start offset, since ``tracking.track --start motion`` starts a run a little
-after the controller did), averaged over each robot's runs, then over the robots: a
-trajectory, not a fitness, so a parameter that changes where a robot goes is seen even when it
+distance between the simulated and the tracked core displacements at the 5 Hz instants, within
+windows of ``--window`` seconds (default :data:`WINDOW_S`; each window compared from its first
+sample, :func:`sim.trajectory_error.windowed_position_error`; ``--window 0``: the whole run from
+its start, :func:`sim.trajectory_error.aligned_position_error`); with ``--align motion``, the
+default, at each run's best start offset, since ``tracking.track --start motion`` starts a run
+a little after the controller did. It is averaged over each robot's runs, then over the robots:
+a trajectory, not a fitness, so a parameter that changes where a robot goes is seen even when it
 leaves the score alone. All robots and runs are fitted jointly: one parameter set must explain
 them all.
+
+Why windows: a legged robot's real runs differ (a foot slips in one run and not in the next),
+and after such an event a run's path stays a few centimetres away from any simulation's. The
+error over the whole run then depends on whether, and when, the simulation has that event: it
+jumps as the parameters change, its minimum over a few runs is not at the physics that made
+them, and CMA-ES stalls on it (docs/physics.md measures both). Compared window by window, an
+event costs one window; what is left measures how fast and which way the robot moves, which
+changes smoothly with the physics.
 
 The optimizer is CMA-ES (``cma``, N. Hansen's reference implementation: docs/dependencies.md
 says why) in a box: every continuous parameter in log scale between the bounds of
@@ -48,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import Robot, RobotFileError, load_robot
-from shared_cpg.cli import OneLineParser, integer, seed, workers
+from shared_cpg.cli import OneLineParser, integer, number, seed, workers
 
 from .gap import TERRAINS, GapInputError, RealRun, find_real_runs
 from .robot_physics import (
@@ -61,7 +71,7 @@ from .robot_physics import (
     save_physics,
     settings_with,
 )
-from .trajectory_error import aligned_position_error
+from .trajectory_error import aligned_position_error, windowed_position_error
 
 #: Where the fit searches (log scale for the continuous parameters): a factor 3-5 either side of
 #: the SPEC 1 defaults, inside the physics file's accepted ranges.
@@ -79,6 +89,9 @@ LATENCY = "control_latency_ticks"
 SHIFTS_S = tuple(np.round(np.arange(-0.2, 1.2001, 0.05), 6))
 EXTRA_S = 1.2
 ALIGNMENTS = {"motion": SHIFTS_S, "none": (0.0,)}
+#: Window of the objective (s; None: the whole run). One second is about one gait cycle of the
+#: example robots; docs/physics.md compares it with the whole run and other lengths.
+WINDOW_S = 1.0
 #: Identifiability: a parameter changed by this factor ...
 PROBE_FACTOR = 1.25
 #: ... must change the trajectory error by at least this fraction ...
@@ -86,6 +99,14 @@ MIN_SENSITIVITY = 0.02
 #: ... and its bootstrap estimates must spread by less than this (relative standard deviation).
 MAX_BOOTSTRAP_CV = 0.25
 MAX_LATENCY_STD_TICKS = 0.5
+#: CMA-ES step of a bootstrap refit (search coordinates run 0-10): a local search around the
+#: optimum, about a factor 1.1 in friction.
+BOOTSTRAP_SIGMA = 0.5
+#: A CMA-ES run whose best error improved by less than this fraction in this many generations
+#: has stalled (in a local minimum of the rough objective): it is restarted with twice the
+#: population (IPOP), if the budget leaves at least two stall periods for the new run.
+STALL_GENERATIONS = 8
+STALL_IMPROVEMENT = 0.01
 
 
 class CalibrationError(ValueError):
@@ -160,13 +181,21 @@ class Objective:
         seed: int = 0,
         executor: Executor | None = None,
         shifts_s: Sequence[float] = SHIFTS_S,
+        window_s: float | None = None,
     ):
         self.groups = list(groups)
+        self.window_s = window_s
         self.seed = seed
         self.executor = executor
         self.shifts_s = tuple(shifts_s)
         self.evaluations = 0
         self._cache: dict[PhysicalParameters, np.ndarray] = {}
+
+    def error(self, simulated, real) -> float:
+        """One run's error (m): whole-path, or by windows of ``window_s``."""
+        if self.window_s is None:
+            return aligned_position_error(simulated, real, self.shifts_s)[0]
+        return windowed_position_error(simulated, real, self.shifts_s, self.window_s)[0]
 
     def run_errors(self, candidates: Sequence[PhysicalParameters]) -> list[list[np.ndarray]]:
         """Per candidate, per group: the error against each run (m)."""
@@ -184,7 +213,7 @@ class Objective:
         for k, p in enumerate(todo):
             mine = results[k * len(self.groups) : (k + 1) * len(self.groups)]
             self._cache[p] = [
-                np.array([aligned_position_error(r.trajectory, run.trajectory, self.shifts_s)[0] for run in g.runs])
+                np.array([self.error(r.trajectory, run.trajectory) for run in g.runs])
                 for g, r in zip(self.groups, mine, strict=True)
             ]
         return [self._cache[p] for p in candidates]
@@ -276,8 +305,10 @@ def cma_fit(
     seed: int,
     weights: Sequence[np.ndarray] | None = None,
     progress: Callable[..., None] | None = None,
+    restarts: bool = True,
 ) -> tuple[PhysicalParameters, float]:
-    """Minimise the objective with CMA-ES from ``start``; then try every latency at the optimum."""
+    """Minimise the objective with CMA-ES from ``start`` (restarted with a doubled population
+    when a run stalls, see :data:`STALL_GENERATIONS`); then try every latency at the optimum."""
     import cma
 
     options = {
@@ -302,20 +333,48 @@ def cma_fit(
         if progress is not None:
             progress(len(grid), min(errors), grid[int(np.argmin(errors))], space.names)
         return _best_latency(objective, space, grid[int(np.argmin(errors))], weights)
-    es = cma.CMAEvolutionStrategy(space.encode(start).tolist(), sigma, options)
     best, best_error, done = start, objective([start], weights)[0], 1
-    while not es.stop():
-        zs = es.ask()
-        candidates = [space.decode(z) for z in zs]
-        errors = objective(candidates, weights)
-        es.tell(zs, errors)
-        done += len(zs)
-        k = int(np.argmin(errors))
-        if errors[k] < best_error:
-            best, best_error = candidates[k], errors[k]
-        if progress is not None:
-            progress(done, best_error, best, space.names)
+    popsize, run = 4 + int(3 * math.log(len(space.names))), 0  # cma's default population
+
+    def restart_affordable(popsize: int) -> bool:  # the next run gets two stall periods
+        return restarts and budget - done >= 2 * (2 * popsize) * STALL_GENERATIONS
+
+    while done < budget:
+        # IPOP-CMA-ES (Auger and Hansen 2005): a run that stalls is restarted from the start with
+        # twice the population, while the budget lasts; the best point of all runs is kept
+        es = cma.CMAEvolutionStrategy(
+            space.encode(start).tolist(),
+            sigma,
+            {**options, "popsize": popsize, "maxfevals": budget - done, "seed": seed + 1 + 7919 * run},
+        )
+        history: list[float] = []
+        while not es.stop() and done < budget:
+            zs = es.ask()
+            candidates = [space.decode(z) for z in zs]
+            errors = objective(candidates, weights)
+            es.tell(zs, errors)
+            done += len(zs)
+            k = int(np.argmin(errors))
+            if errors[k] < best_error:
+                best, best_error = candidates[k], errors[k]
+            history.append(min(min(errors), history[-1]) if history else min(errors))
+            if progress is not None:
+                progress(done, best_error, best, space.names)
+            if restart_affordable(popsize) and _stalled(history):
+                break
+        if not restart_affordable(popsize):
+            break  # converged or out of budget, with too little left for another run
+        popsize, run = 2 * popsize, run + 1
     return _best_latency(objective, space, best, weights)
+
+
+def _stalled(history: Sequence[float]) -> bool:
+    """A run's best error improved by less than :data:`STALL_IMPROVEMENT` over its last
+    :data:`STALL_GENERATIONS` generations."""
+    if len(history) <= STALL_GENERATIONS:
+        return False
+    before, now = history[-1 - STALL_GENERATIONS], history[-1]
+    return before - now < STALL_IMPROVEMENT * before
 
 
 def _best_latency(
@@ -393,6 +452,7 @@ class Calibration:
     identified: dict[str, bool]
     notes: dict[str, str]
     evaluations: int
+    window_s: float | None = WINDOW_S
 
 
 def calibrate(
@@ -408,6 +468,8 @@ def calibrate(
     terrain_seed: int = 0,
     executor: Executor | None = None,
     align: str = "motion",
+    window_s: float | None = WINDOW_S,
+    restarts: bool = True,
     polish_rounds: int = 12,
     quiet: bool = False,
     stream=None,
@@ -416,13 +478,16 @@ def calibrate(
 
     ``align``: ``"motion"`` (the runs were started at the robot's first motion, ``tracking.track
     --start motion``: each run's start offset is fitted) or ``"none"`` (t = 0 of a run is the
-    instant its controller started: a synchronised start).
+    instant its controller started: a synchronised start). ``window_s``: the objective's window
+    (None: the whole run).
     """
     stream = stream or sys.stderr
     if align not in ALIGNMENTS:
         raise CalibrationError(f"align: expected one of {', '.join(ALIGNMENTS)}, got {align!r}")
     names = tuple(n for n in NAMES if n in names)
-    objective = Objective(groups, seed=terrain_seed, executor=executor, shifts_s=ALIGNMENTS[align])
+    if window_s is not None and not window_s > 0:
+        raise CalibrationError(f"window: expected a positive number of seconds or none, got {window_s!r}")
+    objective = Objective(groups, seed=terrain_seed, executor=executor, shifts_s=ALIGNMENTS[align], window_s=window_s)
     space = Space(names, start, max_latency)
     before = objective.run_errors([start])[0]
     error_before = float(np.mean([e.mean() for e in before]))
@@ -439,6 +504,7 @@ def calibrate(
         budget=budget,
         sigma=2.5,
         seed=seed,
+        restarts=restarts,
         progress=Progress("fit", budget, stream=stream, quiet=quiet),
     )
     fitted, error_after = polish(objective, fitted, names, max_latency=max_latency, rounds=polish_rounds)
@@ -451,8 +517,9 @@ def calibrate(
             space,
             start=fitted,
             budget=bootstrap_budget,
-            sigma=1.0,
+            sigma=BOOTSTRAP_SIGMA,
             seed=seed + 1 + b,
+            restarts=False,
             weights=[w.astype(float) for w in weights],
             progress=Progress(f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet),
         )
@@ -507,6 +574,7 @@ def calibrate(
         identified,
         notes,
         objective.evaluations,
+        window_s,
     )
 
 
@@ -522,7 +590,9 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
             "tool": "python -m sim.calibrate",
             "optimizer": f"CMA-ES (cma {cma.__version__})",
             "fitted": list(c.names),
-            "objective": "mean distance between simulated and tracked core positions at the 5 Hz samples (m)",
+            "objective": "mean distance between simulated and tracked core positions at the 5 Hz samples (m)"
+            + ("" if c.window_s is None else f", displacements within windows of {c.window_s:g} s"),
+            "window_s": c.window_s,
             "trajectory_error_before_m": c.error_before_m,
             "trajectory_error_after_m": c.error_after_m,
             "groups": [
@@ -555,8 +625,9 @@ def report_lines(c: Calibration) -> list[str]:
         std = c.uncertainty.get(name, float("nan"))
         ident = "yes" if c.identified[name] else c.notes.get(name, "no")
         lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{std:>16.3g}  {ident}")
+    what = "whole runs" if c.window_s is None else f"{c.window_s:g} s windows"
     lines.append(
-        f"trajectory error (mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "
+        f"trajectory error ({what}, mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "
         f"{c.error_after_m * 1000:.1f} mm after ({c.evaluations} parameter sets simulated)"
     )
     return lines
@@ -610,6 +681,12 @@ def main(argv: list[str] | None = None) -> int:
         "none: a run's t = 0 is the instant its controller started (synchronised start)",
     )
     parser.add_argument(
+        "--window",
+        type=number(0.0, 600.0),
+        default=WINDOW_S,
+        help=f"seconds per window of the objective; 0: the whole run from its start (default {WINDOW_S:g})",
+    )
+    parser.add_argument(
         "--max-latency", type=integer(0, 20), default=4, help="largest latency tried, in ticks (default 4)"
     )
     parser.add_argument("--rng-seed", type=seed(), default=0, help="seed of CMA-ES and the bootstrap (default 0)")
@@ -653,10 +730,12 @@ def main(argv: list[str] | None = None) -> int:
             terrain_seed=args.seed,
             executor=executor,
             align=args.align,
+            window_s=args.window or None,
             quiet=args.quiet,
         )
     settings = {
         "align": args.align,
+        "window_s": args.window or None,
         "budget": args.budget,
         "bootstrap": args.bootstrap,
         "bootstrap_budget": args.bootstrap_budget,

@@ -59,6 +59,53 @@ def aligned_position_error(
     return float(errors[k]), float(shifts_s[k])
 
 
+def windowed_position_error(
+    simulated: Sequence[Sequence[float]],
+    real: Sequence[Sequence[float]],
+    shifts_s: Sequence[float],
+    window_s: float,
+    *,
+    robust: bool = True,
+) -> tuple[float, float]:
+    """(error, shift): like :func:`aligned_position_error`, but on the path cut into windows of
+    ``window_s`` seconds (consecutive: one ends where the next starts), each compared after
+    moving the simulated window's first point onto the real one's. A window's error is the mean
+    distance between the two displacements from its first sample, over its other samples; the
+    run's error is the median of its windows' errors (``robust=False``: their mean).
+
+    The displacement keeps its direction in the run's start frame (a heading the simulated
+    robot got wrong still counts), but a position error made in one window is not carried into
+    the next, and the median ignores the few windows where something happened in one run and
+    not in the other: a slip, or a foot catching, that moves one run a few centimetres off costs
+    one window, not the rest of the run. On a legged robot, whose path diverges from any model's
+    after such an event, this is what makes the error a smooth function of the physics
+    (docs/physics.md, "Fitting it").
+    """
+    sim = np.asarray(simulated, dtype=np.float64)
+    ref = np.asarray(real, dtype=np.float64)
+    if sim.ndim != 2 or ref.ndim != 2 or len(sim) == 0 or len(ref) == 0:
+        raise ValueError("trajectory: expected a non-empty sequence of (t, x, y) samples")
+    if not window_s > 0:
+        raise ValueError(f"window_s: expected a positive number of seconds, got {window_s!r}")
+    if len(ref) < 2:
+        return aligned_position_error(simulated, real, shifts_s)
+    times = ref[:, 0][None, :] + np.asarray(shifts_s, dtype=np.float64)[:, None]
+    x = np.interp(times, sim[:, 0], sim[:, 1]) - ref[None, :, 1]
+    y = np.interp(times, sim[:, 0], sim[:, 2]) - ref[None, :, 2]
+    # each sample after the first belongs to the window (start, start + window_s] it ends in and
+    # is compared from the window's first sample (a window's end is the next one's start)
+    elapsed = ref[:, 0] - ref[0, 0]
+    window = np.maximum(np.ceil(elapsed / window_s - 1e-9) - 1, 0).astype(int)
+    first = np.minimum(np.searchsorted(elapsed, window * window_s - 1e-9), np.arange(len(ref)))
+    distance = np.hypot(x - x[:, first], y - y[:, first])[:, 1:]
+    starts = np.flatnonzero(np.diff(window[1:], prepend=-1))
+    counts = np.diff(np.append(starts, len(window) - 1))
+    per_window = np.add.reduceat(distance, starts, axis=1) / counts
+    errors = np.median(per_window, axis=1) if robust else per_window.mean(axis=1)
+    k = int(np.argmin(errors))
+    return float(errors[k]), float(shifts_s[k])
+
+
 def final_position_error(simulated: Sequence[Sequence[float]], real: Sequence[Sequence[float]]) -> float:
     """Distance between the last samples."""
     a, b = _xy(simulated), _xy(real)

@@ -13,7 +13,13 @@ from shared_cpg import load_robot, point_navigation_fitness, robot_sha256
 from sim import calibrate
 from sim.evaluator import Protocol, evaluate
 from sim.robot_physics import DEFAULT, load_physics, settings_with
-from sim.trajectory_error import aligned_position_error, dtw_distance, final_position_error, mean_position_error
+from sim.trajectory_error import (
+    aligned_position_error,
+    dtw_distance,
+    final_position_error,
+    mean_position_error,
+    windowed_position_error,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 SPIDER = ROOT / "examples" / "spider.robot.json"
@@ -35,6 +41,35 @@ def test_trajectory_errors():
     # DTW forgives a slower robot on the same path, the sample-by-sample error does not
     slow = np.stack([t, np.interp(0.8 * t, t, a[:, 1]), np.interp(0.8 * t, t, a[:, 2])], axis=1)[:-5]
     assert dtw_distance(slow, a[:-5]) < 0.5 * mean_position_error(slow, a[:-5])
+
+
+def test_windowed_error_forgives_an_event_but_not_a_wrong_speed():
+    t = np.arange(0, 6.01, 0.2)
+    real = np.stack([t, 0.1 * t, 0 * t], axis=1)
+    # one window longer than the run: the whole-run error (over the samples after the start)
+    faster = np.stack([t, 0.12 * t, 0 * t], axis=1)
+    assert windowed_position_error(faster, real, (0.0,), 100.0)[0] == pytest.approx(
+        aligned_position_error(faster[1:], real[1:], (0.0,))[0]
+    )
+    # a robot 20 % too fast is 2 cm/s off within every 1 s window: 0.4 to 2 cm, 1.2 cm on average,
+    # where the whole-run error grows to 12 cm by the end
+    assert windowed_position_error(faster, real, (0.0,), 1.0)[0] == pytest.approx(0.012)
+    assert windowed_position_error(faster, real, (0.0,), 1.0, robust=False)[0] == pytest.approx(0.012)
+    assert aligned_position_error(faster, real, (0.0,))[0] == pytest.approx(0.06)
+    # a 5 cm jump at t = 3.2 s (a slip): the whole-run error keeps it for the rest of the run, the
+    # windows' mean only in the window where it happened (t = 3-4 s), their median not at all
+    slip = real.copy()
+    slip[16:, 2] += 0.05
+    assert aligned_position_error(slip, real, (0.0,))[0] == pytest.approx(0.05 * 15 / 31)
+    assert windowed_position_error(slip, real, (0.0,), 1.0, robust=False)[0] == pytest.approx(0.05 / 6)  # 6 windows
+    assert windowed_position_error(slip, real, (0.0,), 1.0)[0] == 0
+    # the start offset is found as before
+    gait = np.stack([t, 0.1 * t, 0.05 * np.sin(3 * t)], axis=1)
+    late = np.stack([t, np.interp(t + 0.4, t, gait[:, 1]), np.interp(t + 0.4, t, gait[:, 2])], axis=1)[:-3]
+    error, shift = windowed_position_error(gait, late, np.arange(-0.2, 1.01, 0.05), 1.0)
+    assert shift == pytest.approx(0.4) and error < 1e-9
+    with pytest.raises(ValueError, match="window_s"):
+        windowed_position_error(faster, real, (0.0,), 0.0)
 
 
 def _write_run(folder: Path, trajectory, *, shift_s: float = 0.0) -> None:
@@ -112,11 +147,40 @@ def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
         (["--fit", "gravity"], "--fit"),
         (["--start", "missing.json"], "missing.json: file"),
         (["--robot", "nope.robot.json"], "nope.robot.json"),
+        (["--window", "-1"], "--window"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(runs, tmp_path, capsys, extra, message):
     args = ["--robot", str(SPIDER), "--real", str(runs), "--out", str(tmp_path / "p.json"), *extra]
-    assert calibrate.main(args) == 2
+    try:
+        code = calibrate.main(args)
+    except SystemExit as stop:  # refused by the option parser
+        code = stop.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "p.json").exists()
+
+
+def test_a_stalled_cma_run_restarts_with_twice_the_population():
+    """IPOP: on an objective that stops improving, the run stalls after STALL_GENERATIONS and
+    CMA-ES starts again with a doubled population while the budget allows."""
+    batches = []
+
+    def flat(candidates, weights=None):  # creeping: better by 0.002 % per evaluation, never 1 %
+        batches.append(len(candidates))
+        done = sum(batches)
+        return [0.5 - 1e-5 * (done + k) for k in range(len(candidates))]
+
+    space = calibrate.Space(("sliding_friction", "servo_effort_nm"), DEFAULT, 4)
+    budget = 600
+    calibrate.cma_fit(flat, space, start=DEFAULT, budget=budget, sigma=2.5, seed=0)
+    sizes = sorted(set(batches[1:-1]))  # the start point and the final latency check aside
+    assert sizes[:3] == [6, 12, 24]  # 4 + 3 ln 2 = 6, then doubled at each restart
+    assert budget <= sum(batches[1:-1]) < budget + 24  # the budget, spent (to the last generation)
+    without = []
+    calibrate.cma_fit(
+        lambda c, w=None: without.append(len(c)) or [0.5] * len(c),
+        space, start=DEFAULT, budget=budget, sigma=2.5, seed=0, restarts=False,
+    )  # fmt: skip
+    assert set(without[1:-1]) == {6}

@@ -6,12 +6,13 @@ real tracker from the controller's first tick (a synchronised start); the fit se
 the tracked files. Two robots, two 6 s runs each, steering to a far target (no target is
 reached, so the fitness has no threshold to jump at and the gap measures the physics).
 
-What this small version holds: friction and latency within ``TOLERANCES``, the trajectory error
-and the fitness gap cut by at least 70 %. Six seconds of walking do not separate the servo's
-torque from its speed (a weaker, faster servo walks the same short path: on these runs the fit
-lands at about -16 % torque and +28 % speed, with a lower trajectory error than the hidden
-values give), so those two are held to their tolerances only in the full benchmark
-(``python -m tracking.twin.reality_bench``: ten 24 s runs of three robots; docs/physics.md).
+What this small version holds (the criterion in docs/physics.md, "Validation without hardware"):
+friction, torque, speed and latency recovered within ``TOLERANCES`` and reported identified, the
+objective (displacements in 1 s windows, ``sim.calibrate.WINDOW_S``) cut to under 30 % and the
+fitness gap by at least 70 %, or by as much as the hidden physics itself does where that is less
+(on these runs it is: the gecko's real runs, each a little different, score 0.080 where its run
+with the hidden physics scores 0.098, so the true physics removes only about 60 % of the gap). Fitted on the whole runs instead (``window_s=None``), the same
+budget stops at a friction of 1.40 and cuts the gap by 36 % (docs/physics.md measures why).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ pytestmark = pytest.mark.slow
 FITTED = ("sliding_friction", "servo_effort_nm", "servo_speed_rad_s", "control_latency_ticks")
 ROBOTS = ("spider", "gecko")
 FAR = ((2.0, 0.0),)
+#: Parameter sets the fit may simulate: CMA-ES on four coordinates needs about 20 generations.
+BUDGET = 160
 
 
 @pytest.fixture(scope="module")
@@ -52,21 +55,18 @@ def test_tracked_runs_come_from_the_real_tracker(reality):
             assert doc["start"]["mode"] == ("motion" if kind == "motion" else "now")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="since the fidelity study's default physics (2.5 ms on flat ground, islands off, hinge frames without "
-    "contacts) this small fit lands at friction 1.40 (hidden 0.6) and cuts the gap by 36 %; it passed (friction "
-    "0.52, gap cut 83 %) under the previous defaults. Open: issue 15 (see docs/physics.md)",
-)
 def test_fit_recovers_the_hidden_physics_and_closes_the_gap(reality):
     robots = [load_robot(robot_file(name)) for name in ROBOTS]
-    v = validate(robots, reality / "synchronized", names=FITTED, budget=60, bootstrap=2, bootstrap_budget=16,
+    v = validate(robots, reality / "synchronized", names=FITTED, budget=BUDGET, bootstrap=2, bootstrap_budget=24,
                  align="none", quiet=True)  # fmt: skip
     c = v.calibration
     table = "\n".join(report(v))
-    for name in ("sliding_friction", "control_latency_ticks"):
+    for name in FITTED:
         true, got = getattr(HIDDEN, name), getattr(c.fitted, name)
         assert c.identified[name], f"{name}: {c.notes.get(name)}\n{table}"
         assert abs(got - true) <= TOLERANCES[name] * (1 if name == "control_latency_ticks" else true), table
     assert c.error_after_m < 0.3 * c.error_before_m, table
-    assert v.gap_cut is not None and v.gap_cut >= MIN_GAP_CUT, table
+    # at least 70 %, or, where the runs' own variation leaves more of the gap than that even with
+    # the true physics (the gecko's 6 s runs: docs/physics.md), as much as the true physics removes
+    assert v.gap_cut is not None and v.hidden_gap_cut is not None, table
+    assert v.gap_cut >= min(MIN_GAP_CUT, v.hidden_gap_cut), table

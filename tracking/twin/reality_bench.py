@@ -33,6 +33,7 @@ import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, workers
+from sim.calibrate import WINDOW_S
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -231,6 +232,9 @@ class Validation:
     before: list  # sim.gap.GapEntry per robot, default physics
     after: list  # the same with the fitted physics
     gap_cut: float | None
+    hidden_error_m: float = float("nan")  # the objective at the hidden physics
+    hidden: list = ()  # sim.gap.GapEntry per robot with the hidden physics (no run variation)
+    hidden_gap_cut: float | None = None  # what the hidden physics itself would remove
 
 
 def validate(
@@ -245,10 +249,11 @@ def validate(
     max_latency: int = 4,
     executor=None,
     align: str = "motion",
+    window_s: float | None = WINDOW_S,
     quiet: bool = False,
 ) -> Validation:
     """Calibrate from the tracked runs in ``runs_dir`` and compare with the hidden physics."""
-    from sim.calibrate import calibrate, run_groups
+    from sim.calibrate import ALIGNMENTS, Objective, calibrate, run_groups
     from sim.gap import compare, gap_cut
 
     groups = run_groups(robots, [runs_dir], ("flat",))
@@ -261,8 +266,12 @@ def validate(
         max_latency=max_latency,
         executor=executor,
         align=align,
+        window_s=window_s,
         quiet=quiet,
     )
+    # what the hidden physics itself scores on the same objective: a fit that stops above it has
+    # not found the optimum; one below it fits these runs' scatter
+    hidden_error = Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor)([hidden])[0]
     within: dict[str, bool | None] = {}
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
@@ -275,7 +284,10 @@ def validate(
     before = [compare(g.robot, g.terrain, list(g.runs)) for g in groups]
     fitted = settings_with(c.fitted)
     after = [compare(g.robot, g.terrain, list(g.runs), physics=fitted) for g in groups]
-    return Validation(c, within, before, after, gap_cut(before, after))
+    # the gap left with the true physics: the part of the gap the run-to-run variation makes
+    # (the mean of runs that vary is not the run of the mean physics), which no fit can remove
+    truth = [compare(g.robot, g.terrain, list(g.runs), physics=settings_with(hidden)) for g in groups]
+    return Validation(c, within, before, after, gap_cut(before, after), hidden_error, truth, gap_cut(before, truth))
 
 
 def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
@@ -296,9 +308,11 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         lines.append(
             f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{c.uncertainty.get(name, float('nan')):>8.2g}{tol:>11}  {verdict}"
         )
+    what = "whole runs" if c.window_s is None else f"displacements in {c.window_s:g} s windows"
     lines.append(
-        f"trajectory error (mean distance at the 5 Hz samples): {1000 * c.error_before_m:.1f} mm with the default "
-        f"physics, {1000 * c.error_after_m:.1f} mm calibrated"
+        f"trajectory error (mean distance at the 5 Hz samples, {what}): {1000 * c.error_before_m:.1f} mm with the "
+        f"default physics, {1000 * c.error_after_m:.1f} mm calibrated, {1000 * v.hidden_error_m:.1f} mm with the "
+        "hidden physics"
     )
     lines.append(
         f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
@@ -314,6 +328,10 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     lines.append(
         f"fitness gap removed by calibration (1 - sum|gap after| / sum|gap before|): {cut} (target {100 * MIN_GAP_CUT:.0f} %)"
     )
+    if v.hidden:
+        truth = "n/a" if v.hidden_gap_cut is None else f"{100 * v.hidden_gap_cut:.0f} %"
+        gaps = ", ".join(f"{e.robot_id} {e.gap:+.3f}" for e in v.hidden)
+        lines.append(f"the hidden physics itself would remove {truth} (its gap: {gaps})")
     return lines
 
 
@@ -345,6 +363,12 @@ def main(argv: list[str] | None = None) -> int:
         default="both",
         help="which fits: the synchronised runs (none), the motion-started ones (motion), or both (default)",
     )
+    parser.add_argument(
+        "--window",
+        type=number(0.0, 600.0),
+        default=WINDOW_S,
+        help=f"seconds per window of the fit's objective; 0: whole runs (default {WINDOW_S:g})",
+    )
     parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
     args = parser.parse_args(argv)
     try:
@@ -355,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--size: expected WxH like 1280x720, got {args.size!r}")
     if args.quick:
         args.robots, args.runs, args.duration, args.fps = ["spider", "gecko"], 3, 8.0, 15.0
-        args.budget, args.bootstrap, args.bootstrap_budget = 60, 2, 20
+        args.budget, args.bootstrap, args.bootstrap_budget = 160, 2, 24
     from sim.parallel import process_pool
     from sim.robot_physics import PhysicsFile, save_physics
 
@@ -381,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
                 v = validate(
                     robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
                     bootstrap_budget=args.bootstrap_budget, executor=executor, align=align,
+                    window_s=args.window or None,
                 )  # fmt: skip
                 c = v.calibration
                 save_physics(
