@@ -20,13 +20,15 @@ and after such an event a run's path stays a few centimetres away from any simul
 error over the whole run then depends on whether, and when, the simulation has that event: it
 jumps as the parameters change, its minimum over a few runs is not at the physics that made
 them, and CMA-ES stalls on it (docs/physics.md measures both). Compared window by window, an
-event costs one window; what is left measures how fast and which way the robot moves, which
-changes smoothly with the physics.
+event costs one window, and a run's error is the median of its windows' errors, which ignores
+it; what is left measures how fast and which way the robot moves, which changes smoothly with
+the physics.
 
 The optimizer is CMA-ES (``cma``, N. Hansen's reference implementation: docs/dependencies.md
 says why) in a box: every continuous parameter in log scale between the bounds of
 :data:`SEARCH`, the latency as a continuous coordinate rounded to whole ticks; at the end every
-latency in 0..``--max-latency`` is tried at the optimum (the objective is flat in between),
+latency in 0..``--max-latency`` is tried at the optimum (the objective is flat in between; a
+CMA-ES run that stalls is first restarted with twice the population while the budget lasts),
 then a coordinate search polishes the optimum (the objective has kinks where CMA-ES's last steps
 can stop short).
 
@@ -591,7 +593,7 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
             "optimizer": f"CMA-ES (cma {cma.__version__})",
             "fitted": list(c.names),
             "objective": "mean distance between simulated and tracked core positions at the 5 Hz samples (m)"
-            + ("" if c.window_s is None else f", displacements within windows of {c.window_s:g} s"),
+            + ("" if c.window_s is None else f", displacements within windows of {c.window_s:g} s, median per run"),
             "window_s": c.window_s,
             "trajectory_error_before_m": c.error_before_m,
             "trajectory_error_after_m": c.error_after_m,

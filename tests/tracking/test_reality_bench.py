@@ -18,6 +18,7 @@ budget stops at a friction of 1.40 and cuts the gap by 36 % (docs/physics.md mea
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -70,3 +71,16 @@ def test_fit_recovers_the_hidden_physics_and_closes_the_gap(reality):
     # the true physics (the gecko's 6 s runs: docs/physics.md), as much as the true physics removes
     assert v.gap_cut is not None and v.hidden_gap_cut is not None, table
     assert v.gap_cut >= min(MIN_GAP_CUT, v.hidden_gap_cut), table
+
+
+def test_runs_without_video_are_the_hidden_physics_exactly(tmp_path):
+    from sim.calibrate import Objective, run_groups
+    from tracking.twin.reality_bench import simulate_runs
+
+    robot = load_robot(robot_file("spider"))
+    physics = simulate_runs([robot], tmp_path, runs=2, duration_s=2.0, variation=0.0)
+    assert physics == [HIDDEN, HIDDEN]
+    groups = run_groups([robot], [tmp_path], ("flat",))
+    assert [len(g.runs) for g in groups] == [2]
+    objective = Objective(groups, shifts_s=(0.0,), window_s=1.0)
+    assert objective([HIDDEN])[0] < 1e-9 < objective([replace(HIDDEN, control_latency_ticks=0)])[0]

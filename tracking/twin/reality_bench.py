@@ -14,8 +14,11 @@ floor calibrated from the video (:mod:`tracking.floor_calibration`) and tracked 
 It prints the hidden against the recovered parameters with the tolerances of
 :data:`TOLERANCES`, the trajectory errors and the fitness gap per robot, and the share of the
 gap calibration removes (the issue asks for at least 70 %). The full run (three example robots,
-ten 24 s runs each, 1280 x 720 at 30 fps) takes about an hour on two busy cores: run it niced
-in the background. ``--quick`` is the small version the tests use.
+ten 24 s runs each, 1280 x 720 at 30 fps) takes well over an hour on two busy cores (about 4-5 min
+of recording a run at 30 fps on 2 workers under load, docs/performance.md): run it niced
+in the background. ``--quick`` is the small version the tests use. ``--no-video`` writes the same
+runs straight from the simulation (no video, no tracker) and fits those: a diagnostic of the fit
+alone, minutes instead of hours.
 """
 
 from __future__ import annotations
@@ -223,6 +226,58 @@ def record_runs(
     return [t.physics for t in tasks]
 
 
+def simulate_runs(
+    robots: Sequence[Robot],
+    out: Path,
+    *,
+    hidden: PhysicalParameters = HIDDEN,
+    runs: int = 10,
+    duration_s: float = 24.0,
+    targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
+    variation: float = RUN_VARIATION,
+    seed: int = 0,
+) -> list[PhysicalParameters]:
+    """The runs of :func:`record_runs` (the same physics per run, drawn from the same seed)
+    written straight from the simulation, without video or tracker: ``out/<robot id>/flat/runNN/``
+    in ``tracking.track``'s format, t = 0 at the controller's first tick (fit with ``--align
+    none``). A diagnostic of the fit alone (``--no-video``): the tracker's own error, 0.1-0.3 mm
+    on the twin's runs (docs/physics.md), is left out. Returns each run's physics."""
+    import json
+
+    from shared_cpg import point_navigation_fitness, robot_sha256
+    from sim.evaluator import Protocol, evaluate
+
+    rng = np.random.default_rng(seed)
+    physics = []
+    targets = tuple(tuple(t) for t in targets)
+    for robot in robots:
+        for k in range(runs):
+            f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
+            (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))  # record_runs' start
+            p = replace(
+                hidden,
+                sliding_friction=hidden.sliding_friction * f,
+                servo_effort_nm=hidden.servo_effort_nm * e,
+                servo_speed_rad_s=hidden.servo_speed_rad_s * s,
+            )
+            physics.append(p)
+            path = np.asarray(
+                evaluate(robot, protocol=Protocol(duration_s, targets), physics=settings_with(p)).trajectory
+            )
+            folder = out / robot.id / "flat" / f"run{k + 1:02d}"
+            folder.mkdir(parents=True, exist_ok=False)
+            lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
+            lines += [f"{t:.1f},{x},{y},0,{x},{y},0,0" for t, x, y in path[:, :3]]
+            (folder / "trajectory.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+            score = point_navigation_fitness([(x, y) for x, y in path[:, 1:3]], targets)
+            doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness,
+                   "targets_reached": score.targets_reached, "targets": [list(t) for t in targets],
+                   "duration_s": duration_s, "robot_id": robot.id, "terrain": "flat",
+                   "robot_sha256": robot_sha256(robot), "source": "tracking.twin.reality_bench --no-video"}  # fmt: skip
+            (folder / "fitness.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    return physics
+
+
 @dataclass(frozen=True)
 class Validation:
     """What the benchmark measured."""
@@ -369,6 +424,12 @@ def main(argv: list[str] | None = None) -> int:
         default=WINDOW_S,
         help=f"seconds per window of the fit's objective; 0: whole runs (default {WINDOW_S:g})",
     )
+    parser.add_argument(
+        "--no-video",
+        action="store_true",
+        help="write the runs straight from the simulation (no video, no tracker) and fit them with --align none: "
+        "a diagnostic of the fit alone",
+    )
     parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
     args = parser.parse_args(argv)
     try:
@@ -393,13 +454,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with process_pool(args.workers) as pool:
             executor = pool if args.workers > 1 else None
-            if not (out / "runs" / "floor.json").exists():
+            if args.no_video:
+                if not (out / "simulated").exists():
+                    simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration)
+            elif not (out / "runs" / "floor.json").exists():
                 record_runs(
                     robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
                     image_size=size, synchronized=out / "synchronized", progress=say,
                 )  # fmt: skip
             recorded = time.perf_counter()
-            fits = [("none", "synchronized"), ("motion", "runs")]
+            fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
             for align, folder in [f for f in fits if args.align in ("both", f[0])]:
                 say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
                 v = validate(
@@ -417,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
             shutil.rmtree(out, ignore_errors=True)
     print(
         f"tracking.twin.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
-        f"({args.fps:g} fps {args.size} twin videos) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
+        f"({'simulated, no video' if args.no_video else f'{args.fps:g} fps {args.size} twin videos'}) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
         f"{args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {time.perf_counter() - recorded:.0f} s "
         f"on {args.workers} worker(s)"
     )
@@ -425,6 +489,10 @@ def main(argv: list[str] | None = None) -> int:
         "motion": "runs tracked from the first motion (tracking.track --start motion; sim.calibrate --align motion)",
         "none": "the same runs tracked from the controller's first tick (synchronised start; --align none)",
     }
+    if args.no_video:
+        titles["none"] = (
+            "the runs written straight from the simulation (--no-video: no video, no tracker; --align none)"
+        )
     for align, v in validations.items():
         print(f"\n== {titles[align]}: {v.calibration.evaluations} parameter sets simulated")
         for line in report(v):
