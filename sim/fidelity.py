@@ -115,20 +115,20 @@ def candidates() -> tuple[Candidate, ...]:
         # steps between the passing 1 ms and the failing 2 ms, and a looser Newton tolerance.
         Candidate(
             "1.67 ms (30 steps per tick), no islands, no frame contacts", at(0.05 / 30, **cheap), terrains=("rugged",)
-        ),  # fmt: skip
+        ),
         Candidate(
             "1 ms, no islands, no frame contacts, ccd tolerance 1e-4, 10 iterations",
             at(0.001, **cheap, ccd_tolerance=1e-4, ccd_iterations=10),
             terrains=("rugged",),
-        ),  # fmt: skip
+        ),
         Candidate(
             "1.25 ms (40 steps per tick), no islands, no frame contacts", at(0.05 / 40, **cheap), terrains=("rugged",)
-        ),  # fmt: skip
+        ),
         Candidate(
             "1 ms, no islands, no frame contacts, Newton tolerance 1e-5",
             at(0.001, **cheap, tolerance=1e-5),
             terrains=("rugged",),
-        ),  # fmt: skip
+        ),
     )
 
 
