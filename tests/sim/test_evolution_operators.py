@@ -37,7 +37,7 @@ from sim.evolution import (
     select_survivors,
     stream,
 )
-from sim.evolution.streams import INIT
+from sim.evolution.streams import INIT, PHYSICS, RELEARN_PHYSICS
 from sim.model import PhysicsSettings
 from sim.morphology import descriptors
 from sim.revde import RevDEParameters
@@ -756,3 +756,29 @@ def test_a_run_with_an_executor_evaluates_there_and_stores_the_same(tmp_path, kn
     assert executor.submitted > 0
     strip = lambda tables: {k: v for k, v in tables.items() if k != "runs"}  # noqa: E731 (runs: timestamps)
     assert strip(_tables(connection)) == strip(_tables(serial))
+
+
+@pytest.mark.loop
+def test_a_randomized_run_draws_every_learner_s_physics_from_its_own_stream(tmp_path, recorded):
+    config = dataclasses.replace(LOOP, population_size=3, offspring_size=2, generations=2,
+                                 learning=RevDEParameters(population_size=3, iterations=1))  # fmt: skip
+    randomization = Randomization(spread=0.3)
+    connection = storage.connect(tmp_path / "randomized.sqlite", create=True)
+    Run(connection, system="lamarckian", env="flat_2", run_id=0, seed=SEED, config=config,
+        randomization=randomization).run()  # fmt: skip
+    around = parameters_of(config.physics)
+    budget = config.learning.budget
+
+    def draws(generation, slot, purpose, kind):
+        rng = stream(SEED, "flat_2", 0, generation, slot, purpose)
+        return [settings_with(randomization.draw(around, rng), config.physics).for_terrain(kind) for _ in range(budget)]
+
+    # births: slot k of generation g draws from (g, k, PHYSICS); survivors re-learning at the
+    # change to rugged from (1, robot id, RELEARN_PHYSICS)
+    expected = [p for slot in range(3) for p in draws(0, slot, PHYSICS, "flat")]
+    expected += [p for slot in range(2) for p in draws(1, slot, PHYSICS, "rugged")]
+    survivors = [p["robot_id"] for p in storage.population(connection, 0, 1) if p["role"] == "survivor"]
+    expected += [p for robot_id in survivors for p in draws(1, robot_id, RELEARN_PHYSICS, "rugged")]
+    bodies = [storage.robot(connection, 0, r["robot_id"])["n_hinges"] for r in storage.robots(connection, 0)]
+    assert all(bodies)  # every learner assesses its whole budget (no body without hinges here)
+    assert sorted(map(repr, (physics for _, _, physics, _, _ in recorded))) == sorted(map(repr, expected))
