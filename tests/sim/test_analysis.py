@@ -383,3 +383,13 @@ def test_cosine_similarity_of_small_arrays():
 def test_an_empty_side_gives_nan_without_warnings():
     assert math.isnan(ratio_of_means([], [1.0])) and math.isnan(ratio_of_means([1.0], []))
     assert math.isnan(analysis.vargha_delaney_a([], [1.0])) and math.isnan(analysis.vargha_delaney_a([1.0], []))
+
+
+def test_the_smallest_samples_each_test_accepts():
+    # Mann-Whitney: one value a side is enough; Welch: two a side.
+    r = compare_systems([1.0], [2.0, 3.0])
+    expected = stats.mannwhitneyu([1.0], [2.0, 3.0], alternative="two-sided")
+    assert (r.statistic, r.p_value) == (float(expected.statistic), float(expected.pvalue)) and r.statistic == 0.0
+    r = compare_systems([1.0, 2.0], [3.0, 5.0], test="welch")
+    expected = stats.ttest_ind([1.0, 2.0], [3.0, 5.0], equal_var=False)
+    assert (r.statistic, r.p_value) == (float(expected.statistic), float(expected.pvalue)) and r.p_value > 0
