@@ -564,7 +564,7 @@ def test_domain_randomization_draws_each_assessment_s_physics_from_the_job_s_str
             [job], terrain=Terrain("flat"), config=config, randomization=randomization, executor=executor
         )
     assert executor.submitted == config.learning.budget  # randomized assessments run on the executor too
-    assert {hz for *_, hz in recorded} == {10.0}
+    assert {hz for *_, hz in recorded} == {10.0} and {protocol for _, protocol, *_ in recorded} == {config.protocol}
     replay = np.random.default_rng(99)
     around = parameters_of(config.physics)
     expected = [settings_with(randomization.draw(around, replay), config.physics).for_terrain("flat") for _ in recorded]
