@@ -37,7 +37,7 @@ from sim.evolution import (
     select_survivors,
     stream,
 )
-from sim.evolution.streams import INIT, PHYSICS, RELEARN_PHYSICS
+from sim.evolution.streams import INIT, PHYSICS, RELEARN_PHYSICS, SELECT
 from sim.model import PhysicsSettings
 from sim.morphology import descriptors
 from sim.revde import RevDEParameters
@@ -621,7 +621,7 @@ def _outcome_of(brain_genotype, body_document, kind):
 @pytest.mark.loop
 def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landscape):
     reports, counted = [], []
-    config = dataclasses.replace(LOOP, initial_brain_scale=0.5, terrain_seed=7, control_hz=10.0,
+    config = dataclasses.replace(LOOP, initial_brain_scale=0.5, terrain_seed=7, control_hz=10.0, tournament_size=3,
                                  neat=NeatParameters(initial_mutations=3, add_connection=0.5))  # fmt: skip
     connection = storage.connect(tmp_path / "run.sqlite", create=True)
     run = Run(connection, system="lamarckian", env="flat_2", run_id=3, seed=SEED, config=config,
@@ -638,6 +638,17 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
         born = storage.robot(connection, 3, slot)
         assert born["generation"] == 0 and genotype_from_dict(born["body_genotype"]) == body
         np.testing.assert_array_equal(born["brain_inherited"], brain)
+    # Later generations: the parents are the tournaments of the generation's SELECT stream, with
+    # the config's tournament size, over the population before it (ordered by robot id).
+    for g in range(1, config.generations):
+        before = [
+            member(p["robot_id"], p["fitness_after"])
+            for p in sorted(storage.population(connection, 3, g - 1), key=lambda p: p["robot_id"])
+        ]
+        pairs = select_parents(before, stream(SEED, "flat_2", 3, g, 0, SELECT), count=config.offspring_size,
+                               tournament_size=3)  # fmt: skip
+        born = sorted((r for r in storage.robots(connection, 3) if r["generation"] == g), key=lambda r: r["robot_id"])
+        assert [(r["parent1_id"], r["parent2_id"]) for r in born] == [(a.robot_id, b.robot_id) for a, b in pairs]
     schedule = terrain_schedule("flat_2", config.generations)
     (row,) = storage.runs(connection)
     assert (row["run_id"], row["system"], row["env"], row["seed"]) == (3, "lamarckian", "flat_2", SEED)
