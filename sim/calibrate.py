@@ -94,16 +94,26 @@ ALIGNMENTS = {"motion": SHIFTS_S, "none": (0.0,)}
 #: Window of the objective (s; None: the whole run). One second is about one gait cycle of the
 #: example robots; docs/physics.md compares it with the whole run and other lengths.
 WINDOW_S = 1.0
-#: Identifiability: a parameter changed by this factor ...
+#: Identifiability (the criterion of docs/physics.md, stated before it was applied to the
+#: benchmark). A continuous parameter moved alone from the optimum by this factor, up and down
+#: (the latency: one tick either way) ...
 PROBE_FACTOR = 1.25
-#: ... must change the trajectory error by at least this fraction ...
+#: ... must raise the objective in each direction by at least this fraction ...
 MIN_SENSITIVITY = 0.02
-#: ... and its bootstrap estimates must spread by less than this (relative standard deviation).
-MAX_BOOTSTRAP_CV = 0.25
+#: ... and by more than the run-to-run noise of that rise: this many standard errors of it (each
+#: run's own error difference, combined over robots as the objective combines them; near a
+#: minimum the rise grows with the square of the move, so one standard error at 25 % means the
+#: optimum's own standard deviation is about 12 %) ...; and its uncertainty (the larger of the
+#: bootstrap deviation and the curvature estimate) must be at most this fraction of its value,
+#: so that two standard deviations stay within the probe's 25 % ...
+MIN_RISE_SIGMAS = 1.0
+MAX_RELATIVE_UNCERTAINTY = 0.125
+#: ... (the latency: its bootstrap estimates spread by at most this many ticks).
 MAX_LATENCY_STD_TICKS = 0.5
-#: CMA-ES step of a bootstrap refit (search coordinates run 0-10): a local search around the
-#: optimum, about a factor 1.1 in friction.
-BOOTSTRAP_SIGMA = 0.5
+#: Step of a bootstrap refit, relative to each parameter's value: a local search from the
+#: optimum (a short CMA-ES, or a grid of this spacing for a single parameter). A spread below
+#: it is not resolved and is reported as a bound, "< step x value".
+BOOTSTRAP_STEP = 0.03
 #: A CMA-ES run whose best error improved by less than this fraction in this many generations
 #: has stalled (in a local minimum of the rough objective): it is restarted with twice the
 #: population (IPOP), if the budget leaves at least two stall periods for the new run.
@@ -421,20 +431,196 @@ def polish(
     return best, error
 
 
-def sensitivity(objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int) -> dict:
-    """Per parameter: the smallest relative increase of the error when it is moved by
-    :data:`PROBE_FACTOR` either way (the latency: one tick)."""
-    f0 = objective([best])[0]
+def local_refit(
+    objective: Objective,
+    space: Space,
+    *,
+    start: PhysicalParameters,
+    budget: int,
+    seed: int,
+    weights: Sequence[np.ndarray] | None = None,
+    progress: Callable[..., None] | None = None,
+) -> PhysicalParameters:
+    """A bootstrap refit: the minimum of the (resampled) objective near ``start``, resolved to
+    about :data:`BOOTSTRAP_STEP` of each value. One continuous parameter: a grid of that spacing
+    centred on ``start`` and the vertex of the parabola through its best point and neighbours;
+    several: CMA-ES from ``start`` with that step per coordinate, the estimate being its final
+    mean (not its best sample, which in a short run is mostly ``start`` itself). Then every
+    latency is tried at the estimate."""
+    import cma
+
+    continuous = [n for n in space.names if n != LATENCY]
+    if not continuous:
+        return _best_latency(objective, space, start, weights)[0]
+    steps = np.array(
+        [
+            10.0 * math.log1p(BOOTSTRAP_STEP) / math.log(SEARCH[n][1] / SEARCH[n][0]) if n != LATENCY else 1e-6
+            for n in space.names
+        ]
+    )
+    z0 = space.encode(start)
+    if len(continuous) == 1:
+        i = space.names.index(continuous[0])
+        half = max((budget - 1) // 2, 1)
+        ks = np.arange(-half, half + 1)
+        zs = [z0 + np.eye(len(z0))[i] * k * steps[i] for k in ks]
+        errors = np.array(objective([space.decode(z) for z in zs], weights))
+        j = int(np.argmin(errors))
+        offset = 0.0
+        if 0 < j < len(ks) - 1:  # the parabola's vertex, within one step of the best point
+            left, mid, right = errors[j - 1 : j + 2]
+            curvature = left + right - 2 * mid
+            if curvature > 0:
+                offset = float(np.clip(0.5 * (left - right) / curvature, -1.0, 1.0))
+        z = zs[j] + np.eye(len(z0))[i] * offset * steps[i]
+        if progress is not None:
+            progress(len(zs), float(errors[j]), space.decode(zs[j]), space.names)
+    else:
+        es = cma.CMAEvolutionStrategy(
+            z0.tolist(),
+            1.0,
+            {
+                "bounds": [0.0, 10.0],
+                "CMA_stds": steps.tolist(),
+                "maxfevals": budget,
+                "seed": seed + 1,
+                "verbose": -9,
+                "verb_log": 0,
+                "verb_disp": 0,
+            },
+        )
+        done = 0
+        while not es.stop() and done < budget:
+            zs = es.ask()
+            errors = objective([space.decode(z) for z in zs], weights)
+            es.tell(zs, errors)
+            done += len(zs)
+            if progress is not None:
+                k = int(np.argmin(errors))
+                progress(done, errors[k], space.decode(zs[k]), space.names)
+        z = np.asarray(es.result.xfavorite)
+    return _best_latency(objective, space, space.decode(z), weights)[0]
+
+
+@dataclass(frozen=True)
+class Probe:
+    """What moving one parameter alone from the optimum does to the objective.
+
+    ``rise``: the smallest relative rise of the objective over the moves (x and / by
+    :data:`PROBE_FACTOR`; the latency one tick either way). ``rise_sigmas``: the smallest rise
+    in units of its run-to-run standard error (nan: a robot with a single run, so no noise
+    estimate). ``curvature_sigma``: a one-standard-deviation uncertainty relative to the value
+    from the objective's curvature along the parameter (log scale) and the run-to-run standard
+    error of its slope (the vertex of the parabola through the probes moves by that much when
+    the runs are redrawn; inf: no upward curvature; nan: the latency)."""
+
+    rise: float
+    rise_sigmas: float
+    curvature_sigma: float
+
+
+def _combined(per_group: Sequence[np.ndarray]) -> tuple[float, float]:
+    """A per-run quantity combined as the objective combines errors (mean over a robot's runs,
+    then over robots), and the standard error of that combination over runs (nan when a robot
+    has a single run)."""
+    mean = float(np.mean([d.mean() for d in per_group]))
+    if any(len(d) < 2 for d in per_group):
+        return mean, math.nan
+    return mean, math.sqrt(sum(float(d.var(ddof=1)) / len(d) for d in per_group)) / len(per_group)
+
+
+def _sigmas(mean: float, se: float) -> float:
+    if not math.isfinite(se):
+        return math.nan
+    if se == 0:
+        return math.inf if mean > 0 else (0.0 if mean == 0 else -math.inf)
+    return mean / se
+
+
+def probe(
+    objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int
+) -> dict[str, Probe]:
+    """Per parameter, the objective around ``best`` (:class:`Probe`)."""
+    e0 = objective.run_errors([best])[0]
+    f0, _ = _combined(e0)
     out = {}
     for name in names:
         value = getattr(best, name)
         if name == LATENCY:
-            probes = [replace(best, **{name: v}) for v in (value - 1, value + 1) if 0 <= v <= max_latency]
+            moves = [replace(best, **{name: v}) for v in (value - 1, value + 1) if 0 <= v <= max_latency]
         else:
-            probes = [replace(best, **{name: value * PROBE_FACTOR}), replace(best, **{name: value / PROBE_FACTOR})]
-        rises = [(f - f0) / f0 if f0 > 0 else math.inf for f in objective(probes)]
-        out[name] = min(rises) if rises else 0.0
+            moves = [replace(best, **{name: value * PROBE_FACTOR}), replace(best, **{name: value / PROBE_FACTOR})]
+        if not moves:
+            out[name] = Probe(0.0, math.nan, math.nan)
+            continue
+        errors = objective.run_errors(moves)
+        rises, sigmas = [], []
+        for e in errors:
+            mean, se = _combined([a - b for a, b in zip(e, e0, strict=True)])
+            rises.append(mean / f0 if f0 > 0 else math.inf)
+            sigmas.append(_sigmas(mean, se))
+        curvature_sigma = math.nan
+        if name != LATENCY:
+            x = math.log(PROBE_FACTOR)
+            up, down = errors
+            fu, fd = _combined(up)[0], _combined(down)[0]
+            curvature = (fu + fd - 2 * f0) / x**2
+            _, slope_se = _combined([(u - d) / (2 * x) for u, d in zip(up, down, strict=True)])
+            if curvature <= 0:
+                curvature_sigma = math.inf
+            elif math.isfinite(slope_se):
+                curvature_sigma = math.expm1(slope_se / curvature)
+        out[name] = Probe(min(rises), min(sigmas), curvature_sigma)
     return out
+
+
+def sensitivity(objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int) -> dict:
+    """Per parameter: the smallest relative rise of the error when it is moved by
+    :data:`PROBE_FACTOR` either way (the latency: one tick); :func:`probe`'s ``rise``."""
+    return {n: p.rise for n, p in probe(objective, best, names, max_latency=max_latency).items()}
+
+
+def judge(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[bool, str]:
+    """The identifiability criterion (module constants, docs/physics.md): identified, and if not why."""
+    move = "one tick" if name == LATENCY else f"{100 * (PROBE_FACTOR - 1):.0f} %"
+    reasons = []
+    if p.rise < MIN_SENSITIVITY:
+        reasons.append(
+            f"moving it by {move} changes the trajectory error by {100 * p.rise:.1f} % (< {100 * MIN_SENSITIVITY:.0f} %)"
+        )
+    elif math.isfinite(p.rise_sigmas) and p.rise_sigmas < MIN_RISE_SIGMAS:
+        reasons.append(
+            f"moving it by {move} raises the trajectory error by {p.rise_sigmas:.1f} run-to-run standard errors "
+            f"(< {MIN_RISE_SIGMAS:g})"
+        )
+    if name == LATENCY:
+        if math.isfinite(bootstrap_std) and bootstrap_std > MAX_LATENCY_STD_TICKS:
+            reasons.append(f"its bootstrap estimates spread by {bootstrap_std:.2g} ticks (> {MAX_LATENCY_STD_TICKS})")
+    else:
+        spread = bootstrap_std / value if value > 0 and math.isfinite(bootstrap_std) else math.nan
+        wide = max((u for u in (spread, p.curvature_sigma) if not math.isnan(u)), default=math.nan)
+        if wide > MAX_RELATIVE_UNCERTAINTY:
+            which = "bootstrap" if spread >= p.curvature_sigma or math.isnan(p.curvature_sigma) else "curvature"
+            reasons.append(
+                f"its uncertainty ({which}) is {100 * wide:.0f} % of its value (> {100 * MAX_RELATIVE_UNCERTAINTY:.1f} %)"
+            )
+    return not reasons, ("not identified: " + "; ".join(reasons)) if reasons else ""
+
+
+def uncertainty_text(name: str, value: float, std: float) -> str:
+    """A bootstrap deviation as printed: a bound "<x" where it is below the refits' resolution."""
+    if not math.isfinite(std):
+        return "n/a"
+    if name == LATENCY:
+        return f"{std:.2g}"
+    resolution = BOOTSTRAP_STEP * abs(value)
+    return f"<{resolution:.2g}" if std < resolution else f"{std:.3g}"
+
+
+def curvature_text(value: float, relative: float) -> str:
+    if math.isnan(relative):
+        return "n/a"
+    return "inf" if math.isinf(relative) else f"{relative * abs(value):.3g}"
 
 
 @dataclass(frozen=True)
@@ -448,13 +634,16 @@ class Calibration:
     error_after_m: float
     group_errors_before_m: tuple[float, ...]
     group_errors_after_m: tuple[float, ...]
-    uncertainty: dict[str, float]
+    uncertainty: dict[str, float]  # the larger of bootstrap_std, the curvature's and the resolution
     bootstrap: tuple[PhysicalParameters, ...]
     sensitivity: dict[str, float]
     identified: dict[str, bool]
     notes: dict[str, str]
     evaluations: int
     window_s: float | None = WINDOW_S
+    bootstrap_std: dict[str, float] | None = None  # standard deviation of the bootstrap estimates
+    curvature: dict[str, float] | None = None  # curvature estimate, relative to the value
+    rise_sigmas: dict[str, float] | None = None  # Probe.rise_sigmas
 
 
 def calibrate(
@@ -514,53 +703,38 @@ def calibrate(
     estimates = []
     for b in range(bootstrap):
         weights = [np.bincount(rng.integers(len(g.runs), size=len(g.runs)), minlength=len(g.runs)) for g in groups]
-        estimate, _ = cma_fit(
-            objective,
-            space,
-            start=fitted,
-            budget=bootstrap_budget,
-            sigma=BOOTSTRAP_SIGMA,
-            seed=seed + 1 + b,
-            restarts=False,
-            weights=[w.astype(float) for w in weights],
-            progress=Progress(f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet),
+        estimates.append(
+            local_refit(
+                objective,
+                space,
+                start=fitted,
+                budget=bootstrap_budget,
+                seed=seed + 1 + b,
+                weights=[w.astype(float) for w in weights],
+                progress=Progress(f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet),
+            )
         )
-        estimate, _ = polish(
-            objective,
-            estimate,
-            names,
-            max_latency=max_latency,
-            rounds=polish_rounds,
-            weights=[w.astype(float) for w in weights],
-        )
-        estimates.append(estimate)
-    sens = sensitivity(objective, fitted, names, max_latency=max_latency)
+    probes = probe(objective, fitted, names, max_latency=max_latency)
+    sens = {n: pr.rise for n, pr in probes.items()}
     if align == "motion" and LATENCY in names and sens[LATENCY] < MIN_SENSITIVITY and not quiet:
         stream.write(
             "sim.calibrate: with runs started at the first motion, latency only shows in the steering; "
             "a synchronised start (--align none) also shows it in the start\n"
         )
-    uncertainty, identified, notes = {}, {}, {}
+    uncertainty, bootstrap_std, identified, notes = {}, {}, {}, {}
     for name in names:
         values = np.array([getattr(e, name) for e in estimates], dtype=float)
-        std = float(values.std(ddof=1)) if len(values) > 1 else float("nan")
-        uncertainty[name] = std
+        std = float(values.std(ddof=1)) if len(values) > 1 else math.nan
         value = float(getattr(fitted, name))
-        flat = sens[name] < MIN_SENSITIVITY
+        bootstrap_std[name] = std
         if name == LATENCY:
-            spread = math.isfinite(std) and std > MAX_LATENCY_STD_TICKS
+            uncertainty[name] = std
         else:
-            spread = math.isfinite(std) and value > 0 and std / value > MAX_BOOTSTRAP_CV
-        identified[name] = not (flat or spread)
-        if flat:
-            notes[name] = (
-                f"not identified: moving it by {'one tick' if name == LATENCY else '25 %'} changes the trajectory "
-                f"error by {100 * sens[name]:.1f} % (< {100 * MIN_SENSITIVITY:.0f} %)"
-            )
-        elif spread:
-            notes[name] = "not identified: its bootstrap estimates spread by more than " + (
-                f"{MAX_LATENCY_STD_TICKS} tick" if name == LATENCY else f"{100 * MAX_BOOTSTRAP_CV:.0f} %"
-            )
+            parts = [std, probes[name].curvature_sigma * abs(value), BOOTSTRAP_STEP * abs(value)]
+            uncertainty[name] = max(u for u in parts if not math.isnan(u))
+        identified[name], note = judge(name, value, probes[name], std)
+        if note:
+            notes[name] = note
     after = objective.run_errors([fitted])[0]
     return Calibration(
         start,
@@ -577,6 +751,9 @@ def calibrate(
         notes,
         objective.evaluations,
         window_s,
+        bootstrap_std,
+        {n: pr.curvature_sigma for n, pr in probes.items()},
+        {n: pr.rise_sigmas for n, pr in probes.items()},
     )
 
 
@@ -607,7 +784,12 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
                 }
                 for g, b, a in zip(groups, c.group_errors_before_m, c.group_errors_after_m, strict=True)
             ],
-            "sensitivity": {n: v if math.isfinite(v) else None for n, v in c.sensitivity.items()},
+            "uncertainty": "the larger of the bootstrap deviation, the curvature estimate and the bootstrap "
+            f"refits' resolution ({100 * BOOTSTRAP_STEP:g} % of the value); the latency: the bootstrap deviation",
+            "bootstrap_std": _finite(c.bootstrap_std),
+            "curvature_sigma_relative": _finite(c.curvature),
+            "sensitivity": _finite(c.sensitivity),
+            "rise_sigmas": _finite(c.rise_sigmas),
             "notes": c.notes,
             "bootstrap": [{n: getattr(e, n) for n in c.names} for e in c.bootstrap],
             "evaluations": c.evaluations,
@@ -616,17 +798,22 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
     )
 
 
+def _finite(values: dict[str, float] | None) -> dict[str, float | None]:
+    return {n: v if math.isfinite(v) else None for n, v in (values or {}).items()}
+
+
 def report_lines(c: Calibration) -> list[str]:
     """The table the command prints: each parameter, start, fit, uncertainty, identified."""
-    lines = [f"{'parameter':<24}{'start':>10}{'fitted':>12}{'+- (bootstrap)':>16}  identified"]
+    lines = [f"{'parameter':<24}{'start':>10}{'fitted':>12}{'+- bootstrap':>14}{'+- curvature':>14}  identified"]
     for name in NAMES:
         start, value = getattr(c.start, name), getattr(c.fitted, name)
         if name not in c.names:
-            lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{'(not fitted)':>16}")
+            lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{'(not fitted)':>14}")
             continue
-        std = c.uncertainty.get(name, float("nan"))
+        boot = uncertainty_text(name, value, (c.bootstrap_std or {}).get(name, math.nan))
+        curv = curvature_text(value, (c.curvature or {}).get(name, math.nan))
         ident = "yes" if c.identified[name] else c.notes.get(name, "no")
-        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{std:>16.3g}  {ident}")
+        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{boot:>14}{curv:>14}  {ident}")
     what = "whole runs" if c.window_s is None else f"{c.window_s:g} s windows"
     lines.append(
         f"trajectory error ({what}, mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "

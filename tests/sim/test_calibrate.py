@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -122,6 +123,72 @@ def test_a_parameter_the_runs_do_not_constrain_is_reported(runs):
     assert steep["sliding_friction"] > calibrate.MIN_SENSITIVITY
     # the spider's servos are mostly torque-saturated: the damping barely matters
     assert flat["servo_kd"] < steep["sliding_friction"]
+
+
+@pytest.fixture(scope="module")
+def varied(tmp_path_factory) -> Path:
+    """Five 'real' runs of the spider that differ as real runs do: each run's friction, torque
+    and speed are the hidden ones times 1 + U(-3 %, 3 %) (as tracking.twin.reality_bench does)."""
+    root = tmp_path_factory.mktemp("varied")
+    robot = load_robot(SPIDER)
+    rng = np.random.default_rng(0)
+    for k in range(5):
+        f, e, s = 1 + 0.03 * rng.uniform(-1, 1, 3)
+        p = replace(HIDDEN, sliding_friction=0.5 * f, servo_effort_nm=HIDDEN.servo_effort_nm * e,
+                    servo_speed_rad_s=HIDDEN.servo_speed_rad_s * s)  # fmt: skip
+        sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(p))
+        _write_run(root / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory, shift_s=0.2 + 0.05 * k)
+    return root
+
+
+def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
+    """The friction, which the five runs pin down, is identified with an uncertainty that is
+    neither zero nor wide; fitted jointly with it, the servo damping, whose effect on these runs
+    is within their run-to-run noise, is reported not identified."""
+    groups = calibrate.run_groups([load_robot(SPIDER)], [varied], None)
+    alone = calibrate.calibrate(
+        groups, names=("sliding_friction",), budget=16, bootstrap=3, bootstrap_budget=7, quiet=True
+    )
+    value = alone.fitted.sliding_friction
+    assert value == pytest.approx(0.5, rel=0.15) and alone.identified["sliding_friction"], alone.notes
+    # the bootstrap refits resolve a few per cent: they move (no +-0), and the curvature agrees
+    assert 0 < alone.bootstrap_std["sliding_friction"] < calibrate.MAX_RELATIVE_UNCERTAINTY * value
+    assert 0 < alone.curvature["sliding_friction"] < calibrate.MAX_RELATIVE_UNCERTAINTY
+    assert alone.uncertainty["sliding_friction"] >= calibrate.BOOTSTRAP_STEP * value
+    line = next(x for x in calibrate.report_lines(alone) if x.startswith("sliding_friction"))
+    assert line.split()[3] != "0" and line.endswith("yes")
+    joint = calibrate.calibrate(
+        groups, names=("sliding_friction", "servo_kd"), budget=40, bootstrap=2, bootstrap_budget=9, quiet=True
+    )
+    assert not joint.identified["servo_kd"]
+    assert "run-to-run" in joint.notes["servo_kd"] or "uncertainty" in joint.notes["servo_kd"]
+
+
+@pytest.mark.parametrize(
+    ("name", "probe", "bootstrap_std", "identified", "reason"),
+    [
+        ("servo_kd", calibrate.Probe(0.30, 3.0, 0.05), 0.002, True, ""),
+        ("servo_kd", calibrate.Probe(0.01, 3.0, 0.05), 0.002, False, "< 2 %"),  # flat
+        ("servo_kd", calibrate.Probe(0.30, 0.8, 0.05), 0.002, False, "run-to-run"),  # within the runs' noise
+        ("servo_kd", calibrate.Probe(0.30, 3.0, 0.20), 0.002, False, "(curvature) is 20 %"),
+        ("servo_kd", calibrate.Probe(0.30, 3.0, math.inf), 0.002, False, "(curvature) is inf %"),
+        ("servo_kd", calibrate.Probe(0.30, 3.0, 0.05), 0.010, False, "(bootstrap) is 20 %"),
+        ("servo_kd", calibrate.Probe(0.30, math.nan, 0.05), math.nan, True, ""),  # one run: no noise estimate
+        ("control_latency_ticks", calibrate.Probe(0.30, 3.0, math.nan), 0.4, True, ""),
+        ("control_latency_ticks", calibrate.Probe(0.30, 3.0, math.nan), 0.7, False, "ticks"),
+        ("control_latency_ticks", calibrate.Probe(0.30, 0.5, math.nan), 0.0, False, "run-to-run"),
+    ],
+)
+def test_the_identifiability_criterion(name, probe, bootstrap_std, identified, reason):
+    ok, note = calibrate.judge(name, 0.05, probe, bootstrap_std)
+    assert ok is identified and reason in note and note.startswith("not identified" if reason else "")
+
+
+def test_a_spread_below_the_refits_resolution_is_printed_as_a_bound():
+    assert calibrate.uncertainty_text("sliding_friction", 0.5, 0.0) == "<0.015"
+    assert calibrate.uncertainty_text("sliding_friction", 0.5, 0.04) == "0.04"
+    assert calibrate.uncertainty_text("control_latency_ticks", 2, 0.0) == "0"  # a whole number: truly pinned
+    assert calibrate.curvature_text(0.5, math.inf) == "inf" and calibrate.curvature_text(2, math.nan) == "n/a"
 
 
 def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
