@@ -32,13 +32,23 @@ CMA-ES run that stalls is first restarted with twice the population while the bu
 then a coordinate search polishes the optimum (the objective has kinks where CMA-ES's last steps
 can stop short).
 
-Uncertainty: ``--bootstrap B`` refits B times on the runs resampled with replacement within
-each robot (starting from the optimum, ``--bootstrap-budget`` evaluations each); the standard
-deviation of the B estimates is each parameter's uncertainty. A parameter is reported as *not
-identified* when changing it by 25 % (the latency by one tick) changes the trajectory error by
-less than 2 % (the runs do not constrain it), or when its bootstrap estimates spread by more than
-25 % (the latency: by more than half a tick). Its fitted value is then written but should not be
-trusted, and ``identified`` in the file says so.
+Uncertainty, two estimates side by side. Bootstrap: ``--bootstrap B`` refits B times on the runs
+resampled with replacement within each robot, each refit a local search from the optimum that
+resolves :data:`BOOTSTRAP_STEP` (3 %) of each value (:func:`local_refit`: a short CMA-ES whose
+final mean is the estimate, or a fine grid for a single parameter; ``--bootstrap-budget``
+evaluations each); the standard deviation of the B estimates, printed as a bound "< 3 % of the
+value" where it is smaller than that. Curvature (no extra simulations): from the objective at
+the optimum and with the parameter alone x and / 1.25, the curvature along it (log scale) and
+the run-to-run standard error of its slope give the standard deviation of the parabola's vertex
+when the runs are redrawn (:class:`Probe`; one parameter at a time, so correlations between
+parameters are left out). The file's ``uncertainty`` is the larger of the two and the 3 %.
+
+Identifiability, a criterion stated before it was applied (:func:`judge`): a parameter is *not
+identified* when moving it alone by 25 % (the latency one tick) either way raises the trajectory
+error by less than 2 %, or by less than the run-to-run standard error of that rise (the runs
+cannot tell it from noise), or when its uncertainty exceeds 12.5 % of its value (two standard
+deviations wider than the 25 % probe; the latency: a bootstrap spread over half a tick). Its
+fitted value is then written but should not be trusted, and ``identified`` in the file says so.
 
 Runs are the folders of ``python -m tracking.track`` in ``sim.gap``'s layout:
 ``<real>/<robot id>/<terrain>/<run>/fitness.json``. The simulated terrain is
@@ -490,7 +500,7 @@ def local_refit(
             },
         )
         done = 0
-        while not es.stop() and done < budget:
+        while not es.stop() and (done == 0 or done + es.popsize <= budget):  # whole generations
             zs = es.ask()
             errors = objective([space.decode(z) for z in zs], weights)
             es.tell(zs, errors)

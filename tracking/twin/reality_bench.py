@@ -36,7 +36,7 @@ import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, workers
-from sim.calibrate import WINDOW_S
+from sim.calibrate import WINDOW_S, curvature_text, uncertainty_text
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -348,7 +348,8 @@ def validate(
 def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     c = v.calibration
     lines = [
-        f"{'parameter':<24}{'default':>9}{'hidden':>9}{'recovered':>11}{'+-':>8}{'tolerance':>11}  verdict",
+        f"{'parameter':<24}{'default':>9}{'hidden':>9}{'recovered':>11}{'+- boot':>9}{'+- curv':>9}{'tolerance':>11}"
+        "  verdict",
     ]
     default = PhysicalParameters()
     for name in NAMES:
@@ -357,12 +358,14 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
             lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{'not fitted':>11}")
             continue
         tol = f"{TOLERANCES[name]} tick" if name == "control_latency_ticks" else f"{100 * TOLERANCES[name]:.0f} %"
-        verdict = {True: "within", False: "OUTSIDE", None: "not identified (" + c.notes.get(name, "") + ")"}[
-            v.within[name]
-        ]
-        lines.append(
-            f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{c.uncertainty.get(name, float('nan')):>8.2g}{tol:>11}  {verdict}"
-        )
+        verdict = {
+            True: "within",
+            False: "OUTSIDE",
+            None: "not identified (" + c.notes.get(name, "").removeprefix("not identified: ") + ")",
+        }[v.within[name]]
+        boot = uncertainty_text(name, got, (c.bootstrap_std or {}).get(name, math.nan))
+        curv = curvature_text(got, (c.curvature or {}).get(name, math.nan))
+        lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{boot:>9}{curv:>9}{tol:>11}  {verdict}")
     what = "whole runs" if c.window_s is None else f"displacements in {c.window_s:g} s windows"
     lines.append(
         f"trajectory error (mean distance at the 5 Hz samples, {what}): {1000 * c.error_before_m:.1f} mm with the "
@@ -473,7 +476,12 @@ def main(argv: list[str] | None = None) -> int:
                 )  # fmt: skip
                 c = v.calibration
                 save_physics(
-                    PhysicsFile(c.fitted, dict(c.uncertainty), dict(c.identified)), out / f"physics-{folder}.json"
+                    PhysicsFile(
+                        c.fitted,
+                        {n: u for n, u in c.uncertainty.items() if math.isfinite(u)},
+                        dict(c.identified),
+                    ),
+                    out / f"physics-{folder}.json",
                 )
                 validations[align] = v
     finally:
