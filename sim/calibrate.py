@@ -550,10 +550,16 @@ def _sigmas(mean: float, se: float) -> float:
 def probe(
     objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int
 ) -> dict[str, Probe]:
-    """Per parameter, the objective around ``best`` (:class:`Probe`)."""
+    """Per parameter, the objective around ``best`` (:class:`Probe`). The curvature estimate is a
+    sandwich over the continuous parameters together: the Hessian H of the objective in log
+    scale (finite differences of :data:`PROBE_FACTOR`, one extra simulation per pair) and the
+    run-to-run covariance S of its gradient give the covariance H^-1 S H^-1 of the optimum, so a
+    parameter that trades off against another gets the wider, marginal deviation. A parameter
+    on a direction where the objective does not curve up gets inf."""
     e0 = objective.run_errors([best])[0]
     f0, _ = _combined(e0)
-    out = {}
+    x = math.log(PROBE_FACTOR)
+    out, slopes, up = {}, {}, {}
     for name in names:
         value = getattr(best, name)
         if name == LATENCY:
@@ -569,18 +575,40 @@ def probe(
             mean, se = _combined([a - b for a, b in zip(e, e0, strict=True)])
             rises.append(mean / f0 if f0 > 0 else math.inf)
             sigmas.append(_sigmas(mean, se))
-        curvature_sigma = math.nan
+        out[name] = Probe(min(rises), min(sigmas), math.nan)
         if name != LATENCY:
-            x = math.log(PROBE_FACTOR)
-            up, down = errors
-            fu, fd = _combined(up)[0], _combined(down)[0]
-            curvature = (fu + fd - 2 * f0) / x**2
-            _, slope_se = _combined([(u - d) / (2 * x) for u, d in zip(up, down, strict=True)])
-            if curvature <= 0:
-                curvature_sigma = math.inf
-            elif math.isfinite(slope_se):
-                curvature_sigma = math.expm1(slope_se / curvature)
-        out[name] = Probe(min(rises), min(sigmas), curvature_sigma)
+            slopes[name] = [(u - d) / (2 * x) for u, d in zip(errors[0], errors[1], strict=True)]
+            up[name] = (moves[0], _combined(errors[0])[0], _combined(errors[1])[0])
+    continuous = list(slopes)
+    if not continuous:
+        return out
+    n = len(continuous)
+    hessian = np.zeros((n, n))
+    for i, a in enumerate(continuous):
+        hessian[i, i] = (up[a][1] + up[a][2] - 2 * f0) / x**2
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    both = [
+        replace(up[continuous[i]][0], **{continuous[j]: getattr(up[continuous[j]][0], continuous[j])}) for i, j in pairs
+    ]
+    for (i, j), f in zip(pairs, objective(both), strict=True):
+        hessian[i, j] = hessian[j, i] = (f - up[continuous[i]][1] - up[continuous[j]][1] + f0) / x**2
+    # the gradient's covariance over runs, combined as the objective combines errors
+    groups = len(e0)
+    if any(len(e) < 2 for e in e0):
+        return out
+    cov = sum(
+        np.atleast_2d(np.cov(np.stack([slopes[a][g] for a in continuous]), ddof=1)) / len(e0[g]) for g in range(groups)
+    )
+    cov = cov / groups**2
+    values, vectors = np.linalg.eigh(hessian)
+    flat = values <= 1e-12 * max(abs(values).max(), 1e-300)
+    keep = vectors[:, ~flat]
+    inverse = keep @ np.diag(1.0 / values[~flat]) @ keep.T
+    sandwich = inverse @ cov @ inverse
+    for i, a in enumerate(continuous):
+        free = bool(flat.any()) and float(np.max(np.abs(vectors[i, flat]))) >= 0.3
+        sigma = math.inf if free else math.expm1(math.sqrt(max(float(sandwich[i, i]), 0.0)))
+        out[a] = replace(out[a], curvature_sigma=sigma)
     return out
 
 
