@@ -37,11 +37,12 @@ resampled with replacement within each robot, each refit a local search from the
 resolves :data:`BOOTSTRAP_STEP` (3 %) of each value (:func:`local_refit`: a short CMA-ES whose
 final mean is the estimate, or a fine grid for a single parameter; ``--bootstrap-budget``
 evaluations each); the standard deviation of the B estimates, printed as a bound "< 3 % of the
-value" where it is smaller than that. Curvature (no extra simulations): from the objective at
-the optimum and with the parameter alone x and / 1.25, the curvature along it (log scale) and
-the run-to-run standard error of its slope give the standard deviation of the parabola's vertex
-when the runs are redrawn (:class:`Probe`; one parameter at a time, so correlations between
-parameters are left out). The file's ``uncertainty`` is the larger of the two and the 3 %.
+value" where it is smaller than that. Curvature (:func:`probe`): the Hessian of the objective in
+log scale at the optimum (finite differences of 25 %: the identifiability probes plus one
+simulation per pair of parameters) and the run-to-run covariance of its gradient give the
+covariance of the optimum when the runs are redrawn (a sandwich estimate; each parameter's
+marginal deviation; inf along a direction where the objective does not curve up). The file's
+``uncertainty`` is the larger of the two and the 3 %.
 
 Identifiability, a criterion stated before it was applied (:func:`judge`): a parameter is *not
 identified* when moving it alone by 25 % (the latency one tick) either way raises the trajectory

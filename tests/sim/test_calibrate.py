@@ -162,6 +162,9 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     )
     assert not joint.identified["servo_kd"]
     assert "run-to-run" in joint.notes["servo_kd"] or "uncertainty" in joint.notes["servo_kd"]
+    # on these runs a lower damping trades off against the friction (a ridge of the objective):
+    # the sandwich over both, unlike each parameter's curvature alone, has no bound for either
+    assert math.isinf(joint.curvature["servo_kd"]) and math.isinf(joint.curvature["sliding_friction"])
 
 
 @pytest.mark.parametrize(
