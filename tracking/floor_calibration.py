@@ -43,7 +43,7 @@ from .calibration_files import (
 )
 from .detect import detect_tags, make_detector
 from .geometry import pixels_to_floor, undistort_pixels
-from .live import DEFAULT_PORT, FloorScenes, LiveView, ViewError
+from .live import FloorScenes, LiveView, ViewError, add_view_options
 from .source import FrameSource, SourceError
 
 MIN_TAGS = 3
@@ -251,17 +251,8 @@ def main(argv: list[str] | None = None) -> int:
         default=10.0,
         help="refuse a fit worse than this (default 10 mm)",
     )
-    parser.add_argument(
-        "--view",
-        action="store_true",
-        help="serve a live view on http://127.0.0.1:PORT/ (the floor tags found, then the fitted floor); "
-        "with a camera, aim it there and press Enter to calibrate",
-    )
-    parser.add_argument(
-        "--view-port",
-        type=integer(0, 65535),
-        default=DEFAULT_PORT,
-        help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
+    add_view_options(
+        parser, "the floor tags found, then the fitted floor; with a camera, aim it there and press Enter to calibrate"
     )
     args = parser.parse_args(argv)
     try:

@@ -36,8 +36,23 @@ from typing import Any
 import cv2
 import numpy as np
 
+from shared_cpg.cli import integer
+
 DEFAULT_PORT = 8765
 HOST = "127.0.0.1"
+
+
+def add_view_options(parser: Any, shows: str) -> None:
+    """``--view`` and ``--view-port``, the same for every command with a live view; ``shows`` says
+    what the page shows (and anything else ``--view`` changes)."""
+    parser.add_argument("--view", action="store_true", help=f"serve a live view on http://{HOST}:PORT/ ({shows})")
+    parser.add_argument(
+        "--view-port",
+        type=integer(0, 65535),
+        default=DEFAULT_PORT,
+        help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
+    )
+
 
 #: BGR colours of the overlay (the page's legend uses the same ones).
 COLOURS = {

@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
-from shared_cpg.cli import OneLineParser, integer, number, output_path
+from shared_cpg.cli import OneLineParser, number, output_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import SAMPLE_HZ
@@ -62,7 +62,7 @@ from tracking.calibration_files import (
 from tracking.geometry import plane_homography, rays_to_plane, undistort_normalized
 
 from .detect import RegionTracker, TagDetection
-from .live import DEFAULT_PORT, LiveView, TrackingScenes, TrackMoment, ViewError
+from .live import LiveView, TrackingScenes, TrackMoment, ViewError, add_view_options
 from .robot_tag import COMMAND as ROBOT_TAG_COMMAND
 from .robot_tag import RobotTagError, load_robot_tag
 from .run_files import write_outputs
@@ -499,17 +499,8 @@ def main(argv: list[str] | None = None) -> int:
         default="motion",
         help="when the run starts: first motion (default), Enter key, or now",
     )
-    parser.add_argument(
-        "--view",
-        action="store_true",
-        help="serve a live view on http://127.0.0.1:PORT/ (camera image, tags, targets, trajectory, status); "
-        "a video file then plays at its frame rate",
-    )
-    parser.add_argument(
-        "--view-port",
-        type=integer(0, 65535),
-        default=DEFAULT_PORT,
-        help=f"port of the live view (default {DEFAULT_PORT}; 0: any free one)",
+    add_view_options(
+        parser, "camera image, tags, targets, trajectory, status; a video file then plays at its frame rate"
     )
     args = parser.parse_args(argv)
     for option, value, what in (
