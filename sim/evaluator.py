@@ -463,12 +463,7 @@ class BodyEvaluator:
             ValueError: when the brain does not fit the body, or the protocol's duration,
                 control period and sampling do not divide into whole ticks and steps.
         """
-        if len(brain.hinge_weights) != len(self.sides):
-            raise ValueError(
-                f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}"
-            )
-        plan = schedule(self.protocol, control_hz=control_hz, timestep_s=self.physics.timestep_s)
-        outputs = cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks)
+        plan, (outputs,) = self._plan_and_outputs([brain], control_hz)
         mujoco.mj_resetData(self.model, self.data)
         return run_closed_loop(
             self.model,
@@ -481,18 +476,23 @@ class BodyEvaluator:
             latency_ticks=self.physics.latency_ticks,
         )
 
-    def evaluate_many(
-        self, brains: Sequence[BrainParameters], *, control_hz: float = 20.0, nthread: int = 0
-    ) -> list[EvaluationResult]:
-        """Evaluate many brains at once on ``nthread`` threads (0: all cores) with
-        ``mujoco.batch``; the same results as :meth:`evaluate` one by one, bit for bit."""
+    def _plan_and_outputs(self, brains: Sequence[BrainParameters], control_hz: float):
+        """The tick schedule and each brain's CPG outputs; a brain with the wrong number of hinge
+        weights for this body is refused before any work."""
         for brain in brains:
             if len(brain.hinge_weights) != len(self.sides):
                 raise ValueError(
                     f"brain: expected {len(self.sides)} hinge weights for this body, got {len(brain.hinge_weights)}"
                 )
         plan = schedule(self.protocol, control_hz=control_hz, timestep_s=self.physics.timestep_s)
-        outputs = [cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks) for brain in brains]
+        return plan, [cpg_outputs(brain, control_hz=control_hz, ticks=plan.ticks) for brain in brains]
+
+    def evaluate_many(
+        self, brains: Sequence[BrainParameters], *, control_hz: float = 20.0, nthread: int = 0
+    ) -> list[EvaluationResult]:
+        """Evaluate many brains at once on ``nthread`` threads (0: all cores) with
+        ``mujoco.batch``; the same results as :meth:`evaluate` one by one, bit for bit."""
+        plan, outputs = self._plan_and_outputs(brains, control_hz)
         if not outputs:
             return []
         return run_closed_loop_batch(
