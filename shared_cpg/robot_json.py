@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .body import BodyError, ModuleSpec, build_body
+from .body import Body, BodyError, ModuleSpec, build_body
 from .cpg import BrainParameters, Connection, neighbour_pairs
 from .files import write_text_atomic
 from .robot import DEFAULT_CONTROL_HZ, Robot
@@ -38,8 +38,13 @@ class RobotFileError(DataFileError):
     """A robot description that cannot be used; the message is one line."""
 
 
-def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
-    """Validate a parsed ``robot.json`` document and build the :class:`Robot`."""
+def robot_from_dict(data: Any, *, source: str = "<robot>", body: Body | None = None) -> Robot:
+    """Validate a parsed ``robot.json`` document and build the :class:`Robot`.
+
+    ``body``: the :class:`Body` that ``data["body"]`` builds, where the caller built it before
+    from the same document (sim.parallel keeps one per body document and worker); its modules
+    are then not read and placed again. The rest of the document is read as always.
+    """
     r = FieldReader(source, RobotFileError)
     # Format and version first: a file from a newer toolkit should say so, not list its new fields.
     top = r.obj(data, "", required=("format", "version"))
@@ -61,42 +66,8 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
     if bad:
         raise r.fail(bad, "expected a finite number (robot.json is strict JSON)")
 
-    body_obj = r.obj(top["body"], "body", allowed={"modules"}, required=("modules",))
-    modules = r.array(body_obj["modules"], "body.modules")
-    specs = []
-    for i, m in enumerate(modules):
-        where = f"body.modules[{i}]"
-        r.obj(m, where, allowed=_MODULE_KEYS, required=("id", "type"))
-        module_type = r.string(m["type"], f"{where}.type")
-        is_core = module_type == "core"
-        parent = m.get("parent")
-        face = m.get("face")
-        if not is_core:
-            if "parent" not in m:
-                raise r.fail(f"{where}.parent", "missing required field")
-            parent = r.integer(parent, f"{where}.parent")
-            face = r.string(face, f"{where}.face") if "face" in m else None
-            if face is None:
-                raise r.fail(f"{where}.face", "missing required field")
-        elif parent is not None:
-            raise r.fail(f"{where}.parent", "expected no parent for the core")
-        elif face is not None:
-            raise r.fail(f"{where}.face", "expected no face for the core")
-        elif m.get("rotation", 0) != 0:
-            raise r.fail(f"{where}.rotation", "expected no rotation (or 0) for the core")
-        specs.append(
-            ModuleSpec(
-                id=r.integer(m["id"], f"{where}.id"),
-                type=module_type,
-                parent=parent,
-                face=face,
-                rotation=r.integer(m.get("rotation", 0), f"{where}.rotation"),
-            )
-        )
-    try:
-        body = build_body(specs)
-    except BodyError as error:
-        raise r.fail(error.field, error.message) from None
+    if body is None:
+        body = _body_from_dict(r, top["body"])
 
     brain_obj = r.obj(top["brain"], "brain", allowed={"type", "hinges", "connections"}, required=("type", "hinges"))
     if brain_obj["type"] != "cpg":
@@ -149,6 +120,46 @@ def robot_from_dict(data: Any, *, source: str = "<robot>") -> Robot:
         connections=tuple(Connection(a, b, coupling[(a, b)]) for a, b in sorted(coupling)),
     )
     return Robot(id=robot_id, body=body, brain=brain, control_hz=control_hz, meta=meta)
+
+
+def _body_from_dict(r: FieldReader, body_data: Any) -> Body:
+    """The body of a ``robot.json`` document (its ``body`` field), checked and placed."""
+    body_obj = r.obj(body_data, "body", allowed={"modules"}, required=("modules",))
+    modules = r.array(body_obj["modules"], "body.modules")
+    specs = []
+    for i, m in enumerate(modules):
+        where = f"body.modules[{i}]"
+        r.obj(m, where, allowed=_MODULE_KEYS, required=("id", "type"))
+        module_type = r.string(m["type"], f"{where}.type")
+        is_core = module_type == "core"
+        parent = m.get("parent")
+        face = m.get("face")
+        if not is_core:
+            if "parent" not in m:
+                raise r.fail(f"{where}.parent", "missing required field")
+            parent = r.integer(parent, f"{where}.parent")
+            face = r.string(face, f"{where}.face") if "face" in m else None
+            if face is None:
+                raise r.fail(f"{where}.face", "missing required field")
+        elif parent is not None:
+            raise r.fail(f"{where}.parent", "expected no parent for the core")
+        elif face is not None:
+            raise r.fail(f"{where}.face", "expected no face for the core")
+        elif m.get("rotation", 0) != 0:
+            raise r.fail(f"{where}.rotation", "expected no rotation (or 0) for the core")
+        specs.append(
+            ModuleSpec(
+                id=r.integer(m["id"], f"{where}.id"),
+                type=module_type,
+                parent=parent,
+                face=face,
+                rotation=r.integer(m.get("rotation", 0), f"{where}.rotation"),
+            )
+        )
+    try:
+        return build_body(specs)
+    except BodyError as error:
+        raise r.fail(error.field, error.message) from None
 
 
 def robot_to_dict(robot: Robot) -> dict[str, Any]:

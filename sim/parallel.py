@@ -4,8 +4,9 @@ What travels to a worker is plain data: the robot as its ``robot.json`` document
 the frozen :class:`~sim.terrain.Terrain`, :class:`~sim.evaluator.Protocol` and
 :class:`~sim.model.PhysicsSettings`; never a compiled model. Each worker process keeps a small
 cache of :class:`~sim.evaluator.BodyEvaluator` keyed by (body, terrain, protocol, physics), so
-the 280 evaluations of one RevDE run compile the body once per worker. Results come back as
-:class:`~sim.evaluator.EvaluationResult`, in the order of the jobs.
+the 280 evaluations of one RevDE run compile the body once per worker, and of placed bodies keyed
+by the body document, so they place it once (the rest of each document is read as always).
+Results come back as :class:`~sim.evaluator.EvaluationResult`, in the order of the jobs.
 
 Executors that work: ``None`` (in this process, one after the other), a
 ``ProcessPoolExecutor`` (:func:`process_pool`), and dask's ``Client(...).get_executor()`` on a
@@ -56,6 +57,26 @@ def _cache() -> OrderedDict:
     return cache
 
 
+def _bodies() -> OrderedDict:
+    bodies = getattr(_local, "bodies", None)
+    if bodies is None:
+        bodies = _local.bodies = OrderedDict()
+    return bodies
+
+
+def _robot(robot_document: dict) -> Robot:
+    """:func:`robot_from_dict`, with each body placed once per worker: RevDE's candidates share
+    their body, and placing it (pure Python) cost more than the rest of a job's bookkeeping."""
+    key = json.dumps(robot_document.get("body"), sort_keys=True)
+    bodies = _bodies()
+    robot = robot_from_dict(robot_document, source=f"<job {robot_document.get('id', '?')}>", body=bodies.get(key))
+    bodies[key] = robot.body
+    bodies.move_to_end(key)
+    while len(bodies) > CACHE_SIZE:
+        bodies.popitem(last=False)
+    return robot
+
+
 def _body_evaluator(
     body_document: dict, body: Body, terrain: Terrain, protocol: Protocol, physics: PhysicsSettings | None
 ) -> BodyEvaluator:
@@ -77,7 +98,7 @@ def evaluate_payload(
 ) -> EvaluationResult:
     """Worker side of one job: rebuild the robot from its ``robot.json`` dict and evaluate it
     with the worker's cached :class:`BodyEvaluator` for that body."""
-    robot = robot_from_dict(robot_document, source=f"<job {robot_document.get('id', '?')}>")
+    robot = _robot(robot_document)
     evaluator = _body_evaluator(robot_document["body"], robot.body, terrain, protocol, physics)
     return evaluator.evaluate(robot.brain, control_hz=robot.control_hz)
 

@@ -306,6 +306,16 @@ def test_unreadable_file_names_the_file(tmp_path, content, field):
     assert str(caught.value).startswith(f"{path}: {field}: expected a readable UTF-8 text file")
 
 
+def test_a_body_built_before_from_the_same_document_is_taken_as_it_is():
+    built = robot_from_dict(copy.deepcopy(VALID)).body
+    robot = robot_from_dict(copy.deepcopy(VALID), body=built)
+    assert robot.body is built and robot == robot_from_dict(copy.deepcopy(VALID))
+    bad = copy.deepcopy(VALID)
+    bad["brain"]["hinges"][0]["weight"] = float("inf")  # the brain is read as always
+    with pytest.raises(RobotFileError, match="brain.hinges"):
+        robot_from_dict(bad, body=built)
+
+
 def test_the_valid_document_loses_nothing_in_a_round_trip():
     robot = robot_from_dict(copy.deepcopy(VALID))
     assert robot_to_dict(robot) == VALID

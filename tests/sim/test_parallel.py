@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 import distributed
 import numpy as np
+import pytest
 
-from shared_cpg import BrainParameters, Connection, load_robot, robot_to_dict
+from shared_cpg import BrainParameters, Connection, RobotFileError, load_robot, robot_json, robot_to_dict
 from sim import parallel
 from sim.evaluator import BodyEvaluator, Protocol, evaluate
 from sim.parallel import Job, evaluate_brains, evaluate_jobs, evaluate_payload, evaluate_robots
@@ -85,6 +87,27 @@ def test_compiled_body_is_reused_across_evaluations():
     assert list(parallel._cache().values()) == [evaluator]  # the same compiled model
     evaluate_brains(spider.body, brains_for(spider, 1), terrain=Terrain("rugged"), protocol=SHORT)
     assert len(parallel._cache()) == 2  # another terrain is another model
+
+
+def test_a_body_is_placed_once_per_body_document(monkeypatch):
+    spider, snake = robot("spider"), robot("snake")
+    parallel._bodies().clear()
+    placed = []
+    build_body = robot_json.build_body
+    monkeypatch.setattr(robot_json, "build_body", lambda specs: placed.append(len(specs)) or build_body(specs))
+    candidates = brains_for(spider, 3)
+    assert evaluate_brains(spider.body, candidates, terrain=Terrain("flat"), protocol=SHORT) == [
+        BodyEvaluator(spider.body, terrain=Terrain("flat"), protocol=SHORT).evaluate(b) for b in candidates
+    ]
+    evaluate_brains(spider.body, candidates, terrain=Terrain("rugged", 2), protocol=SHORT)
+    assert placed == [len(spider.body.modules)]  # one body document, placed once for both terrains
+    assert parallel._robot(robot_to_dict(snake)) == snake  # another body is read and placed
+    assert placed == [len(spider.body.modules), len(snake.body.modules)]
+    # The rest of each document is still read in full.
+    bad = robot_to_dict(dataclasses.replace(spider, brain=candidates[0]))
+    bad["brain"]["hinges"][0]["weight"] = 1e9
+    with pytest.raises(RobotFileError, match="brain.hinges"):
+        parallel._robot(bad)
 
 
 def test_payload_is_plain_json_data():
