@@ -451,7 +451,8 @@ def run_module(
             break
         # Without names mutmut makes the mutants (keeping the restored verdicts) and tests every
         # one without a verdict; given names, it tests those (again).
-        print(f"dev.py mutate: {name}: {len(pending) if made else 'every untested'} mutants to test", flush=True)
+        what = f"{len(pending)} mutants" if made else "every mutant without a verdict"
+        print(f"dev.py mutate: {name}: testing {what}", flush=True)
         run = ["run", "--max-children", str(children), *(pending if made else [])]
         code = mutmut(
             python, name, modules, tests, run, nice=nice, progress=lambda: sync_record(name, sources, context)
