@@ -44,12 +44,19 @@ covariance of the optimum when the runs are redrawn (a sandwich estimate; each p
 marginal deviation; inf along a direction where the objective does not curve up). The file's
 ``uncertainty`` is the larger of the two and the 3 %.
 
-Identifiability, a criterion stated before it was applied (:func:`judge`): a parameter is *not
-identified* when moving it alone by 25 % (the latency one tick) either way raises the trajectory
-error by less than 2 %, or by less than the run-to-run standard error of that rise (the runs
-cannot tell it from noise), or when its uncertainty exceeds 12.5 % of its value (two standard
-deviations wider than the 25 % probe; the latency: a bootstrap spread over half a tick). Its
-fitted value is then written but should not be trusted, and ``identified`` in the file says so.
+Identifiability (:func:`judge`, docs/decisions.md): a parameter is *identified* when the data
+bound it, in the sense of practical identifiability (Raue et al. 2009, Bioinformatics 25:1923):
+its 95 % confidence interval (:func:`interval`: the file's uncertainty in log scale times the
+Student t quantile of the runs' degrees of freedom) lies inside the range searched,
+:data:`SEARCH`, the a-priori range the default stands for; and moving it alone by 25 % raises
+the trajectory error by at least 2 % (a guard against model error, which the runs' noise does
+not measure). The latency: one tick either way must raise the error by more than that t quantile
+of its run-to-run standard errors (the confidence set is one tick) and the bootstrap estimates
+spread by at most half a tick. How *precisely* an identified parameter is known is its interval,
+printed beside it: compare that with the precision a use needs (the reality benchmark compares
+it with its tolerances). A robot with a single run gives no noise estimate: nothing is
+identified. A value not identified is written but is no better than the default, and
+``identified`` in the file says so.
 
 Runs are the folders of ``python -m tracking.track`` in ``sim.gap``'s layout:
 ``<real>/<robot id>/<terrain>/<run>/fitness.json``. The simulated terrain is
@@ -105,21 +112,19 @@ ALIGNMENTS = {"motion": SHIFTS_S, "none": (0.0,)}
 #: Window of the objective (s; None: the whole run). One second is about one gait cycle of the
 #: example robots; docs/physics.md compares it with the whole run and other lengths.
 WINDOW_S = 1.0
-#: Identifiability (the criterion of docs/physics.md, stated before it was applied to the
-#: benchmark). A continuous parameter moved alone from the optimum by this factor, up and down
-#: (the latency: one tick either way) ...
+#: Identifiability (the criterion of docs/decisions.md, :func:`judge`). The probes move a
+#: continuous parameter alone from the optimum by this factor, up and down (the latency: one tick
+#: either way); they give the curvature estimate and the sensitivity check below.
 PROBE_FACTOR = 1.25
-#: ... must raise the objective in each direction by at least this fraction ...
+#: A 25 % move must raise the objective by at least this fraction: a parameter the objective
+#: barely sees can be moved by any small error of the model's structure, which no run-to-run
+#: noise estimate measures.
 MIN_SENSITIVITY = 0.02
-#: ... and by more than the run-to-run noise of that rise: this many standard errors of it (each
-#: run's own error difference, combined over robots as the objective combines them; near a
-#: minimum the rise grows with the square of the move, so one standard error at 25 % means the
-#: optimum's own standard deviation is about 12 %) ...; and its uncertainty (the larger of the
-#: bootstrap deviation and the curvature estimate) must be at most this fraction of its value,
-#: so that two standard deviations stay within the probe's 25 % ...
-MIN_RISE_SIGMAS = 1.0
-MAX_RELATIVE_UNCERTAINTY = 0.125
-#: ... (the latency: its bootstrap estimates spread by at most this many ticks).
+#: Confidence of the interval that must lie inside :data:`SEARCH` (two-sided, Student t with the
+#: Welch-Satterthwaite degrees of freedom of the runs' noise), and of the latency's test against
+#: its neighbouring ticks.
+CONFIDENCE = 0.95
+#: The latency: its bootstrap estimates spread by at most this many ticks.
 MAX_LATENCY_STD_TICKS = 0.5
 #: Step of a bootstrap refit, relative to each parameter's value: a local search from the
 #: optimum (a short CMA-ES, or a grid of this spacing for a single parameter). A spread below
@@ -130,6 +135,10 @@ BOOTSTRAP_STEP = 0.03
 #: population (IPOP), if the budget leaves at least two stall periods for the new run.
 STALL_GENERATIONS = 8
 STALL_IMPROVEMENT = 0.01
+
+
+#: First-line format of an :class:`Objective`'s evaluation store.
+STORE_FORMAT = "calibrate-evaluations"
 
 
 class CalibrationError(ValueError):
@@ -195,6 +204,11 @@ class Objective:
         groups: robots and their runs.
         seed: rugged terrain seed.
         executor: where simulations run (None: here).
+        store: a JSON-lines file that keeps every simulated parameter set's run errors, appended
+            after each batch (a line whole or, after a crash, dropped): a fit started again with
+            the same store and seed replays its earlier steps from it instead of simulating them
+            (CMA-ES is deterministic given its seed and the errors). Its first line records the
+            objective (window, shifts, runs); a store of another objective is refused.
     """
 
     def __init__(
@@ -205,6 +219,7 @@ class Objective:
         executor: Executor | None = None,
         shifts_s: Sequence[float] = SHIFTS_S,
         window_s: float | None = None,
+        store: Path | None = None,
     ):
         self.groups = list(groups)
         self.window_s = window_s
@@ -213,6 +228,62 @@ class Objective:
         self.shifts_s = tuple(shifts_s)
         self.evaluations = 0
         self._cache: dict[PhysicalParameters, np.ndarray] = {}
+        self.store = None if store is None else Path(store)
+        if self.store is not None:
+            self._load_store()
+
+    def _header(self) -> dict:
+        return {
+            "format": STORE_FORMAT,
+            "version": 1,
+            "window_s": self.window_s,
+            "shifts_s": list(self.shifts_s),
+            "terrain_seed": self.seed,
+            "groups": [
+                {
+                    "robot_id": g.robot.id,
+                    "terrain": g.terrain,
+                    "runs": ["/".join(Path(r.path).parts[-3:]) for r in g.runs],
+                }
+                for g in self.groups
+            ],
+        }
+
+    def _load_store(self) -> None:
+        import json
+
+        from shared_cpg.files import write_text_atomic
+
+        header = json.dumps(self._header())
+        if not self.store.exists():
+            write_text_atomic(self.store, header + "\n")
+            return
+        text = self.store.read_text(encoding="utf-8")
+        lines = text.split("\n")
+        if lines[0] != header:
+            raise CalibrationError(f"{self.store}: expected the evaluations of this objective (first line {header})")
+        whole = lines[:-1]  # the text after the last newline is a line cut short by a crash
+        for line in whole[1:]:
+            doc = json.loads(line)
+            self._cache[PhysicalParameters(**doc["parameters"])] = [
+                np.array(e, dtype=float) for e in doc["run_errors_m"]
+            ]
+        if lines[-1]:
+            write_text_atomic(self.store, "\n".join(whole) + "\n")
+
+    def _append_store(self, todo: Sequence[PhysicalParameters]) -> None:
+        import json
+        import os
+        from dataclasses import asdict
+
+        lines = [
+            json.dumps({"parameters": asdict(p), "run_errors_m": [e.tolist() for e in self._cache[p]]}) + "\n"
+            for p in todo
+        ]
+        with open(self.store, "a", encoding="utf-8") as f:
+            f.write("".join(lines))
+            f.flush()
+            os.fsync(f.fileno())
 
     def error(self, simulated, real) -> float:
         """One run's error (m): whole-path, or by windows of ``window_s``."""
@@ -239,6 +310,8 @@ class Objective:
                 np.array([self.error(r.trajectory, run.trajectory) for run in g.runs])
                 for g, r in zip(self.groups, mine, strict=True)
             ]
+        if todo and self.store is not None:
+            self._append_store(todo)
         return [self._cache[p] for p in candidates]
 
     def __call__(
@@ -520,24 +593,37 @@ class Probe:
     ``rise``: the smallest relative rise of the objective over the moves (x and / by
     :data:`PROBE_FACTOR`; the latency one tick either way). ``rise_sigmas``: the smallest rise
     in units of its run-to-run standard error (nan: a robot with a single run, so no noise
-    estimate). ``curvature_sigma``: a one-standard-deviation uncertainty relative to the value
-    from the objective's curvature along the parameter (log scale) and the run-to-run standard
-    error of its slope (the vertex of the parabola through the probes moves by that much when
-    the runs are redrawn; inf: no upward curvature; nan: the latency)."""
+    estimate), with ``rise_dof`` degrees of freedom. ``curvature_sigma``: a one-standard-deviation
+    uncertainty relative to the value (log scale, ``expm1`` of the deviation) from the sandwich
+    over the continuous parameters (:func:`probe`; inf: no upward curvature; nan: the latency),
+    with ``curvature_dof`` degrees of freedom (Welch-Satterthwaite over the robots' runs)."""
 
     rise: float
     rise_sigmas: float
     curvature_sigma: float
+    rise_dof: float = math.nan
+    curvature_dof: float = math.nan
 
 
-def _combined(per_group: Sequence[np.ndarray]) -> tuple[float, float]:
+def _welch_dof(terms: Sequence[float], counts: Sequence[int]) -> float:
+    """Degrees of freedom of a sum of variance estimates, ``terms[g]`` from ``counts[g]`` runs
+    (Welch-Satterthwaite); nan with a single run anywhere."""
+    if any(n < 2 for n in counts):
+        return math.nan
+    total = sum(terms)
+    spread = sum(v * v / (n - 1) for v, n in zip(terms, counts, strict=True))
+    return total * total / spread if spread > 0 else float(sum(n - 1 for n in counts))
+
+
+def _combined(per_group: Sequence[np.ndarray]) -> tuple[float, float, float]:
     """A per-run quantity combined as the objective combines errors (mean over a robot's runs,
-    then over robots), and the standard error of that combination over runs (nan when a robot
-    has a single run)."""
+    then over robots), the standard error of that combination over runs and its degrees of
+    freedom (both nan when a robot has a single run)."""
     mean = float(np.mean([d.mean() for d in per_group]))
     if any(len(d) < 2 for d in per_group):
-        return mean, math.nan
-    return mean, math.sqrt(sum(float(d.var(ddof=1)) / len(d) for d in per_group)) / len(per_group)
+        return mean, math.nan, math.nan
+    terms = [float(d.var(ddof=1)) / len(d) / len(per_group) ** 2 for d in per_group]
+    return mean, math.sqrt(sum(terms)), _welch_dof(terms, [len(d) for d in per_group])
 
 
 def _sigmas(mean: float, se: float) -> float:
@@ -546,6 +632,15 @@ def _sigmas(mean: float, se: float) -> float:
     if se == 0:
         return math.inf if mean > 0 else (0.0 if mean == 0 else -math.inf)
     return mean / se
+
+
+def t_quantile(dof: float, confidence: float = CONFIDENCE) -> float:
+    """The two-sided Student t quantile (nan for unknown degrees of freedom)."""
+    from scipy.stats import t
+
+    if not dof > 0:
+        return math.nan
+    return float(t.ppf(0.5 + confidence / 2, dof))
 
 
 def probe(
@@ -558,7 +653,7 @@ def probe(
     parameter that trades off against another gets the wider, marginal deviation. A parameter
     on a direction where the objective does not curve up gets inf."""
     e0 = objective.run_errors([best])[0]
-    f0, _ = _combined(e0)
+    f0 = _combined(e0)[0]
     x = math.log(PROBE_FACTOR)
     out, slopes, up = {}, {}, {}
     for name in names:
@@ -573,10 +668,11 @@ def probe(
         errors = objective.run_errors(moves)
         rises, sigmas = [], []
         for e in errors:
-            mean, se = _combined([a - b for a, b in zip(e, e0, strict=True)])
+            mean, se, dof = _combined([a - b for a, b in zip(e, e0, strict=True)])
             rises.append(mean / f0 if f0 > 0 else math.inf)
-            sigmas.append(_sigmas(mean, se))
-        out[name] = Probe(min(rises), min(sigmas), math.nan)
+            sigmas.append((_sigmas(mean, se), dof))
+        weakest = min(sigmas, key=lambda sd: sd[0] if not math.isnan(sd[0]) else -math.inf)
+        out[name] = Probe(min(rises), weakest[0], math.nan, weakest[1])
         if name != LATENCY:
             slopes[name] = [(u - d) / (2 * x) for u, d in zip(errors[0], errors[1], strict=True)]
             up[name] = (moves[0], _combined(errors[0])[0], _combined(errors[1])[0])
@@ -593,23 +689,41 @@ def probe(
     ]
     for (i, j), f in zip(pairs, objective(both), strict=True):
         hessian[i, j] = hessian[j, i] = (f - up[continuous[i]][1] - up[continuous[j]][1] + f0) / x**2
-    # the gradient's covariance over runs, combined as the objective combines errors
+    # the gradient's covariance over runs, combined as the objective combines errors, per robot
     groups = len(e0)
     if any(len(e) < 2 for e in e0):
         return out
-    cov = sum(
-        np.atleast_2d(np.cov(np.stack([slopes[a][g] for a in continuous]), ddof=1)) / len(e0[g]) for g in range(groups)
-    )
-    cov = cov / groups**2
+    counts = [len(e) for e in e0]
+    covs = [
+        np.atleast_2d(np.cov(np.stack([slopes[a][g] for a in continuous]), ddof=1)) / counts[g] / groups**2
+        for g in range(groups)
+    ]
     values, vectors = np.linalg.eigh(hessian)
     flat = values <= 1e-12 * max(abs(values).max(), 1e-300)
+    # The cross terms come from one-sided moves (both up), which on this objective can make H
+    # look flat or saddle-shaped where it is not (docs/physics.md: the 24 s benchmark's
+    # friction-kp-kd direction, -4.7 mm predicted, +38 mm measured). Before calling a direction
+    # flat, measure the curvature along it, centrally (two simulations each).
+    ridges = [k for k in range(n) if flat[k]]
+    if ridges:
+        scale = [getattr(best, a) for a in continuous]
+        moves = [
+            replace(best, **{a: scale[i] * math.exp(sign * x * vectors[i, k]) for i, a in enumerate(continuous)})
+            for k in ridges
+            for sign in (1.0, -1.0)
+        ]
+        measured = objective(moves)
+        for m, k in enumerate(ridges):
+            values[k] = (measured[2 * m] + measured[2 * m + 1] - 2 * f0) / x**2
+        flat = values <= 1e-12 * max(abs(values).max(), 1e-300)
     keep = vectors[:, ~flat]
     inverse = keep @ np.diag(1.0 / values[~flat]) @ keep.T
-    sandwich = inverse @ cov @ inverse
     for i, a in enumerate(continuous):
         free = bool(flat.any()) and float(np.max(np.abs(vectors[i, flat]))) >= 0.3
-        sigma = math.inf if free else math.expm1(math.sqrt(max(float(sandwich[i, i]), 0.0)))
-        out[a] = replace(out[a], curvature_sigma=sigma)
+        terms = [float(inverse[i] @ c @ inverse[i]) for c in covs]  # this parameter's share, per robot
+        variance = max(sum(terms), 0.0)
+        sigma = math.inf if free else math.expm1(math.sqrt(variance))
+        out[a] = replace(out[a], curvature_sigma=sigma, curvature_dof=_welch_dof(terms, counts))
     return out
 
 
@@ -619,31 +733,84 @@ def sensitivity(objective: Objective, best: PhysicalParameters, names: Sequence[
     return {n: p.rise for n, p in probe(objective, best, names, max_latency=max_latency).items()}
 
 
+def interval(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[float, float]:
+    """The :data:`CONFIDENCE` interval of a continuous parameter: ``value`` times and divided by
+    exp(h), h in log scale the larger of
+
+    * the marginal (Wald) half-width t s, s the larger of the curvature (sandwich) deviation,
+      the bootstrap deviation (relative) and the refits' resolution, t the Student quantile of
+      the curvature's degrees of freedom; it widens a parameter that trades off against others;
+    * the paired test's half-width: how far the parameter can move alone before the runs tell
+      it from the fit, each run's error difference tested at the t quantile of its degrees of
+      freedom. Near a minimum the rise grows with the square of the move and its run-to-run
+      standard error with the move, so their ratio z grows in proportion to the move: the
+      boundary is the probe's move times t / z. No curvature model is needed, so it also holds
+      where the objective is rough at scales the curvature does not see (docs/decisions.md).
+
+    (nan, nan) without a noise estimate; (0, inf) along a flat direction, or where a probe lowers
+    the objective (not a minimum along it)."""
+    if name == LATENCY:
+        raise ValueError("interval: the latency is a whole number of ticks; judge it by its neighbours")
+    if math.isinf(p.curvature_sigma):
+        return 0.0, math.inf
+    t = t_quantile(p.curvature_dof)
+    if math.isnan(t) or math.isnan(p.curvature_sigma) or not value > 0:
+        return math.nan, math.nan
+    parts = [math.log1p(p.curvature_sigma), math.log1p(BOOTSTRAP_STEP)]
+    if math.isfinite(bootstrap_std):
+        parts.append(bootstrap_std / value)
+    half = t * max(parts)
+    t_paired = t_quantile(p.rise_dof)
+    if not (math.isnan(p.rise_sigmas) or math.isnan(t_paired)):
+        if p.rise_sigmas <= 0:
+            return 0.0, math.inf
+        half = max(half, math.log(PROBE_FACTOR) * t_paired / p.rise_sigmas)
+    return value * math.exp(-half), value * math.exp(half)
+
+
 def judge(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[bool, str]:
-    """The identifiability criterion (module constants, docs/physics.md): identified, and if not why."""
+    """The identifiability criterion (module docstring, docs/decisions.md): identified, and if
+    not why."""
     move = "one tick" if name == LATENCY else f"{100 * (PROBE_FACTOR - 1):.0f} %"
     reasons = []
     if p.rise < MIN_SENSITIVITY:
         reasons.append(
             f"moving it by {move} changes the trajectory error by {100 * p.rise:.1f} % (< {100 * MIN_SENSITIVITY:.0f} %)"
         )
-    elif math.isfinite(p.rise_sigmas) and p.rise_sigmas < MIN_RISE_SIGMAS:
-        reasons.append(
-            f"moving it by {move} raises the trajectory error by {p.rise_sigmas:.1f} run-to-run standard errors "
-            f"(< {MIN_RISE_SIGMAS:g})"
-        )
     if name == LATENCY:
+        t = t_quantile(p.rise_dof)
+        if math.isnan(p.rise_sigmas) or math.isnan(t):
+            reasons.append("a robot has a single run: no run-to-run noise to judge it by")
+        elif p.rise_sigmas < t:
+            reasons.append(
+                f"{move} either way raises the trajectory error by {p.rise_sigmas:.1f} run-to-run standard errors "
+                f"(< {t:.2f}, the {100 * CONFIDENCE:.0f} % t quantile): the runs do not rule out the next tick"
+            )
         if math.isfinite(bootstrap_std) and bootstrap_std > MAX_LATENCY_STD_TICKS:
             reasons.append(f"its bootstrap estimates spread by {bootstrap_std:.2g} ticks (> {MAX_LATENCY_STD_TICKS})")
     else:
-        spread = bootstrap_std / value if value > 0 and math.isfinite(bootstrap_std) else math.nan
-        wide = max((u for u in (spread, p.curvature_sigma) if not math.isnan(u)), default=math.nan)
-        if wide > MAX_RELATIVE_UNCERTAINTY:
-            which = "bootstrap" if spread >= p.curvature_sigma or math.isnan(p.curvature_sigma) else "curvature"
+        lo, hi = interval(name, value, p, bootstrap_std)
+        box = SEARCH[name]
+        if p.rise_sigmas <= 0:
             reasons.append(
-                f"its uncertainty ({which}) is {100 * wide:.0f} % of its value (> {100 * MAX_RELATIVE_UNCERTAINTY:.1f} %)"
+                f"moving it alone by {move} lowers the trajectory error: the fit is not at a minimum along it"
+            )
+        elif math.isnan(lo):
+            reasons.append("a robot has a single run: no run-to-run noise to judge it by")
+        elif math.isinf(hi):
+            reasons.append("the objective does not curve up along it (it trades off against another parameter)")
+        elif lo < box[0] or hi > box[1]:
+            reasons.append(
+                f"its {100 * CONFIDENCE:.0f} % interval {lo:.3g}-{hi:.3g} reaches past the range searched "
+                f"({box[0]:g}-{box[1]:g}): the runs do not bound it"
             )
     return not reasons, ("not identified: " + "; ".join(reasons)) if reasons else ""
+
+
+def interval_text(lo: float, hi: float) -> str:
+    if math.isnan(lo):
+        return "n/a"
+    return f"{lo:.3g}-{hi:.3g}" if math.isfinite(hi) else "unbounded"
 
 
 def uncertainty_text(name: str, value: float, std: float) -> str:
@@ -683,6 +850,7 @@ class Calibration:
     bootstrap_std: dict[str, float] | None = None  # standard deviation of the bootstrap estimates
     curvature: dict[str, float] | None = None  # curvature estimate, relative to the value
     rise_sigmas: dict[str, float] | None = None  # Probe.rise_sigmas
+    interval: dict[str, tuple[float, float]] | None = None  # CONFIDENCE interval, continuous parameters
 
 
 def calibrate(
@@ -703,13 +871,15 @@ def calibrate(
     polish_rounds: int = 12,
     quiet: bool = False,
     stream=None,
+    store: Path | None = None,
 ) -> Calibration:
     """Fit ``names`` jointly over all groups; bootstrap the runs for uncertainties.
 
     ``align``: ``"motion"`` (the runs were started at the robot's first motion, ``tracking.track
     --start motion``: each run's start offset is fitted) or ``"none"`` (t = 0 of a run is the
     instant its controller started: a synchronised start). ``window_s``: the objective's window
-    (None: the whole run).
+    (None: the whole run). ``store``: the objective's evaluation store (:class:`Objective`), so
+    that an interrupted fit started again replays what it had simulated.
     """
     stream = stream or sys.stderr
     if align not in ALIGNMENTS:
@@ -717,7 +887,9 @@ def calibrate(
     names = tuple(n for n in NAMES if n in names)
     if window_s is not None and not window_s > 0:
         raise CalibrationError(f"window: expected a positive number of seconds or none, got {window_s!r}")
-    objective = Objective(groups, seed=terrain_seed, executor=executor, shifts_s=ALIGNMENTS[align], window_s=window_s)
+    objective = Objective(
+        groups, seed=terrain_seed, executor=executor, shifts_s=ALIGNMENTS[align], window_s=window_s, store=store
+    )
     space = Space(names, start, max_latency)
     before = objective.run_errors([start])[0]
     error_before = float(np.mean([e.mean() for e in before]))
@@ -760,7 +932,7 @@ def calibrate(
             "sim.calibrate: with runs started at the first motion, latency only shows in the steering; "
             "a synchronised start (--align none) also shows it in the start\n"
         )
-    uncertainty, bootstrap_std, identified, notes = {}, {}, {}, {}
+    uncertainty, bootstrap_std, identified, notes, intervals = {}, {}, {}, {}, {}
     for name in names:
         values = np.array([getattr(e, name) for e in estimates], dtype=float)
         std = float(values.std(ddof=1)) if len(values) > 1 else math.nan
@@ -771,6 +943,7 @@ def calibrate(
         else:
             parts = [std, probes[name].curvature_sigma * abs(value), BOOTSTRAP_STEP * abs(value)]
             uncertainty[name] = max(u for u in parts if not math.isnan(u))
+            intervals[name] = interval(name, value, probes[name], std)
         identified[name], note = judge(name, value, probes[name], std)
         if note:
             notes[name] = note
@@ -793,6 +966,7 @@ def calibrate(
         bootstrap_std,
         {n: pr.curvature_sigma for n, pr in probes.items()},
         {n: pr.rise_sigmas for n, pr in probes.items()},
+        intervals,
     )
 
 
@@ -829,6 +1003,13 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
             "curvature_sigma_relative": _finite(c.curvature),
             "sensitivity": _finite(c.sensitivity),
             "rise_sigmas": _finite(c.rise_sigmas),
+            "identifiability": f"{100 * CONFIDENCE:g} % interval (uncertainty in log scale x Student t) inside the "
+            f"range searched, and a rise of at least {100 * MIN_SENSITIVITY:g} % for a "
+            f"{100 * (PROBE_FACTOR - 1):g} % move; the latency: its neighbouring ticks rejected at {100 * CONFIDENCE:g} %",
+            "interval_95": {
+                n: [lo, hi] if math.isfinite(lo) and math.isfinite(hi) else None
+                for n, (lo, hi) in (c.interval or {}).items()
+            },
             "notes": c.notes,
             "bootstrap": [{n: getattr(e, n) for n in c.names} for e in c.bootstrap],
             "evaluations": c.evaluations,
@@ -843,7 +1024,10 @@ def _finite(values: dict[str, float] | None) -> dict[str, float | None]:
 
 def report_lines(c: Calibration) -> list[str]:
     """The table the command prints: each parameter, start, fit, uncertainty, identified."""
-    lines = [f"{'parameter':<24}{'start':>10}{'fitted':>12}{'+- bootstrap':>14}{'+- curvature':>14}  identified"]
+    lines = [
+        f"{'parameter':<24}{'start':>10}{'fitted':>12}{'+- bootstrap':>14}{'+- curvature':>14}"
+        f"{f'{100 * CONFIDENCE:.0f} % interval':>18}  identified"
+    ]
     for name in NAMES:
         start, value = getattr(c.start, name), getattr(c.fitted, name)
         if name not in c.names:
@@ -852,7 +1036,8 @@ def report_lines(c: Calibration) -> list[str]:
         boot = uncertainty_text(name, value, (c.bootstrap_std or {}).get(name, math.nan))
         curv = curvature_text(value, (c.curvature or {}).get(name, math.nan))
         ident = "yes" if c.identified[name] else c.notes.get(name, "no")
-        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{boot:>14}{curv:>14}  {ident}")
+        span = interval_text(*(c.interval or {}).get(name, (math.nan, math.nan)))
+        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{boot:>14}{curv:>14}{span:>18}  {ident}")
     what = "whole runs" if c.window_s is None else f"{c.window_s:g} s windows"
     lines.append(
         f"trajectory error ({what}, mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "

@@ -152,8 +152,11 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     value = alone.fitted.sliding_friction
     assert value == pytest.approx(0.5, rel=0.15) and alone.identified["sliding_friction"], alone.notes
     # the bootstrap refits resolve a few per cent: they move (no +-0), and the curvature agrees
-    assert 0 < alone.bootstrap_std["sliding_friction"] < calibrate.MAX_RELATIVE_UNCERTAINTY * value
-    assert 0 < alone.curvature["sliding_friction"] < calibrate.MAX_RELATIVE_UNCERTAINTY
+    assert 0 < alone.bootstrap_std["sliding_friction"] < 0.15 * value
+    assert 0 < alone.curvature["sliding_friction"] < 0.15
+    # its 95 % interval covers the hidden friction and lies inside the range searched
+    lo, hi = alone.interval["sliding_friction"]
+    assert calibrate.SEARCH["sliding_friction"][0] < lo <= 0.5 <= hi < calibrate.SEARCH["sliding_friction"][1]
     assert alone.uncertainty["sliding_friction"] >= calibrate.BOOTSTRAP_STEP * value
     line = next(x for x in calibrate.report_lines(alone) if x.startswith("sliding_friction"))
     assert line.split()[3] != "0" and line.endswith("yes")
@@ -161,30 +164,115 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
         groups, names=("sliding_friction", "servo_kd"), budget=40, bootstrap=2, bootstrap_budget=9, quiet=True
     )
     assert not joint.identified["servo_kd"]
-    assert "run-to-run" in joint.notes["servo_kd"] or "uncertainty" in joint.notes["servo_kd"]
+    assert "does not curve up" in joint.notes["servo_kd"] or "reaches past" in joint.notes["servo_kd"]
     # on these runs a lower damping trades off against the friction (a ridge of the objective):
     # the sandwich over both, unlike each parameter's curvature alone, has no bound for either
     assert math.isinf(joint.curvature["servo_kd"]) and math.isinf(joint.curvature["sliding_friction"])
 
 
+Probe = calibrate.Probe
+
+
+def _probe(rise, z, curvature, dof=27.0):
+    return Probe(rise, z, curvature, rise_dof=dof, curvature_dof=dof)
+
+
 @pytest.mark.parametrize(
-    ("name", "probe", "bootstrap_std", "identified", "reason"),
+    ("name", "value", "probe", "bootstrap_std", "identified", "reason"),
     [
-        ("servo_kd", calibrate.Probe(0.30, 3.0, 0.05), 0.002, True, ""),
-        ("servo_kd", calibrate.Probe(0.01, 3.0, 0.05), 0.002, False, "< 2 %"),  # flat
-        ("servo_kd", calibrate.Probe(0.30, 0.8, 0.05), 0.002, False, "run-to-run"),  # within the runs' noise
-        ("servo_kd", calibrate.Probe(0.30, 3.0, 0.20), 0.002, False, "(curvature) is 20 %"),
-        ("servo_kd", calibrate.Probe(0.30, 3.0, math.inf), 0.002, False, "(curvature) is inf %"),
-        ("servo_kd", calibrate.Probe(0.30, 3.0, 0.05), 0.010, False, "(bootstrap) is 20 %"),
-        ("servo_kd", calibrate.Probe(0.30, math.nan, 0.05), math.nan, True, ""),  # one run: no noise estimate
-        ("control_latency_ticks", calibrate.Probe(0.30, 3.0, math.nan), 0.4, True, ""),
-        ("control_latency_ticks", calibrate.Probe(0.30, 3.0, math.nan), 0.7, False, "ticks"),
-        ("control_latency_ticks", calibrate.Probe(0.30, 0.5, math.nan), 0.0, False, "run-to-run"),
+        ("servo_kd", 0.05, _probe(0.30, 3.0, 0.05), 0.002, True, ""),
+        ("servo_kd", 0.05, _probe(0.01, 3.0, 0.05), 0.002, False, "< 2 %"),  # flat
+        # the 24 s benchmark's friction (docs/physics.md): 13-17 % is a precision, not a failure to
+        # identify; the former bound (12.5 %, tied to the 25 % probe step) flagged it
+        ("sliding_friction", 0.61, _probe(0.56, 4.0, 0.17), 0.01, True, ""),
+        ("sliding_friction", 0.61, _probe(0.56, 4.0, 1.00), 0.01, False, "reaches past"),  # marginal (Wald)
+        ("sliding_friction", 0.61, _probe(0.56, 0.3, 0.05), 0.01, False, "reaches past"),  # the runs cannot tell 25 %
+        # the same deviation from two runs a robot (one degree of freedom) bounds nothing
+        ("sliding_friction", 0.61, _probe(0.56, 4.0, 0.30, dof=30), 0.01, True, ""),
+        ("sliding_friction", 0.61, _probe(0.56, 4.0, 0.30, dof=1), 0.01, False, "reaches past"),
+        ("sliding_friction", 0.61, _probe(0.56, 4.0, 0.05), 0.50, False, "reaches past"),  # bootstrap
+        ("sliding_friction", 0.21, _probe(0.56, 9.0, 0.02), 0.0, False, "(0.2-2)"),  # at the bound
+        ("servo_kd", 0.05, _probe(0.30, 3.0, math.inf), 0.002, False, "does not curve up"),
+        ("servo_kd", 0.05, _probe(0.30, -0.5, 0.05), 0.002, False, "not at a minimum"),
+        ("servo_kd", 0.05, Probe(0.30, math.nan, math.nan), math.nan, False, "single run"),  # no noise estimate
+        ("control_latency_ticks", 2, _probe(0.30, 3.0, math.nan), 0.4, True, ""),
+        ("control_latency_ticks", 2, _probe(0.30, 3.0, math.nan), 0.7, False, "ticks"),
+        ("control_latency_ticks", 2, _probe(0.30, 1.5, math.nan), 0.0, False, "next tick"),
+        ("control_latency_ticks", 2, _probe(0.30, 3.0, math.nan, dof=2), 0.0, False, "next tick"),  # t = 4.3
+        ("control_latency_ticks", 2, Probe(0.30, math.nan, math.nan), 0.0, False, "single run"),
     ],
 )
-def test_the_identifiability_criterion(name, probe, bootstrap_std, identified, reason):
-    ok, note = calibrate.judge(name, 0.05, probe, bootstrap_std)
-    assert ok is identified and reason in note and note.startswith("not identified" if reason else "")
+def test_the_identifiability_criterion(name, value, probe, bootstrap_std, identified, reason):
+    """Identified: the 95 % interval (Student t of the runs' degrees of freedom) inside the range
+    searched and a 2 % rise for a 25 % move; the latency: both neighbouring ticks rejected."""
+    ok, note = calibrate.judge(name, value, probe, bootstrap_std)
+    assert ok is identified, note
+    assert reason in note and note.startswith("not identified" if reason else "")
+
+
+def test_the_interval_is_the_uncertainty_in_log_scale_times_student_t():
+    p = Probe(0.5, 40.0, math.expm1(0.1), rise_dof=10, curvature_dof=10)
+    lo, hi = calibrate.interval("sliding_friction", 0.6, p, 0.0)
+    t = 2.228  # t(0.975, 10)
+    assert lo == pytest.approx(0.6 * math.exp(-0.1 * t), rel=1e-3) and hi == pytest.approx(
+        0.6 * math.exp(0.1 * t), rel=1e-3
+    )
+    # the larger of curvature and bootstrap, never narrower than the refits' resolution
+    assert calibrate.interval("sliding_friction", 0.6, p, 0.12)[1] == pytest.approx(0.6 * math.exp(0.2 * t), rel=1e-3)
+    tiny = Probe(0.5, math.nan, 1e-6, curvature_dof=10)
+    assert calibrate.interval("sliding_friction", 0.6, tiny, 0.0)[1] == pytest.approx(
+        0.6 * math.exp(math.log1p(calibrate.BOOTSTRAP_STEP) * t), rel=1e-3
+    )
+    assert calibrate.interval("sliding_friction", 0.6, replace(p, curvature_sigma=math.inf), 0.0) == (0.0, math.inf)
+    assert all(math.isnan(v) for v in calibrate.interval("sliding_friction", 0.6, Probe(0.5, math.nan, math.nan), 0.0))
+    # the paired test: a 25 % move the runs see at z standard errors bounds the move at 25 % x t / z
+    weak = Probe(0.5, 1.0, math.expm1(0.01), rise_dof=10, curvature_dof=10)
+    assert calibrate.interval("sliding_friction", 0.6, weak, 0.0)[1] == pytest.approx(0.6 * 1.25**t, rel=1e-3)
+
+
+class _QuadraticRuns:
+    """An objective whose per-run error is (z - z_run)' A (z - z_run), z the log of friction and
+    damping: the optimum of the mean is the runs' mean, whose spread is known exactly."""
+
+    def __init__(self, runs_log: list[np.ndarray], a: np.ndarray):
+        self.runs_log, self.a = runs_log, a
+
+    def run_errors(self, candidates):
+        out = []
+        for p in candidates:
+            z = np.log([p.sliding_friction, p.servo_kd])
+            out.append([np.array([(z - r) @ self.a @ (z - r) for r in g]) for g in self.runs_log])
+        return out
+
+    def __call__(self, candidates, weights=None):
+        return [float(np.mean([e.mean() for e in errors])) for errors in self.run_errors(candidates)]
+
+
+def test_the_interval_covers_the_truth_at_its_confidence():
+    """Two robots, three runs each, run-to-run noise four times larger on one of them, two
+    parameters that trade off (A has off-diagonal terms): the 95 % interval of the sandwich with
+    Student t (Welch-Satterthwaite degrees of freedom) covers the truth about 95 % of the time,
+    where the normal quantile (1.96) would cover it about 85 % of the time; the paired test
+    beside it only widens the interval (it ignores the fit's own noise: conservative)."""
+    rng = np.random.default_rng(1)
+    truth = np.log([0.6, 0.05])
+    a = np.array([[1.0, 0.6], [0.6, 0.8]])
+    covered = covered_wald = covered_normal = 0
+    trials = 600
+    for _ in range(trials):
+        runs = [truth + s * rng.standard_normal((3, 2)) for s in (0.05, 0.2)]
+        optimum = np.mean([g.mean(axis=0) for g in runs], axis=0)  # of the mean over robots
+        best = replace(DEFAULT, sliding_friction=float(np.exp(optimum[0])), servo_kd=float(np.exp(optimum[1])))
+        probes = calibrate.probe(_QuadraticRuns(runs, a), best, ("sliding_friction", "servo_kd"), max_latency=0)
+        p = probes["sliding_friction"]
+        s = max(math.log1p(p.curvature_sigma), math.log1p(calibrate.BOOTSTRAP_STEP))
+        covered_wald += abs(optimum[0] - truth[0]) <= calibrate.t_quantile(p.curvature_dof) * s
+        covered_normal += abs(optimum[0] - truth[0]) <= 1.96 * s
+        lo, hi = calibrate.interval("sliding_friction", best.sliding_friction, p, math.nan)
+        covered += lo <= 0.6 <= hi
+    assert 0.92 <= covered_wald / trials <= 0.99
+    assert covered_normal / trials < 0.88
+    assert covered >= covered_wald
 
 
 def test_a_spread_below_the_refits_resolution_is_printed_as_a_bound():
@@ -254,3 +342,23 @@ def test_a_stalled_cma_run_restarts_with_twice_the_population():
         space, start=DEFAULT, budget=budget, sigma=2.5, seed=0, restarts=False,
     )  # fmt: skip
     assert set(without[1:-1]) == {6}
+
+
+def test_a_fit_started_again_replays_its_stored_evaluations(runs, tmp_path):
+    """The objective's store: every simulated parameter set's run errors, a line each; the same
+    fit with the same store simulates nothing and ends where the first did. A line cut short by
+    a crash is dropped; the store of another objective is refused."""
+    groups = calibrate.run_groups([load_robot(SPIDER)], [runs], None)
+    store = tmp_path / "evaluations.jsonl"
+    kw = {"names": ("sliding_friction",), "budget": 8, "bootstrap": 1, "bootstrap_budget": 3, "quiet": True}
+    first = calibrate.calibrate(groups, store=store, **kw)
+    lines = store.read_text().splitlines()
+    assert json.loads(lines[0])["format"] == calibrate.STORE_FORMAT and len(lines) == first.evaluations + 1
+    again = calibrate.calibrate(groups, store=store, **kw)
+    assert again.evaluations == 0 and again.fitted == first.fitted and again.identified == first.identified
+    with open(store, "a") as f:
+        f.write('{"parameters": {"sliding_')  # a crash in the middle of a line
+    objective = calibrate.Objective(groups, store=store)
+    assert len(objective._cache) == first.evaluations and store.read_text().endswith("}\n")
+    with pytest.raises(calibrate.CalibrationError, match="evaluations of this objective"):
+        calibrate.Objective(groups, store=store, window_s=1.0)
