@@ -100,9 +100,10 @@ def trajectory_csv(samples: Iterable[TrajectorySample]) -> str:
 
 
 def write_tracked_run(
-    out_dir: str | Path, *, trajectory: str, frames: str, path_png: bytes, fitness: dict[str, Any]
+    out_dir: str | Path, *, trajectory: str, frames: str, path_png: bytes | None, fitness: dict[str, Any]
 ) -> None:
-    """Write a run's files into ``out_dir``, each whole or not at all, ``fitness.json`` last.
+    """Write a run's files into ``out_dir``, each whole or not at all, ``fitness.json`` last
+    (``path_png`` None: no picture).
 
     ``fitness`` must carry ``format`` and ``version`` (:data:`FORMAT`, :data:`VERSION`).
     """
@@ -111,7 +112,8 @@ def write_tracked_run(
     out = Path(out_dir)
     write_bytes_atomic(out / "trajectory.csv", trajectory.encode("utf-8"))
     write_bytes_atomic(out / "frames.csv", frames.encode("utf-8"))
-    write_bytes_atomic(out / "path.png", path_png)
+    if path_png is not None:
+        write_bytes_atomic(out / "path.png", path_png)
     write_json_atomic(out / "fitness.json", fitness)
 
 

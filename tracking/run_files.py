@@ -146,12 +146,17 @@ def write_mcap(run: TrackedRun, path: Path, *, metadata: dict) -> None:
         )
 
 
-def write_outputs(run: TrackedRun, out_dir: str | Path, *, provenance: dict) -> list[Path]:
-    """Write the run's files into ``out_dir``; each file appears whole or not at all."""
+def write_outputs(run: TrackedRun, out_dir: str | Path, *, provenance: dict, media: bool = True) -> list[Path]:
+    """Write the run's files into ``out_dir``; each file appears whole or not at all.
+    ``media=False`` leaves out ``track.mcap`` (its JPEG frames) and ``path.png``: what a fit
+    reads (``trajectory.csv``, ``fitness.json``) and the tracker's per-frame record stay, small
+    enough to commit."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    png = path_png(run)
+    png = path_png(run) if media else None
     doc = fitness_document(run, provenance=provenance)
-    write_mcap(run, out / "track.mcap", metadata={**provenance, "fitness": run.fitness})
+    if media:
+        write_mcap(run, out / "track.mcap", metadata={**provenance, "fitness": run.fitness})
     write_tracked_run(out, trajectory=trajectory_csv(run.samples), frames=frames_csv(run), path_png=png, fitness=doc)
-    return [out / n for n in ("trajectory.csv", "frames.csv", "track.mcap", "path.png", "fitness.json")]
+    names = ("trajectory.csv", "frames.csv", "track.mcap", "path.png", "fitness.json")
+    return [out / n for n in names if media or n not in ("track.mcap", "path.png")]

@@ -143,8 +143,9 @@ def varied(tmp_path_factory) -> Path:
 
 def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     """The friction, which the five runs pin down, is identified with an uncertainty that is
-    neither zero nor wide; fitted jointly with it, the servo damping, whose effect on these runs
-    is within their run-to-run noise, is reported not identified."""
+    neither zero nor wide. Fitted jointly with the servo damping, which trades off against it on
+    these runs, the fit moves to a low damping where a 25 % change of the friction is within the
+    runs' noise: the friction is no longer bounded, and the damping only within a factor of 20."""
     groups = calibrate.run_groups([load_robot(SPIDER)], [varied], None)
     alone = calibrate.calibrate(
         groups, names=("sliding_friction",), budget=16, bootstrap=3, bootstrap_budget=7, quiet=True
@@ -163,11 +164,12 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     joint = calibrate.calibrate(
         groups, names=("sliding_friction", "servo_kd"), budget=40, bootstrap=2, bootstrap_budget=9, quiet=True
     )
-    assert not joint.identified["servo_kd"]
-    assert "does not curve up" in joint.notes["servo_kd"] or "reaches past" in joint.notes["servo_kd"]
-    # on these runs a lower damping trades off against the friction (a ridge of the objective):
-    # the sandwich over both, unlike each parameter's curvature alone, has no bound for either
-    assert math.isinf(joint.curvature["servo_kd"]) and math.isinf(joint.curvature["sliding_friction"])
+    assert joint.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
+    assert not joint.identified["sliding_friction"] and "reaches past" in joint.notes["sliding_friction"]
+    lo, hi = joint.interval["servo_kd"]
+    assert lo <= DEFAULT.servo_kd <= hi and hi / lo > 10  # the runs' damping, within a factor of 20
+    # the sandwich's ridge, measured, curves up: its deviations are finite (the paired test widens)
+    assert math.isfinite(joint.curvature["servo_kd"]) and math.isfinite(joint.curvature["sliding_friction"])
 
 
 Probe = calibrate.Probe
@@ -358,7 +360,7 @@ def test_a_fit_started_again_replays_its_stored_evaluations(runs, tmp_path):
     assert again.evaluations == 0 and again.fitted == first.fitted and again.identified == first.identified
     with open(store, "a") as f:
         f.write('{"parameters": {"sliding_')  # a crash in the middle of a line
-    objective = calibrate.Objective(groups, store=store)
+    objective = calibrate.Objective(groups, store=store, window_s=calibrate.WINDOW_S)
     assert len(objective._cache) == first.evaluations and store.read_text().endswith("}\n")
     with pytest.raises(calibrate.CalibrationError, match="evaluations of this objective"):
-        calibrate.Objective(groups, store=store, window_s=1.0)
+        calibrate.Objective(groups, store=store, window_s=None)

@@ -80,3 +80,14 @@ def test_cli_writes_video_truth_and_calibration_files(tmp_path, capsys):
 
     with FrameSource(str(out / "video.avi")) as source:
         assert sum(1 for _ in source) == 45
+
+
+def test_the_ray_cache_renders_the_frames_rays_per_frame_do():
+    """The robot's rays through the lens are kept between frames (tiles of the tag plane); the
+    frames are those of the renderer that computes them per frame."""
+    small = twin.default_arena(image_size=(320, 180))
+    cached, fresh = (twin.TwinRenderer(small, twin.Imaging(seed=3), cache_rays=c) for c in (True, False))
+    poses = [Pose(0.0, 0.2 * k - 0.5, 0.1 * k - 0.3, 0.7 * k) for k in range(6)]
+    for pose in poses + poses[::-1]:  # a patch over tiles computed before, and over new ones
+        assert np.array_equal(cached.render(pose), fresh.render(pose))
+    assert cached._tag_plane._tiles  # kept

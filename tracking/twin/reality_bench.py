@@ -14,11 +14,12 @@ floor calibrated from the video (:mod:`tracking.floor_calibration`) and tracked 
 It prints the hidden against the recovered parameters with the tolerances of
 :data:`TOLERANCES`, the trajectory errors and the fitness gap per robot, and the share of the
 gap calibration removes (the issue asks for at least 70 %). The full run (three example robots,
-ten 24 s runs each, 1280 x 720 at 30 fps) takes well over an hour on two busy cores (about 4-5 min
-of recording a run at 30 fps on 2 workers under load, docs/performance.md): run it niced
-in the background. ``--quick`` is the small version the tests use. ``--no-video`` writes the same
-runs straight from the simulation (no video, no tracker) and fits those: a diagnostic of the fit
-alone, minutes instead of hours.
+ten 24 s runs each, 1280 x 720 at 30 fps) costs over an hour of CPU (docs/physics.md, "What the
+video benchmark costs"): run it niced in the background with ``--out`` in a folder you can
+commit, and ``--resume`` where it stopped (finished runs are kept as small files, without the
+videos; each fit's evaluations are stored as they are made and replayed). ``--quick`` is the
+small version the tests use. ``--no-video`` writes the same runs straight from the simulation
+(no video, no tracker) and fits those: a diagnostic of the fit alone, minutes instead of hours.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, workers
-from sim.calibrate import WINDOW_S, curvature_text, uncertainty_text
+from sim.calibrate import CONFIDENCE, WINDOW_S, curvature_text, interval_text, uncertainty_text
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,7 +54,10 @@ HIDDEN = PhysicalParameters(
 #: Each run's friction, torque and speed are the hidden ones times 1 + U(-v, v).
 RUN_VARIATION = 0.03
 #: How close a recovered parameter must be to the hidden one (relative; latency: ticks). The
-#: servo gains are held to theirs only where the fit says it identified them.
+#: servo gains are held to theirs only where the fit says it identified them. Besides, every
+#: identified parameter's 95 % interval must cover the hidden value (:attr:`Validation.covered`:
+#: an interval that misses it would have the fit trusted wrongly), and the report says which
+#: intervals are narrower than the tolerance (:attr:`Validation.resolved`: the runs can meet it).
 TOLERANCES = {
     "sliding_friction": 0.15,
     "servo_kp": 0.25,
@@ -77,14 +81,14 @@ class _RunTask:
     index: int
     physics: PhysicalParameters
     start: tuple[float, float, float]
-    folder: str
+    folder: str | None  # tracked from the first motion (None: not wanted)
     duration_s: float
     targets: tuple[tuple[float, float], ...]
     fps: float
     image_size: tuple[int, int]
     seed: int
     floor_path: str
-    synchronized_folder: str | None = None
+    synchronized_folder: str | None = None  # tracked from the controller's first tick
 
 
 _RENDERERS: dict = {}
@@ -100,12 +104,31 @@ def _renderer(image_size: tuple[int, int], seed: int):
     return _RENDERERS[key]
 
 
-def _record_one(task: _RunTask) -> float:
-    """Simulate, film and track one run of the reality; returns its tracked fitness."""
+def _finished(folder: str | None) -> bool:
+    """A tracked run folder is finished once its ``fitness.json`` (written last) exists."""
+    return folder is None or (Path(folder) / "fitness.json").exists()
+
+
+#: The stages of recording a run, as :func:`_record_one` times them (CPU seconds of its process).
+STAGES = ("simulate", "render", "encode", "track", "write")
+
+
+def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
+    """Simulate, film and track one run of the reality; returns its tracked fitness (the first
+    wanted folder's) and the CPU seconds of each of :data:`STAGES`."""
     from shared_cpg import robot_from_dict, robot_sha256
     from tracking.calibration_files import load_floor
     from tracking.track import TrackSettings, track_source, write_outputs
     from tracking.twin import Pose, place_on_floor, simulated_poses, video_writer
+
+    cpu = dict.fromkeys(STAGES, 0.0)
+    clock = time.process_time()
+
+    def lap(stage: str) -> None:
+        nonlocal clock
+        now = time.process_time()
+        cpu[stage] += now - clock
+        clock = now
 
     robot = robot_from_dict(task.robot_document)
     renderer = _renderer(task.image_size, task.seed)
@@ -123,35 +146,43 @@ def _record_one(task: _RunTask) -> float:
         "terrain": "flat",
         "source": "tracking.twin.reality_bench reality (tracking.twin video)",
         "camera": "twin",
-        "floor": task.floor_path,
+        "floor": Path(task.floor_path).name,
     }
+    lap("simulate")
+    wanted = [(k, f) for k, f in (("motion", task.folder), ("synchronized", task.synchronized_folder)) if f]
+    fitness = math.nan
     with tempfile.TemporaryDirectory(prefix="reality-") as tmp:
-        # One rendering, two videos: with a still lead-in (tracked from the first motion, as a lab
-        # does by default) and from the controller's first tick (a synchronised start).
+        # One rendering, up to two videos: with a still lead-in (tracked from the first motion, as
+        # a lab does by default) and from the controller's first tick (a synchronised start).
         size = renderer.arena.camera.image_size
-        paths = (Path(tmp) / "motion.avi", Path(tmp) / "synchronized.avi")
-        writers = [video_writer(p, task.fps, size) for p in paths]
+        paths = {kind: Path(tmp) / f"{kind}.avi" for kind, _ in wanted}
+        writers = {kind: video_writer(path, task.fps, size) for kind, path in paths.items()}
         try:
-            first = renderer.render(poses[0])
-            for _ in range(lead_in):
-                writers[0].write(first)
+            first = renderer.render(poses[0])  # rendered (and its noise drawn) with or without the lead-in
+            lap("render")
+            if "motion" in writers:
+                for _ in range(lead_in):
+                    writers["motion"].write(first)
+            lap("encode")
             for pose in poses:
                 frame = renderer.render(pose)
-                for w in writers:
+                lap("render")
+                for w in writers.values():
                     w.write(frame)
+                lap("encode")
         finally:
-            for w in writers:
+            for w in writers.values():
                 w.release()
-        run = track_source(str(paths[0]), renderer.arena.camera, floor, settings)
-        write_outputs(run, task.folder, provenance=provenance)
-        if task.synchronized_folder is not None:
-            synced = track_source(str(paths[1]), renderer.arena.camera, floor, replace(settings, start="now"))
-            write_outputs(
-                synced,
-                task.synchronized_folder,
-                provenance={**provenance, "start_signal": "controller start (synchronised)"},
-            )
-    return run.fitness
+        lap("encode")
+        for kind, folder in wanted:
+            start = "motion" if kind == "motion" else "now"
+            run = track_source(str(paths[kind]), renderer.arena.camera, floor, replace(settings, start=start))
+            lap("track")
+            extra = {} if kind == "motion" else {"start_signal": "controller start (synchronised)"}
+            write_outputs(run, folder, provenance={**provenance, **extra}, media=False)
+            lap("write")
+            fitness = run.fitness if math.isnan(fitness) else fitness
+    return fitness, cpu
 
 
 #: Seconds the robot stands still in view before its controller starts.
@@ -172,13 +203,19 @@ def record_runs(
     seed: int = 0,
     executor=None,
     synchronized: Path | None = None,
+    motion: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> list[PhysicalParameters]:
-    """Film and track ``runs`` runs of every robot in the hidden reality; writes
-    ``out/<robot id>/flat/runNN/`` (``tracking.track``'s files) and ``out/floor.json`` (the floor
-    calibrated from the twin's video). With ``synchronized``, the same runs tracked from the
-    controller's first tick (``--start now`` on a video without the still lead-in) go there.
-    Returns each run's physics. Deterministic from ``seed``."""
+    """Film and track ``runs`` runs of every robot in the hidden reality; writes ``out/floor.json``
+    (the floor calibrated from the twin's video) and, unless ``motion=False``,
+    ``out/<robot id>/flat/runNN/`` (``tracking.track``'s files without the media: tracked from the
+    first motion). With ``synchronized``, the same runs tracked from the controller's first tick
+    (``--start now`` on a video without the still lead-in) go there.
+
+    Resumable: a run whose folders are finished (their ``fitness.json`` exists) is not recorded
+    again, and an existing ``floor.json`` is kept; every run's physics, start and sensor noise
+    come from ``seed`` and its index alone, so the runs recorded in pieces are those recorded in
+    one go. Returns each run's physics."""
     from shared_cpg import robot_to_dict
     from tracking.calibration_files import save_floor, save_layout
     from tracking.floor_calibration import calibrate_floor_from_source
@@ -186,17 +223,18 @@ def record_runs(
 
     say = progress or (lambda line: None)
     rng = np.random.default_rng(seed)
-    renderer = _renderer(tuple(image_size), seed)
     out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="reality-floor-") as tmp:
-        still = render_video(Path(tmp) / "floor.avi", renderer, [Pose(0.0, 0.0, 0.0, 0.0)] * 12, fps=fps)
-        save_layout(renderer.arena.layout, Path(tmp) / "floor_layout.json")
-        from tracking.calibration_files import load_layout
+    if not (out / "floor.json").exists():
+        renderer = _renderer(tuple(image_size), seed)
+        with tempfile.TemporaryDirectory(prefix="reality-floor-") as tmp:
+            still = render_video(Path(tmp) / "floor.avi", renderer, [Pose(0.0, 0.0, 0.0, 0.0)] * 12, fps=fps)
+            save_layout(renderer.arena.layout, Path(tmp) / "floor_layout.json")
+            from tracking.calibration_files import load_layout
 
-        floor = calibrate_floor_from_source(
-            str(still.path), renderer.arena.camera, load_layout(Path(tmp) / "floor_layout.json")
-        )
-    save_floor(floor, out / "floor.json")
+            floor = calibrate_floor_from_source(
+                str(still.path), renderer.arena.camera, load_layout(Path(tmp) / "floor_layout.json")
+            )
+        save_floor(floor, out / "floor.json")
     tasks = []
     for robot in robots:
         for k in range(runs):
@@ -208,21 +246,32 @@ def record_runs(
                 servo_speed_rad_s=hidden.servo_speed_rad_s * s,
             )
             start = (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+            name = f"{robot.id}/flat/run{k + 1:02d}"
             tasks.append(
                 _RunTask(
-                    robot_to_dict(robot), len(tasks), physics, start, str(out / robot.id / "flat" / f"run{k + 1:02d}"),
+                    robot_to_dict(robot), len(tasks), physics, start, str(out / name) if motion else None,
                     duration_s, tuple(tuple(t) for t in targets), fps, tuple(image_size), seed, str(out / "floor.json"),
-                    None if synchronized is None else str(synchronized / robot.id / "flat" / f"run{k + 1:02d}"),
+                    None if synchronized is None else str(synchronized / name),
                 )
             )  # fmt: skip
+    todo = [t for t in tasks if not (_finished(t.folder) and _finished(t.synchronized_folder))]
+    if len(todo) < len(tasks):
+        say(f"reality: {len(tasks) - len(todo)} of {len(tasks)} runs already recorded, {len(todo)} to go")
     started = time.perf_counter()
-    results = map(_record_one, tasks) if executor is None else executor.map(_record_one, tasks)
-    for k, (task, fitness) in enumerate(zip(tasks, results, strict=True)):
+    results = map(_record_one, todo) if executor is None else executor.map(_record_one, todo)
+    total = dict.fromkeys(STAGES, 0.0)
+    for k, (task, (fitness, cpu)) in enumerate(zip(todo, results, strict=True)):
         rate = (k + 1) / (time.perf_counter() - started)
+        total = {stage: total[stage] + cpu[stage] for stage in STAGES}
+        where = Path(task.folder or task.synchronized_folder)
         say(
-            f"reality: {Path(task.folder).parts[-3]} {Path(task.folder).name}: tracked fitness {fitness:.3f} "
-            f"({k + 1}/{len(tasks)} runs, {rate * 60:.1f} runs/min, ETA {(len(tasks) - k - 1) / rate:.0f} s)"
+            f"reality: {where.parts[-3]} {where.name}: tracked fitness {fitness:.3f} "
+            f"({k + 1}/{len(todo)} runs, {rate * 60:.1f} runs/min, ETA {(len(todo) - k - 1) / rate:.0f} s; CPU s "
+            + ", ".join(f"{stage} {cpu[stage]:.1f}" for stage in STAGES)
+            + ")"
         )
+    if todo:
+        say("reality: CPU s over the runs recorded: " + ", ".join(f"{st} {total[st]:.0f}" for st in STAGES))
     return [t.physics for t in tasks]
 
 
@@ -241,10 +290,12 @@ def simulate_runs(
     written straight from the simulation, without video or tracker: ``out/<robot id>/flat/runNN/``
     in ``tracking.track``'s format, t = 0 at the controller's first tick (fit with ``--align
     none``). A diagnostic of the fit alone (``--no-video``): the tracker's own error, 0.1-0.3 mm
-    on the twin's runs (docs/physics.md), is left out. Returns each run's physics."""
+    on the twin's runs (docs/physics.md), is left out. Resumable as :func:`record_runs` (a run
+    whose ``fitness.json`` exists is kept). Returns each run's physics."""
     import json
 
     from shared_cpg import point_navigation_fitness, robot_sha256
+    from shared_cpg.files import write_text_atomic
     from sim.evaluator import Protocol, evaluate
 
     rng = np.random.default_rng(seed)
@@ -261,20 +312,21 @@ def simulate_runs(
                 servo_speed_rad_s=hidden.servo_speed_rad_s * s,
             )
             physics.append(p)
+            folder = out / robot.id / "flat" / f"run{k + 1:02d}"
+            if _finished(str(folder)):
+                continue
             path = np.asarray(
                 evaluate(robot, protocol=Protocol(duration_s, targets), physics=settings_with(p)).trajectory
             )
-            folder = out / robot.id / "flat" / f"run{k + 1:02d}"
-            folder.mkdir(parents=True, exist_ok=False)
             lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
             lines += [f"{t:.1f},{x},{y},0,{x},{y},0,0" for t, x, y in path[:, :3]]
-            (folder / "trajectory.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+            write_text_atomic(folder / "trajectory.csv", "\n".join(lines) + "\n")
             score = point_navigation_fitness([(x, y) for x, y in path[:, 1:3]], targets)
             doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness,
                    "targets_reached": score.targets_reached, "targets": [list(t) for t in targets],
                    "duration_s": duration_s, "robot_id": robot.id, "terrain": "flat",
                    "robot_sha256": robot_sha256(robot), "source": "tracking.twin.reality_bench --no-video"}  # fmt: skip
-            (folder / "fitness.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+            write_text_atomic(folder / "fitness.json", json.dumps(doc, indent=2) + "\n")
     return physics
 
 
@@ -290,6 +342,8 @@ class Validation:
     hidden_error_m: float = float("nan")  # the objective at the hidden physics
     hidden: list = ()  # sim.gap.GapEntry per robot with the hidden physics (no run variation)
     hidden_gap_cut: float | None = None  # what the hidden physics itself would remove
+    covered: dict = None  # per identified parameter: the hidden value inside its 95 % interval
+    resolved: dict = None  # per identified parameter: its 95 % interval within the tolerance
 
 
 def validate(
@@ -306,8 +360,11 @@ def validate(
     align: str = "motion",
     window_s: float | None = WINDOW_S,
     quiet: bool = False,
+    store: Path | None = None,
 ) -> Validation:
-    """Calibrate from the tracked runs in ``runs_dir`` and compare with the hidden physics."""
+    """Calibrate from the tracked runs in ``runs_dir`` and compare with the hidden physics.
+    ``store``: the fit's evaluation store (:class:`sim.calibrate.Objective`): a fit interrupted
+    and started again replays what it had simulated."""
     from sim.calibrate import ALIGNMENTS, Objective, calibrate, run_groups
     from sim.gap import compare, gap_cut
 
@@ -323,10 +380,13 @@ def validate(
         align=align,
         window_s=window_s,
         quiet=quiet,
+        store=store,
     )
     # what the hidden physics itself scores on the same objective: a fit that stops above it has
     # not found the optimum; one below it fits these runs' scatter
-    hidden_error = Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor)([hidden])[0]
+    hidden_error = Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor, store=store)(
+        [hidden]
+    )[0]
     within: dict[str, bool | None] = {}
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
@@ -336,20 +396,43 @@ def validate(
             within[name] = abs(got - true) <= TOLERANCES[name]
         else:
             within[name] = abs(got - true) <= TOLERANCES[name] * abs(true)
+    covered, resolved = coverage(c, hidden)
     before = [compare(g.robot, g.terrain, list(g.runs)) for g in groups]
     fitted = settings_with(c.fitted)
     after = [compare(g.robot, g.terrain, list(g.runs), physics=fitted) for g in groups]
     # the gap left with the true physics: the part of the gap the run-to-run variation makes
     # (the mean of runs that vary is not the run of the mean physics), which no fit can remove
     truth = [compare(g.robot, g.terrain, list(g.runs), physics=settings_with(hidden)) for g in groups]
-    return Validation(c, within, before, after, gap_cut(before, after), hidden_error, truth, gap_cut(before, truth))
+    return Validation(
+        c, within, before, after, gap_cut(before, after), hidden_error, truth, gap_cut(before, truth), covered, resolved
+    )
+
+
+def coverage(c, hidden: PhysicalParameters = HIDDEN) -> tuple[dict[str, bool | None], dict[str, bool | None]]:
+    """Per fitted parameter the fit reports identified: whether its :data:`sim.calibrate.CONFIDENCE`
+    interval covers the hidden value (the latency: whether the single tick it pins is the hidden
+    one), and whether that interval lies within :data:`TOLERANCES` of the fitted value; None
+    where not identified."""
+    covered: dict[str, bool | None] = {}
+    resolved: dict[str, bool | None] = {}
+    for name in c.names:
+        true, got = getattr(hidden, name), getattr(c.fitted, name)
+        if not c.identified[name]:
+            covered[name] = resolved[name] = None
+        elif name == "control_latency_ticks":
+            covered[name], resolved[name] = got == true, True
+        else:
+            lo, hi = (c.interval or {})[name]
+            covered[name] = bool(lo <= true <= hi)
+            resolved[name] = bool(max(hi / got - 1.0, 1.0 - lo / got) <= TOLERANCES[name])
+    return covered, resolved
 
 
 def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     c = v.calibration
     lines = [
-        f"{'parameter':<24}{'default':>9}{'hidden':>9}{'recovered':>11}{'+- boot':>9}{'+- curv':>9}{'tolerance':>11}"
-        "  verdict",
+        f"{'parameter':<24}{'default':>9}{'hidden':>9}{'recovered':>11}{'+- boot':>9}{'+- curv':>9}"
+        f"{f'{100 * CONFIDENCE:.0f} % interval':>16}{'tolerance':>11}  verdict",
     ]
     default = PhysicalParameters()
     for name in NAMES:
@@ -363,9 +446,13 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
             False: "OUTSIDE",
             None: "not identified (" + c.notes.get(name, "").removeprefix("not identified: ") + ")",
         }[v.within[name]]
+        if v.covered and v.covered.get(name) is not None:
+            verdict += ", interval " + ("covers" if v.covered[name] else "MISSES") + " the hidden value"
+            verdict += "" if v.resolved[name] else ", wider than the tolerance"
         boot = uncertainty_text(name, got, (c.bootstrap_std or {}).get(name, math.nan))
         curv = curvature_text(got, (c.curvature or {}).get(name, math.nan))
-        lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{boot:>9}{curv:>9}{tol:>11}  {verdict}")
+        span = "" if name == "control_latency_ticks" else interval_text(*(c.interval or {}).get(name, (math.nan,) * 2))
+        lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{boot:>9}{curv:>9}{span:>16}{tol:>11}  {verdict}")
     what = "whole runs" if c.window_s is None else f"displacements in {c.window_s:g} s windows"
     lines.append(
         f"trajectory error (mean distance at the 5 Hz samples, {what}): {1000 * c.error_before_m:.1f} mm with the "
@@ -393,6 +480,19 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     return lines
 
 
+#: The settings that decide which runs are recorded: a resumed ``--out`` must have been started with them.
+RECORDING = ("robots", "runs", "duration", "fps", "size", "no_video", "align")
+MANIFEST = "reality.json"
+
+
+def _manifest(args) -> dict:
+    doc = {name: getattr(args, name) for name in RECORDING}
+    doc["motion"] = not args.no_video and args.align != "none"
+    doc["hidden"] = {n: getattr(HIDDEN, n) for n in NAMES}
+    doc["run_variation"] = RUN_VARIATION
+    return {"format": "reality-bench", "version": 1, **doc}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m tracking.twin.reality_bench", description=__doc__.split("\n\n")[1])
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), help="example robots (default: %(default)s)")
@@ -412,14 +512,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out",
         type=Path,
-        help="keep the tracked runs and physics files here; reused if they exist (default: a temp folder)",
+        help="keep everything here: the tracked runs (small files, no video), each fit's evaluations, physics "
+        "file and report (default: a temp folder, removed at the end)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the benchmark in --out where it stopped: finished runs are kept, a fit replays the "
+        "evaluations it stored (the settings that decide the runs must be the same)",
     )
     parser.add_argument("--size", default="1280x720", help="video size WxH (default 1280x720)")
     parser.add_argument(
         "--align",
         choices=("both", "none", "motion"),
         default="both",
-        help="which fits: the synchronised runs (none), the motion-started ones (motion), or both (default)",
+        help="which fits: the synchronised runs (none), the motion-started ones (motion), or both (default); "
+        "with none, the motion-started runs are not tracked at all",
     )
     parser.add_argument(
         "--window",
@@ -444,35 +552,59 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.robots, args.runs, args.duration, args.fps = ["spider", "gecko"], 3, 8.0, 15.0
         args.budget, args.bootstrap, args.bootstrap_budget = 160, 2, 24
+    if args.no_video:
+        args.align = "none"
+    import json
+
+    from shared_cpg.files import write_json_atomic, write_text_atomic
     from sim.parallel import process_pool
     from sim.robot_physics import PhysicsFile, save_physics
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
+    manifest = _manifest(args)
+    if args.out is not None:
+        found = args.out / MANIFEST
+        if found.exists():
+            if not args.resume:
+                say(f"tracking.twin.reality_bench: --out {args.out}: holds a benchmark; pass --resume to continue it")
+                return 2
+            if json.loads(found.read_text(encoding="utf-8")) != manifest:
+                say(
+                    f"tracking.twin.reality_bench: {found}: recorded with other settings than these "
+                    f"({', '.join(RECORDING)}); resume with the same ones or choose another --out"
+                )
+                return 2
+        elif args.out.exists() and any(args.out.iterdir()):
+            say(f"tracking.twin.reality_bench: --out {args.out}: expected a new or empty folder, or a benchmark")
+            return 2
     robots = [load_robot(robot_file(name)) for name in args.robots]
     out = args.out or Path(tempfile.mkdtemp(prefix="calibrate-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / MANIFEST, manifest)
     started = time.perf_counter()
     validations = {}
+    window = args.window or None
     try:
         with process_pool(args.workers) as pool:
             executor = pool if args.workers > 1 else None
             if args.no_video:
-                if not (out / "simulated").exists():
-                    simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration)
-            elif not (out / "runs" / "floor.json").exists():
+                simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration)
+            else:
                 record_runs(
                     robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
-                    image_size=size, synchronized=out / "synchronized", progress=say,
+                    image_size=size, synchronized=out / "synchronized", motion=manifest["motion"], progress=say,
                 )  # fmt: skip
             recorded = time.perf_counter()
             fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
             for align, folder in [f for f in fits if args.align in ("both", f[0])]:
                 say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
+                tag = f"{folder}-window{window or 0:g}"
                 v = validate(
                     robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
-                    bootstrap_budget=args.bootstrap_budget, executor=executor, align=align,
-                    window_s=args.window or None,
+                    bootstrap_budget=args.bootstrap_budget, executor=executor, align=align, window_s=window,
+                    store=out / f"evaluations-{tag}.jsonl",
                 )  # fmt: skip
                 c = v.calibration
                 save_physics(
@@ -482,6 +614,10 @@ def main(argv: list[str] | None = None) -> int:
                         dict(c.identified),
                     ),
                     out / f"physics-{folder}.json",
+                )
+                settings = f"budget {args.budget}, {args.bootstrap} bootstrap refits of {args.bootstrap_budget}"
+                write_text_atomic(
+                    out / f"report-{tag}.txt", f"--align {align}, {settings}\n" + "\n".join(report(v)) + "\n"
                 )
                 validations[align] = v
     finally:
@@ -506,7 +642,7 @@ def main(argv: list[str] | None = None) -> int:
         for line in report(v):
             print(line)
     if args.out is not None:
-        print(f"\nruns and physics files in {out}")
+        print(f"\nruns, evaluations, physics files and reports in {out}")
     return 0
 
 

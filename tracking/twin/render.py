@@ -151,10 +151,52 @@ def light_field(w: int, h: int, imaging: Imaging) -> np.ndarray:
     return (vignette * gradient * window).astype(np.float32)
 
 
-class TwinRenderer:
-    """Renders frames of an :class:`Arena`; the floor is computed once, the robot per frame."""
+class _TagPlane:
+    """Where the ray of each supersampled pixel meets the plane of the robot's tag (m), in tiles of
+    :data:`TILE_PX` pixels computed on first use and kept: the camera does not move, so a frame's
+    robot patch reuses what earlier frames computed (undistorting the rays was most of a frame's
+    cost). The values are those the patch itself would give (the same sample positions)."""
 
-    def __init__(self, arena: Arena, imaging: Imaging = Imaging(), *, supersample: int = 2, robot_supersample: int = 4):
+    TILE_PX = 16
+
+    def __init__(self, camera: CameraCalibration, R: np.ndarray, t: np.ndarray, height_m: float, ss: int):
+        self.camera, self.R, self.t, self.height_m, self.ss = camera, R, t, height_m, ss
+        self._tiles: dict[tuple[int, int], np.ndarray] = {}
+
+    def _tile(self, tx: int, ty: int) -> np.ndarray:
+        tile = self._tiles.get((tx, ty))
+        if tile is None:
+            n = self.TILE_PX
+            u, v = _supersample_grid(tx * n, ty * n, n, n, self.ss)
+            tile = _cut_plane(_pixel_rays(self.camera, u, v), self.R, self.t, self.height_m)
+            self._tiles[(tx, ty)] = tile
+        return tile
+
+    def xy(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """The plane points (..., 2) of pixels [x0, x1) x [y0, y1), ss x ss per pixel."""
+        n, ss = self.TILE_PX, self.ss
+        tx0, ty0, tx1, ty1 = x0 // n, y0 // n, (x1 - 1) // n, (y1 - 1) // n
+        rows = [
+            np.concatenate([self._tile(tx, ty) for tx in range(tx0, tx1 + 1)], axis=1) for ty in range(ty0, ty1 + 1)
+        ]
+        block = np.concatenate(rows, axis=0)
+        return block[(y0 - ty0 * n) * ss : (y1 - ty0 * n) * ss, (x0 - tx0 * n) * ss : (x1 - tx0 * n) * ss]
+
+
+class TwinRenderer:
+    """Renders frames of an :class:`Arena`; the floor is computed once, the robot per frame (its
+    rays through the lens are kept between frames, :class:`_TagPlane`; ``cache_rays=False``
+    computes them per frame, as a reference)."""
+
+    def __init__(
+        self,
+        arena: Arena,
+        imaging: Imaging = Imaging(),
+        *,
+        supersample: int = 2,
+        robot_supersample: int = 4,
+        cache_rays: bool = True,
+    ):
         self.arena = arena
         self.imaging = imaging
         self.rng = np.random.default_rng(imaging.seed)
@@ -170,6 +212,9 @@ class TwinRenderer:
         texture = floor_texture(arena, seed=imaging.seed)
         self.background = _box_down(texture.lookup(floor_xy), supersample)
         self.gain = light_field(w, h, imaging)
+        self._tag_plane = (
+            _TagPlane(arena.camera, self.R, self.t, arena.robot_tag_height_m, robot_supersample) if cache_rays else None
+        )
 
     def robot_corners_px(self, pose: Pose, size_m: float) -> np.ndarray:
         """Distorted pixels of a square of ``size_m`` centred on the core at tag height: TL, TR, BR, BL."""
@@ -204,8 +249,11 @@ class TwinRenderer:
         if x1 <= x0 or y1 <= y0:
             return
         ss = self.robot_ss
-        u, v = _supersample_grid(x0, y0, x1 - x0, y1 - y0, ss)
-        xy = _cut_plane(_pixel_rays(self.arena.camera, u, v), self.R, self.t, self.arena.robot_tag_height_m)
+        if self._tag_plane is not None:
+            xy = self._tag_plane.xy(x0, y0, x1, y1)
+        else:
+            u, v = _supersample_grid(x0, y0, x1 - x0, y1 - y0, ss)
+            xy = _cut_plane(_pixel_rays(self.arena.camera, u, v), self.R, self.t, self.arena.robot_tag_height_m)
         dx, dy = xy[..., 0] - pose.x_m, xy[..., 1] - pose.y_m
         label_heading = pose.heading_rad - self.arena.robot_tag_yaw_rad
         c, s = math.cos(label_heading), math.sin(label_heading)
