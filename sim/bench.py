@@ -497,7 +497,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--cache",
         metavar="FILE.jsonl",
-        help="fidelity: results file, appended and resumed from (default: fidelity.jsonl, fidelity-quick.jsonl)",
+        help="fidelity: results file, resumed from and rewritten atomically (default: the committed "
+        "docs/physics/fidelity.jsonl; --quick: fidelity-quick.jsonl)",
     )
     parser.add_argument(
         "--servo-speed",

@@ -13,11 +13,15 @@ told, one ``ask``). Flat ground, and rugged ground on terrain seeds 0-4: robot `
 ``i % 5``, the iteration of body ``b`` on seed ``b % 5`` (every candidate of an iteration on one
 terrain, as in evolution).
 
-Every (setting, sample, terrain) result is appended to a JSON-lines cache as soon as it is
-known, with the setting it was computed with, so an interrupted study resumes where it stopped
-and a changed setting is recomputed. CPU and wall seconds are measured around the evaluation in
-the worker process (the compile is not counted); speed ratios are taken against the reference
-rows of the same cache.
+Every (setting, sample, terrain) result goes into a JSON-lines cache with a stamp of what it was
+computed from, so an interrupted study resumes where it stopped, a changed setting is recomputed,
+and a rerun skips every row already measured. The cache is committed, :data:`CACHE_PATH`
+(``docs/physics/fidelity.jsonl``), so rows accumulate across sessions; it is rewritten whole,
+sorted, through a temporary file and a rename (never half written), at most every
+:data:`CACHE_WRITE_INTERVAL_S` seconds while a study runs and when it ends. CPU and wall seconds
+are measured around the evaluation in the worker process (the compile is not counted); speed
+ratios are taken against the reference rows of the same cache, and compare only rows measured
+under the same load.
 """
 
 from __future__ import annotations
@@ -80,6 +84,9 @@ def candidates() -> tuple[Candidate, ...]:
         return dataclasses.replace(ref, timestep_s=timestep_s, **changes)
 
     cheap = {"islands": False, "hinge_frame_contacts": False}
+    # The default since the stage-1 decision, spelled out so that a later default changes no row.
+    default = dataclasses.replace(ref, **cheap, flat_timestep_s=0.0025)
+    merged, excluded = {"merged_collision_boxes": True}, {"exclude_unreachable_pairs": True}
     return (
         # Stage 1: what the decision rests on: timesteps, the chaos floor, cheaper contacts.
         # (Reordered after the 2.5 ms row failed on rugged ground: 2 ms and the floor first.)
@@ -128,6 +135,13 @@ def candidates() -> tuple[Candidate, ...]:
             "1 ms, no islands, no frame contacts, Newton tolerance 1e-5",
             at(0.001, **cheap, tolerance=1e-5),
             terrains=("rugged",),
+        ),
+        # Stage 4, added after the stage-3 decision: the issue's collision-geometry candidates
+        # (sim.collision), each alone and together, at the default (rugged 1 ms, flat 2.5 ms).
+        Candidate("default, merged collision boxes", dataclasses.replace(default, **merged)),
+        Candidate("default, unreachable pairs excluded", dataclasses.replace(default, **excluded)),
+        Candidate(
+            "default, merged boxes, unreachable pairs excluded", dataclasses.replace(default, **merged, **excluded)
         ),
     )
 
@@ -190,45 +204,61 @@ def _cpu_wall_evaluation(document: dict, terrain: Terrain, protocol: Protocol, p
     }
 
 
-class Cache:
-    """The study's JSON-lines file: one line per finished evaluation, appended and flushed."""
+#: The study's committed cache (rows accumulate across sessions; see the module docstring).
+CACHE_PATH = Path(__file__).resolve().parents[1] / "docs" / "physics" / "fidelity.jsonl"
+CACHE_WRITE_INTERVAL_S = 30.0
 
-    def __init__(self, path: Path):
+
+class Cache:
+    """The study's JSON-lines file: one line per finished evaluation, ``{"key", "stamp",
+    "result"}``, sorted; written atomically (a temporary file renamed over it)."""
+
+    def __init__(self, path: Path, *, write_interval_s: float = CACHE_WRITE_INTERVAL_S):
         self.path = path
+        self.write_interval_s = write_interval_s
         self.results: dict[tuple[str, str], dict] = {}  # (key, stamp) -> result
+        self._dirty = False
+        self._written = time.monotonic()
         if path.exists():
-            for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            lines = path.read_text(encoding="utf-8").splitlines()
+            for number, line in enumerate(lines, 1):
                 try:
                     entry = json.loads(line)
                     self.results[(entry["key"], entry["stamp"])] = entry["result"]
                 except (json.JSONDecodeError, KeyError, TypeError):
-                    if number < len(path.read_text(encoding="utf-8").splitlines()):
+                    if number < len(lines):
                         raise ValueError(f"{path}: line {number}: expected a fidelity-study cache line") from None
-                    # A run killed mid-write leaves a partial last line: it is recomputed.
-        self._file = None
+                    # A run killed mid-write (before writes were atomic) left a partial last line.
 
     def get(self, key: str, stamp: str) -> dict | None:
         return self.results.get((key, stamp))
 
     def put(self, key: str, stamp: str, result: dict) -> None:
-        if self._file is None:
-            if self.path.exists() and self.path.stat().st_size:
-                with open(self.path, "rb") as f:  # after a partial last line, start a new one
-                    f.seek(-1, os.SEEK_END)
-                    needs_newline = f.read(1) != b"\n"
-            else:
-                needs_newline = False
-            self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 (kept open while the study runs)
-            if needs_newline:
-                self._file.write("\n")
-        entry = {"key": key, "stamp": stamp, "result": result}
-        self._file.write(json.dumps(entry) + "\n")
-        self._file.flush()
         self.results[(key, stamp)] = result
+        self._dirty = True
+        if time.monotonic() - self._written >= self.write_interval_s:
+            self.write()
+
+    def write(self) -> None:
+        """Write every result, sorted, to a temporary file beside the cache and rename it over."""
+        if not self._dirty:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        text = "".join(
+            json.dumps({"key": key, "stamp": stamp, "result": self.results[(key, stamp)]}) + "\n"
+            for key, stamp in sorted(self.results)
+        )
+        temporary = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        with open(temporary, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(temporary, self.path)
+        self._dirty = False
+        self._written = time.monotonic()
 
     def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
+        self.write()
 
 
 #: Fields added after the study's first results, with the value every earlier result ran with
@@ -239,6 +269,8 @@ _NEUTRAL = {
     "ccd_tolerance": 1e-6,
     "ccd_iterations": 35,
     "nativeccd": True,
+    "merged_collision_boxes": False,
+    "exclude_unreachable_pairs": False,
 }
 
 
@@ -459,7 +491,12 @@ def report(
         "q10 / q50 / q90 | mean shift (SD) | unstable | CPU s / eval | wall s / eval | speed-up (CPU) | passes |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    measured = {(r, kind): measure(results[(r, kind)], results[(0, kind)], samples) for r, kind in results}
+    # A terrain is reported only where the reference ran on it (a study may run one terrain).
+    measured = {
+        (r, kind): measure(results[(r, kind)], results[(0, kind)], samples)
+        for r, kind in results
+        if (0, kind) in results
+    }
     ok = {key: passes(m, measured[(0, key[1])]) for key, m in measured.items()}
     for r, candidate in enumerate(rows):
         for kind in ("flat", "rugged"):
@@ -489,6 +526,9 @@ def report(
             cost = measured[(a, "rugged")].cpu_s + measured[(b, "flat")].cpu_s
             passing.append((cost, label, physics, a, b))
     lines += ["", "settings that pass on both terrains (CPU s per flat + rugged evaluation, speed-up per terrain):"]
+    if not passing:
+        lines += ["  (none measured on both terrains)"]
+        return "\n".join(lines), None
     reference_cost = measured[(0, "flat")].cpu_s + measured[(0, "rugged")].cpu_s
     for cost, label, _, a, b in sorted(passing):
         flat_up = measured[(0, "flat")].cpu_s / measured[(b, "flat")].cpu_s
@@ -509,7 +549,7 @@ def report(
 def main(args) -> int:
     """``python -m sim.bench --fidelity`` (options parsed by :mod:`sim.bench`)."""
     quick = args.quick
-    cache_path = Path(args.cache or ("fidelity-quick.jsonl" if quick else "fidelity.jsonl"))
+    cache_path = Path(args.cache) if args.cache else Path("fidelity-quick.jsonl") if quick else CACHE_PATH
     rows = candidates()[:3] if quick else candidates()
     if args.first_rows is not None:
         rows = rows[: args.first_rows]

@@ -24,6 +24,7 @@ its actuator (``data.actuator_length[k]``, ``data.actuator_velocity[k]``), never
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 
 import mujoco
@@ -31,6 +32,7 @@ import numpy as np
 
 from shared_cpg import BRICK, CORE, HINGE, JOINT_RANGE_RAD, Body, PlacedModule
 
+from .collision import merge_collision_boxes, self_contact_pairs
 from .terrain import FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, max_height_under
 
 # --- SPEC 1 module geometry (m) and masses (kg) ---
@@ -134,6 +136,11 @@ class PhysicsSettings:
         servo: the servo model of every hinge.
         latency_ticks: control ticks between reading the pose and the servos receiving the
             targets computed from it (``sim.evaluator``; 0 = the same tick).
+        merged_collision_boxes: the colliding boxes of one rigid group collide as fewer boxes
+            where their union is a box (bricks welded side by side); masses, inertias and the
+            collision shape are unchanged (:mod:`sim.collision`).
+        exclude_unreachable_pairs: robot body pairs proven never to touch (for every joint
+            angle in range) are excluded from collision detection (:mod:`sim.collision`).
     """
 
     timestep_s: float = 0.001
@@ -155,6 +162,8 @@ class PhysicsSettings:
     flat_timestep_s: float | None = 0.0025
     servo: ServoModel = ServoModel()
     latency_ticks: int = 0
+    merged_collision_boxes: bool = False
+    exclude_unreachable_pairs: bool = False
 
     def for_terrain(self, kind: str) -> PhysicsSettings:
         """The settings one evaluation on terrain ``kind`` runs with (``flat_timestep_s``
@@ -186,6 +195,9 @@ class PhysicsSettings:
             raise ValueError(f"ccd_iterations: expected a whole number >= 1, got {self.ccd_iterations!r}")
         if not (isinstance(self.terrain_stride, int) and 1 <= self.terrain_stride <= 8):
             raise ValueError(f"terrain_stride: expected a whole number 1..8, got {self.terrain_stride!r}")
+        for name in ("merged_collision_boxes", "exclude_unreachable_pairs"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if isinstance(self.latency_ticks, bool) or not isinstance(self.latency_ticks, int) or self.latency_ticks < 0:
             raise ValueError(f"latency_ticks: expected a whole number of ticks >= 0, got {self.latency_ticks!r}")
 
@@ -410,11 +422,34 @@ def build_spec(
     for module in body.hinges:
         _add_servo(spec, f"hinge_{module.id}", physics.servo)
     _set_contacts(spec, physics)
+    if physics.merged_collision_boxes:
+        merge_collision_boxes(spec)
+    if physics.exclude_unreachable_pairs:
+        for body1, body2 in _unreachable_pairs(
+            body, physics.hinge_frame_contacts, physics.self_contacts, physics.merged_collision_boxes
+        ):
+            spec.add_exclude(bodyname1=body1, bodyname2=body2)
 
     core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
     if terrain.kind != "flat":
         core_body.pos = [0.0, 0.0, core_body.pos[2] - _terrain_clearance(spec)]
     return spec
+
+
+@functools.lru_cache(maxsize=256)
+def _unreachable_pairs(
+    body: Body, hinge_frame_contacts: bool, self_contacts: bool, merged_collision_boxes: bool
+) -> tuple[tuple[str, str], ...]:
+    """The body pairs :func:`sim.collision.self_contact_pairs` proves never touch (the robot's
+    geometry alone decides it, so it is computed once per body on flat ground)."""
+    robot_only = dataclasses.replace(
+        PhysicsSettings(),
+        hinge_frame_contacts=hinge_frame_contacts,
+        self_contacts=self_contacts,
+        merged_collision_boxes=merged_collision_boxes,
+    )
+    model = build_spec(body, terrain=Terrain("flat"), physics=robot_only).compile()
+    return tuple((v.body1, v.body2) for v in self_contact_pairs(model) if v.verdict == "unreachable")
 
 
 def max_height_under_point(terrain: Terrain, point: tuple[float, float]) -> float:

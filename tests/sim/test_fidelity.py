@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -73,10 +74,23 @@ def test_a_small_study_runs_resumes_from_its_cache_and_reports(tmp_path):
     changed = (rows[0], Candidate("2 ms", dataclasses.replace(LEGACY_PHYSICS, timestep_s=0.0025)))
     study(**{**kwargs, "rows": changed})
     assert len(cache.read_text().splitlines()) == len(lines) + 12 * 2
+    # Written whole and sorted, through a temporary file that does not stay behind.
+    assert lines == sorted(lines, key=lambda line: (json.loads(line)["key"], json.loads(line)["stamp"]))
+    assert [p.name for p in tmp_path.iterdir()] == ["fidelity.jsonl"]
     # A partial last line (a killed run) is recomputed.
     cache.write_text("\n".join(lines[:-1]) + '\n{"key": "trunc')
     study(**kwargs)
-    assert json.loads(cache.read_text().splitlines()[-1])["key"] == json.loads(lines[-1])["key"]
+    assert cache.read_text().splitlines() == lines
+
+
+def test_the_full_study_resumes_from_the_committed_cache():
+    from sim.fidelity import CACHE_PATH, candidates
+
+    assert CACHE_PATH.relative_to(Path(__file__).resolve().parents[2]).as_posix() == "docs/physics/fidelity.jsonl"
+    labels = [c.label for c in candidates()]
+    assert len(set(labels)) == len(labels)  # a label is part of each result's key
+    assert labels[24:] == ["default, merged collision boxes", "default, unreachable pairs excluded",
+                           "default, merged boxes, unreachable pairs excluded"]  # fmt: skip
 
 
 def test_a_file_that_is_not_a_cache_is_refused_in_one_line(tmp_path, capsys):
@@ -89,8 +103,8 @@ def test_a_file_that_is_not_a_cache_is_refused_in_one_line(tmp_path, capsys):
 
 
 def test_a_cached_result_keeps_its_stamp_when_physics_fields_are_added():
-    """The stamp of a result computed before the servo, latency and convex-collision fields
-    existed (this digest is in the study's cache) is unchanged while they keep the values that
+    """The stamp of a result computed before the servo, latency, convex-collision and
+    collision-geometry fields existed (this digest is in the study's cache) is unchanged while they keep the values that
     result ran with; a field set otherwise changes it."""
     from sim.evaluator import SIM_PROTOCOL, Protocol
     from sim.fidelity import _random_robots, _stamp
@@ -100,7 +114,9 @@ def test_a_cached_result_keeps_its_stamp_when_physics_fields_are_added():
     protocol = Protocol(60.0, SIM_PROTOCOL.targets)
     stamp = _stamp(LEGACY_PHYSICS, 0.0, Terrain("rugged", seed=0), protocol, robot)
     assert stamp == "a12c603aa9e03af5"
-    for change in ({"ccd_tolerance": 1e-4}, {"ccd_iterations": 10}, {"nativeccd": False}, {"latency_ticks": 1}):
+    changes = ({"ccd_tolerance": 1e-4}, {"ccd_iterations": 10}, {"nativeccd": False}, {"latency_ticks": 1},
+               {"merged_collision_boxes": True}, {"exclude_unreachable_pairs": True})  # fmt: skip
+    for change in changes:
         changed = dataclasses.replace(LEGACY_PHYSICS, **change)
         assert _stamp(changed, 0.0, Terrain("rugged", seed=0), protocol, robot) != stamp
 
