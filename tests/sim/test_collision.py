@@ -206,8 +206,8 @@ def test_excluding_unreachable_pairs_leaves_the_trajectory_bit_identical():
 
 
 def test_the_default_model_is_byte_identical_to_the_one_before_these_options():
-    """MJCF digests of the examples' models as main built them before sim.collision existed
-    (commit 129bafc, MuJoCo 4.1.0)."""
+    """MJCF digests of the examples' models, and of the two bodies above (bricks that merge, pairs
+    that are excluded), as main built them before sim.collision existed (commit 129bafc, MuJoCo 4.1.0)."""
     recorded = json.loads(DIGESTS.read_text())
     if recorded["mujoco"] != mujoco.__version__:
         pytest.skip(f"digests recorded with MuJoCo {recorded['mujoco']}, running {mujoco.__version__}")
@@ -215,10 +215,10 @@ def test_the_default_model_is_byte_identical_to_the_one_before_these_options():
         if key == "mujoco":
             continue
         name, terrain, physics = key.split("|")
-        robot = load_robot(EXAMPLES / f"{name}.robot.json")
+        body = {"BRICKS": BRICKS, "LIMBS": LIMBS}.get(name) or load_robot(EXAMPLES / f"{name}.robot.json").body
         ground = FLAT if terrain == "flat" else Terrain("rugged", seed=0)
         spec = build_spec(
-            robot.body,
+            body,
             terrain=ground,
             physics=PhysicsSettings() if physics == "default" else LEGACY_PHYSICS,
             targets=((1.0, -1.0),),
