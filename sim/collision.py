@@ -11,9 +11,9 @@ overlapping along the third) collide as that one box, repeatedly until no two me
 the colliding geometry is unchanged. The original boxes stay, as mass and visuals that collide
 with nothing; the merged box has no mass and sits in geom group 3 (not drawn by default), so body
 masses, centres of mass and inertias are those of the unmerged model by construction. Inside one
-module nothing merges (a hinge's servo and plate form a T, and its frame is in another body's
-group than the servo); what merges is bricks welded to each other or to nothing else of another
-cross section: a brick on a brick's front, left or right face with rotation 0.
+module nothing merges (a hinge's servo and plate form a T, and its frame is in another rigid
+group than its servo); what merges is bricks welded to each other with the same cross section:
+a brick on a brick's front, left or right face with rotation 0.
 
 **Contact exclusion** (:func:`self_contact_pairs`, :func:`exclude_unreachable_pairs`). MuJoCo
 never tests two bodies of one rigid group, nor two bodies whose rigid groups are parent and child

@@ -80,7 +80,7 @@ def test_a_small_study_runs_resumes_from_its_cache_and_reports(tmp_path):
     # A partial last line (a killed run) is recomputed.
     cache.write_text("\n".join(lines[:-1]) + '\n{"key": "trunc')
     study(**kwargs)
-    assert cache.read_text().splitlines() == lines
+    assert json.loads(cache.read_text().splitlines()[-1])["key"] == json.loads(lines[-1])["key"]
 
 
 def test_the_full_study_resumes_from_the_committed_cache():
@@ -91,6 +91,24 @@ def test_the_full_study_resumes_from_the_committed_cache():
     assert len(set(labels)) == len(labels)  # a label is part of each result's key
     assert labels[24:] == ["default, merged collision boxes", "default, unreachable pairs excluded",
                            "default, merged boxes, unreachable pairs excluded"]  # fmt: skip
+
+
+def test_the_cache_is_written_whole_sorted_and_through_a_rename(tmp_path):
+    from sim.fidelity import Cache
+
+    path = tmp_path / "fidelity.jsonl"
+    cache = Cache(path, write_interval_s=3600.0)
+    for key in ("b", "a", "c"):
+        cache.put(key, "s", {"fitness": 0.0})
+    assert not path.exists()  # within the interval nothing is written yet
+    cache.close()
+    assert [json.loads(line)["key"] for line in path.read_text().splitlines()] == ["a", "b", "c"]
+    assert [p.name for p in tmp_path.iterdir()] == ["fidelity.jsonl"]
+    again = Cache(path, write_interval_s=0.0)
+    assert again.get("b", "s") == {"fitness": 0.0} and again.get("b", "other") is None
+    inode = path.stat().st_ino
+    again.put("0", "s", {"fitness": 1.0})  # interval 0: written at once, as a new file renamed over
+    assert path.stat().st_ino != inode and path.read_text().splitlines()[0].startswith('{"key": "0"')
 
 
 def test_a_file_that_is_not_a_cache_is_refused_in_one_line(tmp_path, capsys):
