@@ -286,13 +286,16 @@ def source_hashes(files: list[str]) -> dict[str, str]:
 def sync_record(name: str, sources: dict[str, str], context: dict) -> bool:
     """Copy mutmut's verdicts of module ``name`` into its record (if they changed): ``sources``,
     the hash of each file as mutmut mutated it, and ``context``, what the verdicts depend on.
-    False when a state file could not be read (mutmut writes them in place: read again later)."""
+    Nothing is copied before mutmut has made the mutants of every file (a .meta file written by
+    :func:`restore` for a fresh checkout holds only the verdicts restored). False when a state
+    file could not be read (mutmut writes them in place: read again later)."""
     entries = {}
     for f, source in sources.items():
+        copy, meta_path = MUTANTS / name / f, MUTANTS / name / (f + ".meta")
+        if not copy.is_file() or not meta_path.is_file() or meta_path.stat().st_mtime < copy.stat().st_mtime:
+            return True
         try:
-            meta = json.loads((MUTANTS / name / (f + ".meta")).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            continue
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
         except json.JSONDecodeError:
             return False
         codes = {k: v if mutant_status(v) != "pending" else None for k, v in meta["exit_code_by_key"].items()}
@@ -301,8 +304,6 @@ def sync_record(name: str, sources: dict[str, str], context: dict) -> bool:
             "functions": dict(meta["hash_by_function_name"]),
             "verdicts": codes,
         }
-    if not entries:
-        return True
     text = (
         json.dumps({"module": name, "context": context, "files": entries}, indent=1, sort_keys=True, ensure_ascii=False)
         + "\n"

@@ -198,6 +198,10 @@ def test_a_fresh_checkout_gets_the_valid_verdicts_and_only_those(tmp_path, monke
     assert state["exit_code_by_key"] == {"pkg.mod.x_add__mutmut_1": 1, "pkg.mod.x_add__mutmut_2": 0}
     assert state["hash_by_function_name"] == {"x_add": "a1"}
     assert not (project / "mutants" / "pkg.mod" / "pkg" / "mod.py").exists()  # mutmut makes the mutants again
+    # Until it has, the record is left as it is (a kill then loses no pending mutant and no hash).
+    before = recorded(project)
+    dev.sync_record("pkg.mod", {"pkg/mod.py": "s1"}, context)
+    assert recorded(project) == before
     # Another test file, another mutmut or other mutmut settings: nothing is valid.
     for changed in ({"mutmut": "3.11.0"}, {"test_files": {"tests/test_mod.py": "t2"}}, {"mutmut_settings": "m2"}):
         shutil.rmtree(project / "mutants")
