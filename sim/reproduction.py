@@ -1,12 +1,19 @@
 """Does it reproduce the paper? The paper's claims tested on a results folder (``docs/reproduction.md``).
 
-``python -m sim.reproduction RESULTS_DIR --out docs/reproduction`` reads every experiment
-database under ``RESULTS_DIR`` (as :mod:`sim.report` does) and writes:
+``python -m sim.reproduction RESULTS_DIR... [--cells DIR...] --out docs/reproduction`` reads every
+experiment database under each ``RESULTS_DIR`` (as :mod:`sim.report` does) and the cells an
+earlier run of this command wrote into each ``--cells`` folder, and writes:
 
 * ``summary.csv``: one row per (env, system, run, generation) with the population's mean and
   best fitness (after learning), and the mean fitness before learning and mean learning delta of
   the robots born in that generation. Floats are written exactly (``repr``), rows sorted, so a
   cell rerun from the same command gives the same rows byte for byte;
+* ``cells.csv`` (one row per (env, system, run): finished, terrain schedule, mean similarities
+  to the fitter parent, targets and scale) and ``transfers.csv`` (one row per terrain change of a
+  run): with ``summary.csv`` they hold every field of every :class:`Cell`, exactly, so a folder of
+  these outputs is itself an input (``--cells``): a study spread over several sittings, whose
+  databases are not kept, carries its finished cells in the committed outputs. A cell found both
+  in a database and in a ``--cells`` folder is taken from the database (one line says so);
 * ``claims.csv`` and ``claims.md``: for every environment and claim, the statistics behind it
   and the verdict by the rule below;
 * small PNG figures (``fitness.png``, ``before_delta.png``, ``transfer.png``).
@@ -49,8 +56,11 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
+import shutil
 import sys
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,6 +70,7 @@ import numpy as np
 
 from shared_cpg import SIM_TARGETS
 from shared_cpg.cli import OneLineParser, output_path
+from shared_cpg.files import publish
 from sim import analysis, storage
 from sim.environments import ENVIRONMENTS
 
@@ -67,6 +78,16 @@ SYSTEM_ORDER = ("lamarckian", "darwinian")
 SUMMARY_HEADER = (
     "env", "system", "run", "generation", "terrain", "mean_fitness", "best_fitness",
     "mean_fitness_before", "mean_learning_delta", "newborns",
+)  # fmt: skip
+CELLS_HEADER = (
+    "env", "system", "run", "finished", "schedule", "controller_similarity", "tree_distance", "targets",
+    "scale_description",
+)  # fmt: skip
+TRANSFERS_HEADER = (
+    "env", "system", "run", "generation", "direction", "mean_before", "mean_after", "ratio", "survivors",
+)  # fmt: skip
+CLAIMS_HEADER = (
+    "claim", "env", "measure", "lamarckian", "darwinian", "n", "p_value", "vargha_delaney_a", "verdict", "note",
 )  # fmt: skip
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive"
 ALPHA = 0.05
@@ -87,7 +108,9 @@ def fitness_scale(targets: Sequence[Sequence[float]]) -> float:
 
 @dataclass
 class Cell:
-    """One (env, system, run): its curves per generation, from the databases."""
+    """One (env, system, run): its curves per generation, from the databases (:func:`cells`) or
+    from the CSVs this module writes (:func:`read_cells`). ``targets`` and ``scale_description``
+    are the run's protocol (:func:`fitness_scale`, :func:`json_config`)."""
 
     env: str
     system: str
@@ -103,6 +126,8 @@ class Cell:
     transfers: list[analysis.Transfer] = field(default_factory=list)
     controller_similarity: float = math.nan
     tree_distance: float = math.nan
+    targets: tuple[tuple[float, float], ...] = SIM_TARGETS
+    scale_description: str = ""
 
 
 def _mean(values: Sequence[float]) -> float:
@@ -119,7 +144,9 @@ def cells(experiments: Sequence[Any]) -> list[Cell]:
             born = [r for r in e.robots if int(r["run_id"]) == run_id]
             if not members:
                 continue
-            cell = Cell(e.env, e.system, run_id, tuple(run["schedule"]), bool(run.get("finished")))
+            cell = Cell(e.env, e.system, run_id, tuple(run["schedule"]), bool(run.get("finished")),
+                        targets=tuple((float(x), float(y)) for x, y in e.targets),
+                        scale_description=json_config(e))  # fmt: skip
             for g in sorted({int(p["generation"]) for p in members}):
                 pop = sorted((p for p in members if int(p["generation"]) == g), key=lambda p: p["robot_id"])
                 kids = sorted((r for r in born if int(r["generation"]) == g), key=lambda r: r["robot_id"])
@@ -167,14 +194,246 @@ def summary_rows(all_cells: Sequence[Cell]) -> list[tuple]:
     return rows
 
 
-def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+def cell_rows(all_cells: Sequence[Cell]) -> list[tuple]:
+    """The rows of ``cells.csv`` (:data:`CELLS_HEADER`)."""
+    return [
+        (c.env, c.system, c.run_id, int(c.finished), " ".join(c.schedule), c.controller_similarity, c.tree_distance,
+         json.dumps([[float(x), float(y)] for x, y in c.targets]), c.scale_description)
+        for c in all_cells
+    ]  # fmt: skip
+
+
+def transfer_rows(all_cells: Sequence[Cell]) -> list[tuple]:
+    """The rows of ``transfers.csv`` (:data:`TRANSFERS_HEADER`): the :class:`analysis.Transfer`
+    of each cell, in its order."""
+    return [
+        (c.env, c.system, c.run_id, t.generation, t.direction, t.mean_before, t.mean_after, t.ratio, t.survivors)
+        for c in all_cells
+        for t in c.transfers
+    ]
+
+
+def csv_text(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A CSV document, floats written exactly (``repr``; a non-finite one as an empty field)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(header)
     for row in rows:
         writer.writerow([_value(v) for v in row])
-    path.write_text(buffer.getvalue(), encoding="utf-8")
+    return buffer.getvalue()
+
+
+def write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
+    path.write_text(csv_text(header, rows), encoding="utf-8")
     return path
+
+
+# --- reading cells back from the CSVs ----------------------------------------------------------
+
+
+class CellsInputError(ValueError):
+    """A ``--cells`` folder that cannot be read back; ``str()`` is one line naming the file, the
+    line and field, and what was expected."""
+
+
+def _parse_float(text: str) -> float:
+    if text == "":
+        return math.nan  # written for a non-finite value
+    value = float(text)
+    if repr(value) != text:  # only an exact float reads back to the same bytes
+        raise ValueError(text)
+    return value
+
+
+def _parse_int(text: str) -> int:
+    if not text.isdigit():
+        raise ValueError(text)
+    return int(text)
+
+
+def _parse_finished(text: str) -> bool:
+    if text not in ("0", "1"):
+        raise ValueError(text)
+    return text == "1"
+
+
+def _parse_schedule(text: str) -> tuple[str, ...]:
+    schedule = tuple(text.split(" "))
+    if not text or any(t not in (analysis.FLAT, analysis.RUGGED) for t in schedule):
+        raise ValueError(text)
+    return schedule
+
+
+def _parse_targets(text: str) -> tuple[tuple[float, float], ...]:
+    data = json.loads(text)
+    if not isinstance(data, list) or not data:
+        raise ValueError(text)
+    targets = []
+    for point in data:
+        if not (isinstance(point, list) and len(point) == 2 and all(type(v) in (int, float) for v in point)):
+            raise ValueError(text)
+        targets.append((float(point[0]), float(point[1])))
+    return tuple(targets)
+
+
+def _parse_terrain(text: str) -> str:
+    if text not in (analysis.FLAT, analysis.RUGGED):
+        raise ValueError(text)
+    return text
+
+
+def _parse_direction(text: str) -> str:
+    if text not in (analysis.EASY_TO_COMPLEX, analysis.COMPLEX_TO_EASY):
+        raise ValueError(text)
+    return text
+
+
+def _parse_env(text: str) -> str:
+    if text not in ENVIRONMENTS:
+        raise ValueError(text)
+    return text
+
+
+def _parse_system(text: str) -> str:
+    if text not in SYSTEM_ORDER:
+        raise ValueError(text)
+    return text
+
+
+_EXPECTED = {
+    _parse_float: "a number written exactly (repr, e.g. 0.25) or empty (not finite)",
+    _parse_int: "a whole number >= 0",
+    _parse_finished: "1 or 0",
+    _parse_schedule: f"terrains ({analysis.FLAT} or {analysis.RUGGED}) separated by single spaces",
+    _parse_targets: "a JSON list of [x, y] points",
+    _parse_terrain: f"{analysis.FLAT} or {analysis.RUGGED}",
+    _parse_direction: f"{analysis.EASY_TO_COMPLEX} or {analysis.COMPLEX_TO_EASY}",
+    _parse_env: f"one of {', '.join(ENVIRONMENTS)}",
+    _parse_system: f"one of {', '.join(SYSTEM_ORDER)}",
+    str: "text",
+}
+
+
+def _read_table(path: Path, header: Sequence[str], types: Sequence[Any]) -> list[tuple[int, tuple]]:
+    """(line number, parsed row) for every row of one CSV of this module."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CellsInputError(
+            f"{path}: expected the file (python -m sim.reproduction writes summary.csv, cells.csv and "
+            "transfers.csv together), found none"
+        ) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise CellsInputError(f"{path}: cannot be read ({error})") from None
+    reader = csv.reader(io.StringIO(text))
+    head = next(reader, None) or []
+    missing = [h for h in header if h not in head]
+    if missing:
+        raise CellsInputError(f"{path}: line 1: expected the column '{missing[0]}' in the header, found none")
+    index = [head.index(h) for h in header]
+    rows = []
+    for row in reader:
+        line = reader.line_num
+        if len(row) != len(head):
+            raise CellsInputError(f"{path}: line {line}: expected {len(head)} fields, found {len(row)}")
+        values = []
+        for name, k, parse in zip(header, index, types, strict=True):
+            try:
+                values.append(parse(row[k]))
+            except ValueError:
+                raise CellsInputError(
+                    f"{path}: line {line}, field {name}: expected {_EXPECTED[parse]}, found {row[k]!r}"
+                ) from None
+        rows.append((line, tuple(values)))
+    return rows
+
+
+def read_cells(folder: Path) -> list[Cell]:
+    """The cells in ``folder``'s ``summary.csv``, ``cells.csv`` and ``transfers.csv`` (written by
+    :func:`write_cells`), sorted.
+
+    Raises:
+        CellsInputError: a file is missing, or a row or field is not what this module writes.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CellsInputError(f"{folder}: expected a folder with summary.csv, cells.csv and transfers.csv, found none")
+    f, i, env, system = _parse_float, _parse_int, _parse_env, _parse_system
+    cell_path, summary_path, transfer_path = folder / "cells.csv", folder / "summary.csv", folder / "transfers.csv"
+    by_key: dict[tuple, Cell] = {}
+    for line, (e, s, run, finished, schedule, similarity, distance, targets, scale) in _read_table(
+        cell_path, CELLS_HEADER, (env, system, i, _parse_finished, _parse_schedule, f, f, _parse_targets, str)
+    ):
+        if (e, s, run) in by_key:
+            raise CellsInputError(f"{cell_path}: line {line}: {e} {s} run {run} appears a second time")
+        by_key[e, s, run] = Cell(e, s, run, schedule, finished, controller_similarity=similarity,
+                                 tree_distance=distance, targets=targets, scale_description=scale)  # fmt: skip
+
+    def cell_of(path: Path, line: int, key: tuple) -> Cell:
+        if key not in by_key:
+            raise CellsInputError(f"{path}: line {line}: expected a row for {' '.join(map(str, key[:2]))} run {key[2]} "
+                                  f"in {cell_path.name}, found none")  # fmt: skip
+        return by_key[key]
+
+    for line, (e, s, run, g, terrain, mean, best, before, delta, newborns) in _read_table(
+        summary_path, SUMMARY_HEADER, (env, system, i, i, _parse_terrain, f, f, f, f, i)
+    ):
+        cell = cell_of(summary_path, line, (e, s, run))
+        if g >= len(cell.schedule) or terrain != cell.schedule[g]:
+            expected = f"{cell.schedule[g]!r}" if g < len(cell.schedule) else f"a generation below {len(cell.schedule)}"
+            raise CellsInputError(f"{summary_path}: line {line}, field terrain: expected generation {g} of the "
+                                  f"schedule in {cell_path.name} ({expected}), found {terrain!r}")  # fmt: skip
+        if cell.generations and g <= cell.generations[-1]:
+            raise CellsInputError(f"{summary_path}: line {line}, field generation: expected a generation after "
+                                  f"{cell.generations[-1]} (rows sorted, each once), found {g}")  # fmt: skip
+        cell.generations.append(g)
+        cell.mean.append(mean)
+        cell.best.append(best)
+        cell.before.append(before)
+        cell.delta.append(delta)
+        cell.newborns.append(newborns)
+    for line, (e, s, run, g, direction, mean_before, mean_after, ratio, survivors) in _read_table(
+        transfer_path, TRANSFERS_HEADER, (env, system, i, i, _parse_direction, f, f, f, i)
+    ):
+        cell = cell_of(transfer_path, line, (e, s, run))
+        cell.transfers.append(analysis.Transfer(run, g, direction, mean_before, mean_after, ratio, survivors))
+    for key, cell in by_key.items():
+        if not cell.generations:
+            raise CellsInputError(f"{cell_path}: {key[0]} {key[1]} run {key[2]}: expected its generations in "
+                                  f"{summary_path.name}, found none")  # fmt: skip
+    return sorted(by_key.values(), key=_cell_key)
+
+
+def _rows_of(cell: Cell) -> tuple[str, str, str]:
+    """What the CSVs hold of one cell, as written."""
+    return (
+        csv_text(CELLS_HEADER, cell_rows([cell])),
+        csv_text(SUMMARY_HEADER, summary_rows([cell])),
+        csv_text(TRANSFERS_HEADER, transfer_rows([cell])),
+    )
+
+
+def _extent(cell: Cell) -> str:
+    return f"{len(cell.generations)} generations, {'finished' if cell.finished else 'not finished'}"
+
+
+def merge_cells(sources: Sequence[tuple[str, Sequence[Cell]]], *, say=None) -> list[Cell]:
+    """The union of the cells of ``sources`` ((name, cells), the databases first): a cell found in
+    more than one keeps the first source's, and one line (through ``say``) says so."""
+    say = say or (lambda _line: None)
+    chosen: dict[tuple, tuple[str, Cell]] = {}
+    for name, found in sources:
+        for cell in found:
+            key = (cell.env, cell.system, cell.run_id)
+            if key not in chosen:
+                chosen[key] = (name, cell)
+                continue
+            first, kept = chosen[key]
+            same = "their rows are identical" if _rows_of(kept) == _rows_of(cell) else (
+                f"their rows differ: {_extent(kept)} against {_extent(cell)}")  # fmt: skip
+            say(f"{cell.env} {cell.system} run {cell.run_id}: in {first} and in {name}; the cell from {first} is used "
+                f"({same})")  # fmt: skip
+    return sorted((cell for _, cell in chosen.values()), key=_cell_key)
 
 
 # --- claims ------------------------------------------------------------------------------------
@@ -492,26 +751,43 @@ def figures(all_cells: Sequence[Cell], out: Path, *, scale: float) -> list[str]:
 # --- the report's section and the CLI ------------------------------------------------------------
 
 
-def _scale_of(experiments: Sequence[Any]) -> float:
-    scales = {round(fitness_scale(e.targets), 9) for e in experiments}
+def _scale_of(all_cells: Sequence[Cell]) -> float:
+    scales = {round(fitness_scale(c.targets), 9) for c in all_cells}
     return scales.pop() if len(scales) == 1 else math.nan
 
 
 def write_all(experiments: Sequence[Any], out: Path) -> dict[str, Any]:
-    """summary.csv, claims.csv, claims.md and the figures into ``out`` (created)."""
+    """:func:`write_cells` of the experiments' cells."""
+    return write_cells(cells(experiments), out)
+
+
+def write_cells(all_cells: Sequence[Cell], out: Path) -> dict[str, Any]:
+    """summary.csv, cells.csv, transfers.csv, claims.csv, claims.md and the figures into ``out``
+    (created; other files there are left alone).
+
+    Everything is built in a temporary folder inside ``out`` first and then moved in, file by
+    file (``os.replace``): a kill leaves each file whole, old or new, never half written.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    all_cells = cells(experiments)
-    scale = _scale_of(experiments)
-    write_csv(out / "summary.csv", SUMMARY_HEADER, summary_rows(all_cells))
+    all_cells = list(all_cells)
+    scale = _scale_of(all_cells)
     found = findings(all_cells)
-    write_csv(
-        out / "claims.csv",
-        ("claim", "env", "measure", "lamarckian", "darwinian", "n", "p_value", "vargha_delaney_a", "verdict", "note"),
-        [(f.claim, f.env, f.measure, f.lamarckian, f.darwinian, f.n, f.p_value, f.effect_a, f.verdict, f.note)
-         for f in found],
-    )  # fmt: skip
-    (out / "claims.md").write_text(claims_markdown(found, all_cells, scale=scale), encoding="utf-8")
-    pictures = figures(all_cells, out, scale=scale if math.isfinite(scale) else 1.0)
+    staging = Path(tempfile.mkdtemp(prefix=".sim.reproduction-", dir=out))
+    try:
+        write_csv(staging / "summary.csv", SUMMARY_HEADER, summary_rows(all_cells))
+        write_csv(staging / "cells.csv", CELLS_HEADER, cell_rows(all_cells))
+        write_csv(staging / "transfers.csv", TRANSFERS_HEADER, transfer_rows(all_cells))
+        write_csv(
+            staging / "claims.csv", CLAIMS_HEADER,
+            [(f.claim, f.env, f.measure, f.lamarckian, f.darwinian, f.n, f.p_value, f.effect_a, f.verdict, f.note)
+             for f in found],
+        )  # fmt: skip
+        (staging / "claims.md").write_text(claims_markdown(found, all_cells, scale=scale), encoding="utf-8")
+        pictures = figures(all_cells, staging, scale=scale if math.isfinite(scale) else 1.0)
+        for name in ("summary.csv", "cells.csv", "transfers.csv", "claims.csv", "claims.md", *pictures):
+            publish(staging / name, out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return {"cells": all_cells, "findings": found, "figures": pictures, "scale": scale}
 
 
@@ -557,8 +833,8 @@ def report_section(experiments: Sequence[Any], out: Path) -> tuple[str, str, lis
         "The paper's figures are not reproduced as images (its source has none); its numbers are quoted in "
         "the table and drawn as reference lines."
     )
-    return ("Does it reproduce the paper? The claims of its results section", text, result["figures"], ["summary.csv", "claims.csv"],
-            [verdicts, table])  # fmt: skip
+    return ("Does it reproduce the paper? The claims of its results section", text, result["figures"],
+            ["summary.csv", "claims.csv", "cells.csv", "transfers.csv"], [verdicts, table])  # fmt: skip
 
 
 def json_config(e: Any) -> str:
@@ -586,27 +862,52 @@ def _has_a_generation(path: Path) -> bool:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(
         prog="python -m sim.reproduction",
-        description="Test the paper's claims on a results folder: summary.csv, claims.md/csv and small figures.",
+        description=(
+            "Test the paper's claims on results folders: summary.csv, cells.csv, transfers.csv, claims.md/csv and "
+            "small figures.\n\nA study spread over several sittings keeps its finished cells in these outputs:\n"
+            "  python -m sim.reproduction RESULTS_DIR --cells docs/reproduction --out docs/reproduction\n"
+            "adds the cells of this sitting's databases to those written before (a cell in both: the database's)."
+        ),
     )
-    parser.add_argument("results_dir", metavar="RESULTS_DIR", type=Path, help="folder with the experiment databases")
+    parser.add_argument(
+        "results_dirs", metavar="RESULTS_DIR", type=Path, nargs="*",
+        help="folder with the experiment databases (searched recursively; none: only --cells)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--cells", metavar="DIR", type=Path, action="append", default=[],
+        help="a folder this command wrote before (summary.csv, cells.csv, transfers.csv): its cells are added; "
+        "may be the --out folder, and may be given more than once",
+    )  # fmt: skip
     parser.add_argument("--out", type=output_path, default=Path("docs/reproduction"), help="output folder")
     args = parser.parse_args(argv)
+    if not args.results_dirs and not args.cells:
+        parser.error("expected RESULTS_DIR or --cells DIR (or both)")
     from sim.report import ReportInputError, find_databases, load_experiments
 
+    say = lambda line: print(line, file=sys.stderr)  # noqa: E731
     try:
-        paths = find_databases(args.results_dir)
+        paths = [p for folder in args.results_dirs for p in find_databases(folder)]
         started = [p for p in paths if _has_a_generation(p)]
-        if not started:
-            raise ReportInputError(args.results_dir, "expected a database with a committed generation, found none")
+        if args.results_dirs and not started and not args.cells:
+            where = ", ".join(map(str, args.results_dirs))
+            raise ReportInputError(where, "expected a database with a committed generation, found none")
         for p in sorted(set(paths) - set(started)):
-            print(f"{p}: no committed generation yet, left out", file=sys.stderr)
-        experiments = load_experiments(started)
-    except (ReportInputError, storage.StorageError) as error:
+            say(f"{p}: no committed generation yet, left out")
+        sources = [("the databases", cells(load_experiments(started)) if started else [])]
+        sources += [(str(folder), read_cells(folder)) for folder in args.cells]
+    except (ReportInputError, storage.StorageError, CellsInputError) as error:
         print(f"python -m sim.reproduction: error: {error}", file=sys.stderr)
         return 2
-    result = write_all(experiments, args.out)
+    all_cells = merge_cells(sources, say=say)  # everything is read before anything is written
+    if not all_cells:
+        print(
+            "python -m sim.reproduction: error: expected at least one cell in the inputs, found none", file=sys.stderr
+        )
+        return 2
+    result = write_cells(all_cells, args.out)
     print(claims_markdown(result["findings"], result["cells"], scale=result["scale"]))
-    print(f"wrote {args.out}/summary.csv, claims.md, claims.csv, {', '.join(result['figures'])}", file=sys.stderr)
+    names = ", ".join(["summary.csv", "cells.csv", "transfers.csv", "claims.md", "claims.csv", *result["figures"]])
+    say(f"wrote {args.out}/: {names} ({len(all_cells)} cells)")
     return 0
 
 
