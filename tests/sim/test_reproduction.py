@@ -3,9 +3,13 @@ the same whichever command ran a cell, and the claim verdicts follow the rule wr
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
 import itertools
+import re
 
+import numpy as np
 import pytest
 
 from shared_cpg import SIM_TARGETS
@@ -172,3 +176,158 @@ def test_the_command_leaves_out_databases_without_a_generation_and_refuses_an_em
     storage.connect(tmp_path / "empty" / "flat_0-lamarckian.sqlite", create=True).close()
     assert reproduction.main([str(tmp_path / "empty"), "--out", str(tmp_path / "out2")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+# --- the committed outputs carry the cells across sittings (--cells) ----------------------------
+
+OUTPUTS = ("summary.csv", "cells.csv", "transfers.csv", "claims.md", "claims.csv")
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """Micro rugged_5 databases: folder a with both systems' run 0, folder b with Lamarckian run 1."""
+    root = tmp_path_factory.mktemp("study")
+    args = ["--preset", "micro", "--env", "rugged_5", "--runs", "1", "--no-export", "--no-plot", "--workers", "1"]
+    assert evolve([*args, "--out", str(root / "a")]) == 0
+    assert evolve([*args, "--system", "lamarckian", "--first-run", "1", "--out", str(root / "b")]) == 0
+    return root
+
+
+def _exact(value):
+    """A cell's fields, floats as their repr (so NaN equals NaN and 0.1 only 0.1)."""
+    if dataclasses.is_dataclass(value):
+        return _exact(dataclasses.astuple(value))
+    if isinstance(value, list | tuple):
+        return tuple(_exact(v) for v in value)
+    if isinstance(value, float | np.floating):
+        return repr(float(value))
+    return value
+
+
+def _texts(folder):
+    return {name: (folder / name).read_text() for name in OUTPUTS}
+
+
+def test_cells_written_to_csv_and_read_back_give_the_same_outputs_byte_for_byte(study, tmp_path, capsys):
+    from_db = reproduction.write_all(load_experiments(find_databases(study / "a")), tmp_path / "db")
+    assert len((tmp_path / "db" / "transfers.csv").read_text().splitlines()) == 1 + 2 * 3  # 3 changes per run
+    assert _exact(reproduction.read_cells(tmp_path / "db")) == _exact(from_db["cells"])  # every field of every cell
+    assert reproduction.main(["--cells", str(tmp_path / "db"), "--out", str(tmp_path / "csv")]) == 0
+    assert _texts(tmp_path / "csv") == _texts(tmp_path / "db")
+    # read back into the folder it came from: everything is read first, nothing is left half written
+    capsys.readouterr()
+    assert reproduction.main(["--cells", str(tmp_path / "db"), "--out", str(tmp_path / "db")]) == 0
+    assert _texts(tmp_path / "db") == _texts(tmp_path / "csv")
+    assert sorted(p.name for p in (tmp_path / "db").iterdir() if p.name.startswith(".")) == []
+    assert "(2 cells)" in capsys.readouterr().err
+
+
+def test_cells_from_a_folder_and_from_databases_are_merged(study, tmp_path, capsys):
+    reproduction.write_all(load_experiments(find_databases(study / "a")), tmp_path / "a")
+    capsys.readouterr()
+    assert reproduction.main([str(study / "b"), "--cells", str(tmp_path / "a"), "--out", str(tmp_path / "merged")]) == 0
+    assert "is used" not in capsys.readouterr().err
+    both = reproduction.write_all(
+        load_experiments(find_databases(study / "a") + find_databases(study / "b")), tmp_path / "both"
+    )
+    assert [(c.system, c.run_id) for c in both["cells"]] == [("lamarckian", 0), ("lamarckian", 1), ("darwinian", 0)]
+    assert _texts(tmp_path / "merged") == _texts(tmp_path / "both")
+
+
+def test_a_cell_in_a_database_and_in_a_folder_is_taken_from_the_database(study, tmp_path, capsys):
+    reproduction.write_all(load_experiments(find_databases(study / "a")), tmp_path / "a")
+    db = [str(study / "a"), "--cells", str(tmp_path / "a")]
+    capsys.readouterr()
+    assert reproduction.main([*db, "--out", str(tmp_path / "same")]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "is used" in line]
+    assert lines == [
+        f"rugged_5 {system} run 0: in the databases and in {tmp_path / 'a'}; the cell from the databases is used "
+        "(their rows are identical)"
+        for system in ("lamarckian", "darwinian")
+    ]
+    assert _texts(tmp_path / "same") == _texts(tmp_path / "a")
+    # the folder's Lamarckian cell differs (a generation less): the database's still wins, and the line says so
+    summary = tmp_path / "a" / "summary.csv"
+    rows = summary.read_text().splitlines(keepends=True)
+    summary.write_text("".join(r for r in rows if not r.startswith("rugged_5,lamarckian,0,3,")))
+    assert reproduction.main([*db, "--out", str(tmp_path / "differ")]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if "is used" in line]
+    assert lines[0].endswith(
+        "the cell from the databases is used (their rows differ: 4 generations, finished against 3 generations, finished)"
+    )
+    assert lines[1].endswith("(their rows are identical)")
+    assert _texts(tmp_path / "differ") == _texts(tmp_path / "same")
+
+
+def _folder(path):
+    """summary.csv, cells.csv and transfers.csv of two hand-built cells (one with a terrain change)."""
+    lam = _cell("lamarckian", 0, [0.1, 0.2, 0.3], schedule=["flat", "rugged", "rugged"])
+    lam.transfers = [reproduction.analysis.Transfer(0, 1, "easy_to_complex", 0.25, 0.125, 0.5, 3)]
+    dar = _cell("darwinian", 0, [0.1, 0.15, 0.2], schedule=["flat", "rugged", "rugged"])
+    dar.tree_distance = float("nan")
+    path.mkdir()
+    reproduction.write_csv(path / "summary.csv", reproduction.SUMMARY_HEADER, reproduction.summary_rows([lam, dar]))
+    reproduction.write_csv(path / "cells.csv", reproduction.CELLS_HEADER, reproduction.cell_rows([lam, dar]))
+    reproduction.write_csv(path / "transfers.csv", reproduction.TRANSFERS_HEADER, reproduction.transfer_rows([lam]))
+    return [lam, dar]
+
+
+def _edit(path, line, field, value):
+    rows = list(csv.reader(io.StringIO(path.read_text())))
+    if line == 1:  # the header: drop the column
+        k = rows[0].index(field)
+        rows = [r[:k] + r[k + 1 :] for r in rows]
+    else:
+        rows[line - 1][rows[0].index(field)] = value
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerows(rows)
+    path.write_text(buffer.getvalue())
+
+
+def test_a_hand_built_folder_reads_back_exactly(tmp_path):
+    built = _folder(tmp_path / "cells")
+    assert _exact(reproduction.read_cells(tmp_path / "cells")) == _exact(sorted(built, key=reproduction._cell_key))
+
+
+@pytest.mark.parametrize(
+    ("name", "line", "field", "value", "message"),
+    [
+        ("cells.csv", 1, "schedule", None, "cells.csv: line 1: expected the column 'schedule' in the header, found none"),
+        ("summary.csv", 1, "newborns", None, "summary.csv: line 1: expected the column 'newborns' in the header"),
+        ("summary.csv", 3, "mean_fitness", "0.2x", "summary.csv: line 3, field mean_fitness: expected a number "
+         "written exactly (repr, e.g. 0.25) or empty (not finite), found '0.2x'"),
+        ("transfers.csv", 2, "ratio", "0.50", "transfers.csv: line 2, field ratio: expected a number written exactly"),
+        ("summary.csv", 2, "newborns", "-1", "summary.csv: line 2, field newborns: expected a whole number >= 0"),
+        ("cells.csv", 2, "env", "flat_9", "cells.csv: line 2, field env: expected one of flat_0, "),
+        ("summary.csv", 4, "system", "baldwinian", "summary.csv: line 4, field system: expected one of lamarckian, "
+         "darwinian, found 'baldwinian'"),
+        ("cells.csv", 3, "finished", "yes", "cells.csv: line 3, field finished: expected 1 or 0, found 'yes'"),
+        ("cells.csv", 2, "schedule", "flat hilly rugged", "cells.csv: line 2, field schedule: expected terrains"),
+        ("transfers.csv", 2, "direction", "sideways", "transfers.csv: line 2, field direction: expected easy_to_complex"),
+        ("summary.csv", 2, "terrain", "rugged", "summary.csv: line 2, field terrain: expected generation 0 of the "
+         "schedule in cells.csv ('flat'), found 'rugged'"),
+        ("summary.csv", 2, "run", "7", "summary.csv: line 2: expected a row for flat_0 lamarckian run 7 in cells.csv"),
+        ("transfers.csv", None, None, None, "transfers.csv: expected the file"),
+    ],
+)  # fmt: skip
+def test_bad_cells_are_refused_with_one_line_naming_the_file_and_field(tmp_path, capsys, name, line, field, value,
+                                                                       message):  # fmt: skip
+    _folder(tmp_path / "cells")
+    if line is None:
+        (tmp_path / "cells" / name).unlink()
+    else:
+        _edit(tmp_path / "cells" / name, line, field, value)
+    with pytest.raises(reproduction.CellsInputError, match=re.escape(message)):
+        reproduction.read_cells(tmp_path / "cells")
+    capsys.readouterr()
+    assert reproduction.main(["--cells", str(tmp_path / "cells"), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("python -m sim.reproduction: error: ")
+    assert str(tmp_path / "cells" / name) + ":" in err[0] and message in err[0]
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_the_command_needs_an_input(capsys):
+    with pytest.raises(SystemExit) as stop:
+        reproduction.main(["--out", "unused"])
+    assert stop.value.code == 2 and "expected RESULTS_DIR or --cells DIR" in capsys.readouterr().err
