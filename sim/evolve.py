@@ -235,7 +235,9 @@ def plot_progress(databases: list[Path], path: Path) -> None:
         ax.set_xlim(-0.5, max(len(schedule), 1) - 0.5)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("fitness after learning")
-    axes[0][-1].legend(fontsize=7, loc="best")
+    drawn = [ax for ax in axes[0] if ax.get_legend_handles_labels()[0]]
+    if drawn:  # a database with no generation yet has no lines to name
+        drawn[-1].legend(fontsize=7, loc="best")
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")

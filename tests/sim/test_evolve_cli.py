@@ -73,6 +73,8 @@ def test_micro_run_end_to_end_with_a_process_pool(tmp_path):
     assert str(tmp_path / "best" / "flat_2-darwinian-run0.robot.json") in result.stdout
     # A picture of the progress, redrawn every generation.
     assert (tmp_path / "progress.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Drawn without warnings, also while the second system's database has no generation yet.
+    assert "Warning" not in result.stderr
 
 
 def test_kill_9_then_resume_gives_the_uninterrupted_database(tmp_path):
