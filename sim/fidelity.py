@@ -30,7 +30,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -42,6 +41,7 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from shared_cpg import BrainParameters, Robot, robot_from_dict, robot_to_dict
+from shared_cpg.files import write_text_atomic
 from sim import brain_genotype as bg
 from sim import revde
 from sim.body_genotype import develop, random_body_genotype
@@ -243,17 +243,11 @@ class Cache:
         """Write every result, sorted, to a temporary file beside the cache and rename it over."""
         if not self._dirty:
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         text = "".join(
             json.dumps({"key": key, "stamp": stamp, "result": self.results[(key, stamp)]}) + "\n"
             for key, stamp in sorted(self.results)
         )
-        temporary = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        with open(temporary, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(temporary, self.path)
+        write_text_atomic(self.path, text)
         self._dirty = False
         self._written = time.monotonic()
 

@@ -276,28 +276,24 @@ def _parse_targets(text: str) -> tuple[tuple[float, float], ...]:
     return tuple(targets)
 
 
-def _parse_terrain(text: str) -> str:
-    if text not in (analysis.FLAT, analysis.RUGGED):
-        raise ValueError(text)
-    return text
+class _OneOf:
+    """A parser of a field that must be one of ``values``; ``expected`` says so in an error."""
+
+    def __init__(self, values: Sequence[str], expected: str) -> None:
+        self.values, self.expected = tuple(values), expected
+
+    def __call__(self, text: str) -> str:
+        if text not in self.values:
+            raise ValueError(text)
+        return text
 
 
-def _parse_direction(text: str) -> str:
-    if text not in (analysis.EASY_TO_COMPLEX, analysis.COMPLEX_TO_EASY):
-        raise ValueError(text)
-    return text
-
-
-def _parse_env(text: str) -> str:
-    if text not in ENVIRONMENTS:
-        raise ValueError(text)
-    return text
-
-
-def _parse_system(text: str) -> str:
-    if text not in SYSTEM_ORDER:
-        raise ValueError(text)
-    return text
+_parse_terrain = _OneOf((analysis.FLAT, analysis.RUGGED), f"{analysis.FLAT} or {analysis.RUGGED}")
+_parse_direction = _OneOf(
+    (analysis.EASY_TO_COMPLEX, analysis.COMPLEX_TO_EASY), f"{analysis.EASY_TO_COMPLEX} or {analysis.COMPLEX_TO_EASY}"
+)
+_parse_env = _OneOf(tuple(ENVIRONMENTS), f"one of {', '.join(ENVIRONMENTS)}")
+_parse_system = _OneOf(SYSTEM_ORDER, f"one of {', '.join(SYSTEM_ORDER)}")
 
 
 _EXPECTED = {
@@ -306,12 +302,12 @@ _EXPECTED = {
     _parse_finished: "1 or 0",
     _parse_schedule: f"terrains ({analysis.FLAT} or {analysis.RUGGED}) separated by single spaces",
     _parse_targets: "a JSON list of [x, y] points",
-    _parse_terrain: f"{analysis.FLAT} or {analysis.RUGGED}",
-    _parse_direction: f"{analysis.EASY_TO_COMPLEX} or {analysis.COMPLEX_TO_EASY}",
-    _parse_env: f"one of {', '.join(ENVIRONMENTS)}",
-    _parse_system: f"one of {', '.join(SYSTEM_ORDER)}",
     str: "text",
 }
+
+
+def _expected(parse: Any) -> str:
+    return parse.expected if isinstance(parse, _OneOf) else _EXPECTED[parse]
 
 
 def _read_table(path: Path, header: Sequence[str], types: Sequence[Any]) -> list[tuple[int, tuple]]:
@@ -342,7 +338,7 @@ def _read_table(path: Path, header: Sequence[str], types: Sequence[Any]) -> list
                 values.append(parse(row[k]))
             except ValueError:
                 raise CellsInputError(
-                    f"{path}: line {line}, field {name}: expected {_EXPECTED[parse]}, found {row[k]!r}"
+                    f"{path}: line {line}, field {name}: expected {_expected(parse)}, found {row[k]!r}"
                 ) from None
         rows.append((line, tuple(values)))
     return rows
