@@ -14,6 +14,7 @@ import dataclasses
 import json
 import time
 from concurrent.futures import ThreadPoolExecutor
+from datetime import datetime, timedelta
 
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ from sim.evolution import (
     select_survivors,
     stream,
 )
-from sim.evolution.streams import INIT, PHYSICS, RELEARN_PHYSICS, SELECT
+from sim.evolution.streams import INIT, PHYSICS, RELEARN, RELEARN_PHYSICS, SELECT
 from sim.model import PhysicsSettings
 from sim.morphology import descriptors
 from sim.revde import RevDEParameters
@@ -389,6 +390,40 @@ def test_no_reevaluation_without_a_terrain_change(tmp_path, known_landscape):
 
 
 @pytest.mark.loop
+def test_every_learner_learns_from_its_own_stream(tmp_path, known_landscape):
+    """A birth in slot k of generation g learns from the (g, k) child stream, generation 0
+    included; a survivor re-learning at a change in generation g from (g, robot id, RELEARN).
+    Replaying each learner alone from that stream gives its stored learning curve."""
+    db, _ = _evolve(tmp_path, "lamarckian", "flat_2")
+    schedule = terrain_schedule("flat_2", LOOP.generations)
+    robots = [storage.robot(db, 0, r["robot_id"]) for r in storage.robots(db, 0)]
+    first = {g: min(r["robot_id"] for r in robots if r["generation"] == g) for g in range(LOOP.generations)}
+    learners_ = []
+    for r in robots:
+        g, body = r["generation"], genotype_from_dict(r["body_genotype"])
+        rng = child_streams(SEED, "flat_2", 0, g, r["robot_id"] - first[g])["learn"]
+        learners_.append(
+            (r["robot_id"], None, g, LearningJob(("birth", r["robot_id"]), body, r["brain_inherited"], rng))
+        )
+    for e in storage.reevaluations(db, 0, arrays=True):
+        body = genotype_from_dict(storage.robot(db, 0, e["robot_id"])["body_genotype"])
+        rng = stream(SEED, "flat_2", 0, e["generation"], e["robot_id"], RELEARN)
+        job = LearningJob(("reevaluation", e["robot_id"]), body, e["brain_start"], rng)
+        learners_.append((e["robot_id"], e["generation"], e["generation"], job))
+    assert sorted({g for _, again, g, _ in learners_ if again is None}) == [0, 1, 2]
+    assert sorted({again for _, again, _, _ in learners_ if again is not None}) == [1, 2]
+    for robot_id, again, g, job in learners_:
+        (outcome,) = learn_all([job], terrain=Terrain(schedule[g]), config=LOOP)
+        np.testing.assert_array_equal(np.asarray(outcome.rewards), storage.learning_curve(db, 0, robot_id, again))
+    # and each curve is stored under its kind
+    kinds = {
+        (robot_id, g): kind
+        for robot_id, g, kind in db.execute("SELECT robot_id, generation, kind FROM learning_curves")
+    }
+    assert kinds == {(robot_id, g): "birth" if again is None else "reevaluation" for robot_id, again, g, _ in learners_}
+
+
+@pytest.mark.loop
 def test_both_systems_differ_only_in_what_is_passed_on(tmp_path, known_landscape):
     lamarckian, _ = _evolve(tmp_path, "lamarckian", "flat_2")
     darwinian, _ = _evolve(tmp_path, "darwinian", "flat_2")
@@ -654,6 +689,8 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
     assert (row["run_id"], row["system"], row["env"], row["seed"]) == (3, "lamarckian", "flat_2", SEED)
     assert list(row["schedule"]) == list(schedule)
     assert (row["last_generation"], row["finished"]) == (config.generations - 1, 1) and row["finished_utc"]
+    for stamp in (row["started_utc"], row["finished_utc"]):  # ISO 8601 in UTC, with its offset
+        assert datetime.fromisoformat(stamp).utcoffset() == timedelta(0)
     budget = config.learning.budget
     for r in storage.robots(connection, 3):
         robot = storage.robot(connection, 3, r["robot_id"])
@@ -686,7 +723,11 @@ def test_every_stored_column_is_the_outcome_it_came_from(tmp_path, traced_landsc
         assert e["evaluations"] == (budget if body.hinges else 1)
         document = e["robot_json"] if isinstance(e["robot_json"], dict) else json.loads(e["robot_json"])
         assert robot_from_dict(document).brain == brain
-        assert document["meta"]["provenance"]["generation"] == e["generation"]
+        assert robot_from_dict(document).id == f"flat_2-lamarckian-run3-robot{e['robot_id']}"
+        assert document["meta"]["provenance"] == {
+            "env": "flat_2", "system": "lamarckian", "run": 3, "robot_id": e["robot_id"],
+            "generation": e["generation"], "seed": SEED,
+        }  # fmt: skip
     # One report per generation: what it spent so far, on which terrain, the population's fitness.
     population = {g: storage.population(connection, 3, g) for g in range(config.generations)}
     spent = 0
