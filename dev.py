@@ -545,6 +545,14 @@ def report(modules: dict[str, list[str]], tests: dict[str, list[str]], chosen: l
         line = f"{name:<24} {len(results):>7} {killed:>6} {equivalent:>6} {len(left):>5} {pending:>7} {score:>6}"
         print(line, flush=True)
         alive += [f"  {v:<10} {k}" for v, k in left]
+        record = load_record(name)
+        if record is not None and record.get("context") != context:  # what it says, for reading only
+            raw = {k: mutant_status(v) for e in record["files"].values() for k, v in e["verdicts"].items()}
+            k_, p_ = sum(v == "killed" for v in raw.values()), sum(v == "pending" for v in raw.values())
+            e_ = sum(1 for k, v in raw.items() if k in equivalents and v not in ("killed", "pending"))
+            a_ = len(raw) - k_ - p_ - e_
+            s_ = f"{100.0 * k_ / (k_ + a_):.1f}%" if k_ + a_ else "-"
+            print(f"{'  as recorded (stale)':<24} {len(raw):>7} {k_:>6} {e_:>6} {a_:>5} {p_:>7} {s_:>6}", flush=True)
     if notes:
         print("\n" + "\n".join(notes))
     if alive:

@@ -88,6 +88,14 @@ def test_the_score_leaves_out_equivalent_and_pending_mutants(tmp_path, monkeypat
     out = capsys.readouterr().out
     assert "pkg.mod                       10      0      0     0      10      -" in out
     assert "pkg.mod: changed since the record: x_add" in out
+    assert "as recorded" not in out  # the context is the same: only x_add's verdicts are stale
+    # A test file changed: every verdict is pending, and what the record says is shown beside.
+    info["hashes"]["pkg/mod.py"]["x_add"] = "a1"
+    (project / "tests" / "test_mod.py").write_text("# edited\n")
+    dev.report({"pkg.mod": ["pkg/mod.py"]}, {"pkg.mod": SELECTION}, ["pkg.mod"], info)
+    out = capsys.readouterr().out
+    assert "pkg.mod                       10      0      0     0      10      -" in out
+    assert "  as recorded (stale)         10      6      1     2       1  75.0%" in out
 
 
 def test_an_unknown_module_is_one_line_and_exit_code_2(capsys):
