@@ -32,6 +32,8 @@ ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
 EXTRAS = {"run": "sim", "test": "all", "lint": "all", "mutate": "all"}
 EQUIVALENTS = ROOT / "tests" / "mutation_equivalents.toml"
+#: Exact versions of the libraries that decide simulated numbers (MuJoCo, NumPy, ...), used at install.
+CONSTRAINTS = ROOT / "constraints.txt"
 MUTANTS = ROOT / "mutants"
 #: The committed record of every tested mutant's verdict, one file per module (MODULE.json).
 RESULTS = ROOT / "tests" / "mutation_results"
@@ -69,7 +71,9 @@ def ensure_environment(extras: str) -> Path:
     if not python.exists():
         print(f"dev.py: creating {VENV}", flush=True)
         venv.EnvBuilder(with_pip=True).create(VENV)
-    digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()[:16]
+    digest = hashlib.sha256(
+        b"".join((ROOT / f).read_bytes() for f in ("pyproject.toml", CONSTRAINTS.name))
+    ).hexdigest()[:16]
     stamp = VENV / f".installed-{extras}-{digest}"
     covered = stamp.exists() or (VENV / f".installed-all-{digest}").exists()  # [all] includes every extra
     if not covered:
@@ -77,7 +81,10 @@ def ensure_environment(extras: str) -> Path:
         log = VENV / "install.log"
         pip = [str(python), "-m", "pip", "--disable-pip-version-check", "-q"]
         with log.open("w") as out:
-            for step in (["install", "--upgrade", "pip"], ["install", "-e", f"{ROOT}[{extras}]"]):
+            for step in (
+                ["install", "--upgrade", "pip"],
+                ["install", "-c", str(CONSTRAINTS), "-e", f"{ROOT}[{extras}]"],
+            ):
                 if subprocess.run(pip + step, stdout=out, stderr=subprocess.STDOUT).returncode != 0:
                     tail = log.read_text(errors="replace").splitlines()[-20:]
                     print("\n".join(tail), file=sys.stderr)

@@ -330,3 +330,25 @@ def test_a_fresh_checkout_tests_only_the_mutants_without_a_valid_verdict(tmp_pat
     assert again["verdicts"] == first["verdicts"]
     assert again["functions"]["x_add"] == first["functions"]["x_add"]
     assert again["functions"]["x_half"] != first["functions"]["x_half"]
+
+
+def test_an_environment_dev_py_made_holds_the_pinned_library_versions():
+    # constraints.txt pins the libraries that decide simulated numbers; dev.py installs with it.
+    from importlib import metadata
+
+    pins = {}
+    for line in dev.CONSTRAINTS.read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            pins[name.strip()] = version.strip()
+    assert {"mujoco", "mujoco-core", "numpy"} <= set(pins) and all(pins.values())
+    if Path(sys.prefix).resolve() != dev.VENV.resolve():
+        pytest.skip("this interpreter is not dev.py's environment")
+    installed = {}
+    for name in pins:
+        try:
+            installed[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue  # an extra that is not installed
+    assert installed == {name: pins[name] for name in installed}
+    assert "mujoco" in installed
