@@ -461,7 +461,7 @@ def _evolve(
         randomizations[(env, system)] = args.randomization
         if path.exists() and not args.resume:
             return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
-        if path.exists():
+        if path.exists() and not storage.is_unstarted(path):  # an unstarted one is created below
             try:
                 connection = storage.connect(path)
                 try:

@@ -155,8 +155,8 @@ def connect(path: str | Path, *, create: bool = False) -> sqlite3.Connection:
         connection.row_factory = sqlite3.Row
         connection.execute("PRAGMA journal_mode=WAL")
         connection.execute("PRAGMA synchronous=NORMAL")
-        if create:
-            connection.executescript(SCHEMA)
+        if create:  # one transaction: a kill leaves every table or none (see is_unstarted)
+            connection.executescript(f"BEGIN IMMEDIATE;\n{SCHEMA}\nCOMMIT;")
         present = {r[0] for r in connection.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     except sqlite3.DatabaseError as error:
         if is_disk_error(error):
@@ -167,6 +167,20 @@ def connect(path: str | Path, *, create: bool = False) -> sqlite3.Connection:
         connection.close()
         raise StorageError(f"{path}: not an experiment database (table {missing[0]!r} is missing)")
     return connection
+
+
+def is_unstarted(path: str | Path) -> bool:
+    """Whether ``path`` is a database whose creation was cut short: SQLite made the file, but the
+    schema's one transaction never committed (a kill at that moment), so it holds no table at all.
+    Resuming starts such a database afresh; nothing is lost, as there is nothing in it."""
+    try:
+        connection = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            return connection.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()[0] == 0
+        finally:
+            connection.close()
+    except sqlite3.DatabaseError:
+        return False  # not SQLite, or unreadable: connect() says which
 
 
 @contextmanager

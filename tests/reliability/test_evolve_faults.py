@@ -118,6 +118,24 @@ def test_a_full_disk_before_the_first_generation_leaves_no_database(tmp_path):
     assert DB not in (tmp_path / "left").read_text().split()  # the next command is not told to --resume
 
 
+def test_a_database_killed_before_its_schema_committed_is_started_by_resume(six, tmp_path):
+    # A kill -9 between SQLite creating the file and the schema's transaction leaves a database
+    # with no table (seen in CI: the kill of the test below landed there). --resume starts it.
+    args, whole = six
+    (tmp_path / "out").mkdir()
+    empty = sqlite3.connect(tmp_path / "out" / DB)
+    empty.execute("PRAGMA journal_mode=WAL")
+    empty.close()
+    result = evolve(*args, "--out", tmp_path / "out", "--resume")
+    assert result.returncode == 0, result.stderr
+    assert content(tmp_path / "out" / DB) == content(whole)
+    # Without --resume it is still refused: the command does not touch a file it was not told to.
+    (tmp_path / "other").mkdir()
+    sqlite3.connect(tmp_path / "other" / DB).close()
+    refused = evolve(*args, "--out", tmp_path / "other")
+    assert refused.returncode == 2 and "pass --resume" in one_line(refused.stderr)
+
+
 def test_a_read_only_out_is_one_line_before_any_work(tmp_path):
     ro = tmp_path / "ro"
     ro.mkdir()
