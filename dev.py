@@ -525,6 +525,19 @@ def mutmut(
             progress()
 
 
+def _score_row(label: str, results: dict[str, int | None], equivalents: dict[str, str]) -> tuple[str, list]:
+    """One line of the score table for mutmut exit codes ``results``, and the (status, mutant)
+    pairs of the mutants left alive (neither killed, pending nor listed as equivalent)."""
+    status = {k: mutant_status(v) for k, v in results.items()}
+    killed = sum(1 for v in status.values() if v == "killed")
+    pending = sum(1 for v in status.values() if v == "pending")
+    equivalent = sum(1 for k, v in status.items() if k in equivalents and v not in ("killed", "pending"))
+    left = sorted((v, k) for k, v in status.items() if v not in ("killed", "pending") and k not in equivalents)
+    scored = killed + len(left)
+    score = f"{100.0 * killed / scored:.1f}%" if scored else "-"
+    return f"{label:<24} {len(results):>7} {killed:>6} {equivalent:>6} {len(left):>5} {pending:>7} {score:>6}", left
+
+
 def report(modules: dict[str, list[str]], tests: dict[str, list[str]], chosen: list[str], info: dict) -> int:
     """Print each module's score from its record, tests/mutation_results/MODULE.json:
     killed / (mutants - equivalent - pending); a verdict that is no longer valid (``info``:
@@ -542,24 +555,13 @@ def report(modules: dict[str, list[str]], tests: dict[str, list[str]], chosen: l
         notes += [note] if note else []
         ran += [name] if results else []
         known |= set(results)
-        status = {k: mutant_status(v) for k, v in results.items()}
-        killed = sum(1 for v in status.values() if v == "killed")
-        pending = sum(1 for v in status.values() if v == "pending")
-        equivalent = sum(1 for k, v in status.items() if k in equivalents and v not in ("killed", "pending"))
-        left = sorted((v, k) for k, v in status.items() if v not in ("killed", "pending") and k not in equivalents)
-        scored = killed + len(left)
-        score = f"{100.0 * killed / scored:.1f}%" if scored else "-"
-        line = f"{name:<24} {len(results):>7} {killed:>6} {equivalent:>6} {len(left):>5} {pending:>7} {score:>6}"
+        line, left = _score_row(name, results, equivalents)
         print(line, flush=True)
         alive += [f"  {v:<10} {k}" for v, k in left]
         record = load_record(name)
         if record is not None and record.get("context") != context:  # what it says, for reading only
-            raw = {k: mutant_status(v) for e in record["files"].values() for k, v in e["verdicts"].items()}
-            k_, p_ = sum(v == "killed" for v in raw.values()), sum(v == "pending" for v in raw.values())
-            e_ = sum(1 for k, v in raw.items() if k in equivalents and v not in ("killed", "pending"))
-            a_ = len(raw) - k_ - p_ - e_
-            s_ = f"{100.0 * k_ / (k_ + a_):.1f}%" if k_ + a_ else "-"
-            print(f"{'  as recorded (stale)':<24} {len(raw):>7} {k_:>6} {e_:>6} {a_:>5} {p_:>7} {s_:>6}", flush=True)
+            raw = {k: v for e in record["files"].values() for k, v in e["verdicts"].items()}
+            print(_score_row("  as recorded (stale)", raw, equivalents)[0], flush=True)
     if notes:
         print("\n" + "\n".join(notes))
     if alive:
