@@ -60,7 +60,7 @@ from shared_cpg.files import write_json_atomic
 from shared_cpg.terrains import TERRAIN_KINDS
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
-from .model import LEGACY_PHYSICS, PhysicsSettings
+from .model import LEGACY_PHYSICS, STAGE1_PHYSICS, PhysicsSettings
 from .parallel import evaluate_brains, evaluate_payload, process_pool
 from .terrain import Terrain
 
@@ -179,9 +179,14 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
 
 
 def _physics_table(robot: Robot, terrains: Sequence[str], repeats: int) -> None:
-    print(f"the default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}), same robot, same run")
-    print("| terrain | physics | evaluation CPU (s) | evaluation wall (s) | fitness | speed-up (CPU) |")
-    print("|---|---|---|---|---|---|")
+    print(
+        f"the default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}) and the stage-1 default, "
+        "same robot, same run, timed alternately"
+    )
+    print(
+        "| terrain | physics | evaluation CPU (s) | evaluation wall (s) | fitness | speed-up (CPU) | vs stage 1 (CPU) |"
+    )
+    print("|---|---|---|---|---|---|---|")
     cpu: dict[str, dict[str, float]] = {}
     for kind in terrains:
         lines, cpu[kind] = _default_rows(robot, Terrain(kind), repeats)
@@ -242,10 +247,11 @@ def _short(physics: PhysicsSettings) -> str:
 
 
 def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> tuple[list[str], dict[str, float]]:
-    """Today's default and the legacy settings on one robot, timed alternately (best of
-    ``repeats``): the table rows, and the CPU seconds per evaluation of each."""
+    """Today's default, the stage-1 default and the legacy settings on one robot, timed
+    alternately (best of ``repeats``): the table rows, and the CPU seconds per evaluation of each."""
     evaluators = {
         "legacy": BodyEvaluator(robot.body, terrain=terrain, physics=LEGACY_PHYSICS),
+        "stage 1": BodyEvaluator(robot.body, terrain=terrain, physics=STAGE1_PHYSICS),
         "default": BodyEvaluator(robot.body, terrain=terrain),
     }
     times: dict[str, list[tuple[float, float]]] = {name: [] for name in evaluators}
@@ -257,12 +263,14 @@ def _default_rows(robot: Robot, terrain: Terrain, repeats: int) -> tuple[list[st
     rows = []
     labels = (
         ("legacy", _short(LEGACY_PHYSICS.for_terrain(terrain.kind)) + " (before)"),
+        ("stage 1", _short(STAGE1_PHYSICS.for_terrain(terrain.kind)) + " (stage 1)"),
         ("default", _short(PhysicsSettings().for_terrain(terrain.kind))),
     )
     for name, label in labels:
         wall, cpu = best[name]
         rows.append(
-            f"| {terrain.kind} | {label} | {cpu:.3f} | {wall:.3f} | {fitness[name]:.4f} | {best['legacy'][1] / cpu:.2f}x |"
+            f"| {terrain.kind} | {label} | {cpu:.3f} | {wall:.3f} | {fitness[name]:.4f} | "
+            f"{best['legacy'][1] / cpu:.2f}x | {best['stage 1'][1] / cpu:.2f}x |"
         )
     return rows, {name: cpu for name, (_, cpu) in best.items()}
 

@@ -103,8 +103,10 @@ class PhysicsSettings:
     """How MuJoCo integrates the world. The defaults come from the fidelity study
     (``python -m sim.bench --fidelity``, docs/physics.md): the fastest settings that rank robots,
     and the candidates of a RevDE iteration, as the pre-issue-13 default (:data:`LEGACY_PHYSICS`,
-    implicitfast 1 ms, itself chosen by ``--convergence``) does: 1 ms on rugged ground, 2.5 ms on
-    flat ground, constraint islands off, hinge frames without contacts.
+    implicitfast 1 ms, itself chosen by ``--convergence``) does: 2 ms on rugged ground, 2.5 ms on
+    flat ground, constraint islands off, hinge frames without contacts. (Stage 1 of the study chose
+    1 ms on rugged ground, :data:`STAGE1_PHYSICS`; its stage 5, every row rerun on an idle machine
+    under the pinned MuJoCo 4.1.0, found 2 ms passing there.)
 
     Attributes:
         timestep_s: physics step.
@@ -143,7 +145,7 @@ class PhysicsSettings:
             angle in range) are excluded from collision detection (:mod:`sim.collision`).
     """
 
-    timestep_s: float = 0.001
+    timestep_s: float = 0.002
     integrator: str = "implicitfast"
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     iterations: int = 50
@@ -222,7 +224,14 @@ LEGACY_PHYSICS = PhysicsSettings(
     ccd_iterations=35,
     nativeccd=True,
     flat_timestep_s=None,
+    merged_collision_boxes=False,
+    exclude_unreachable_pairs=False,
 )
+
+#: The default of the fidelity study's stage-1 decision (14-23 December 2026), with which the
+#: reproduction study (docs/reproduction) and the figures before stage 5 were made: rugged 1 ms,
+#: flat 2.5 ms, islands off, hinge frames without contacts.
+STAGE1_PHYSICS = dataclasses.replace(LEGACY_PHYSICS, islands=False, hinge_frame_contacts=False, flat_timestep_s=0.0025)
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """Merged collision boxes and contact exclusion (sim.collision): same shape and mass, exact
-exclusions, and the default model left as it was."""
+exclusions, and the model without them (the stage-1 default) left as it was."""
 
 from __future__ import annotations
 
@@ -16,14 +16,15 @@ from shared_cpg import ModuleSpec, build_body, load_robot
 from sim.collision import MERGED_GROUP, AlignedBox, merge_aligned_boxes, self_contact_pairs, union_if_box
 from sim.evaluator import Simulation
 from sim.evolution.config import recorded_physics
-from sim.model import LEGACY_PHYSICS, PhysicsSettings, build_model, build_spec
+from sim.model import LEGACY_PHYSICS, STAGE1_PHYSICS, PhysicsSettings, build_model, build_spec
 from sim.terrain import Terrain
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DIGESTS = Path(__file__).resolve().parent / "default_mjcf_digests.json"
 FLAT = Terrain("flat")
-MERGED = dataclasses.replace(PhysicsSettings(), merged_collision_boxes=True)
-EXCLUDED = dataclasses.replace(PhysicsSettings(), exclude_unreachable_pairs=True)
+#: Each option alone on the stage-1 default (the models the digests below were recorded from).
+MERGED = dataclasses.replace(STAGE1_PHYSICS, merged_collision_boxes=True)
+EXCLUDED = dataclasses.replace(STAGE1_PHYSICS, exclude_unreachable_pairs=True)
 
 #: Bricks 1-2 in line on the core's front and 5-6 behind a hinge merge; brick 3 (on 1's left) could
 #: merge with 1 alone but 1 merges with 2 first; brick 7 (rotation 90: another cross section) never.
@@ -191,7 +192,7 @@ def test_excluding_unreachable_pairs_leaves_the_trajectory_bit_identical():
     (witness,) = [v.witness for v in verdicts if {v.body1, v.body2} == {"hinge_1", "hinge_4"}]
     targets = [np.clip(witness.get(f"hinge_{m.id}", 0.0), -1.0, 1.0) for m in LIMBS.hinges]
     runs, met = [], set()
-    for physics in (PhysicsSettings(), EXCLUDED):
+    for physics in (STAGE1_PHYSICS, EXCLUDED):
         sim = Simulation(LIMBS, terrain=FLAT, physics=physics)
         assert (sim.model.nexclude > len(LIMBS.hinges)) == (physics is EXCLUDED)  # beyond frame-servo pairs
         sim.set_joint_targets(targets)
@@ -205,9 +206,10 @@ def test_excluding_unreachable_pairs_leaves_the_trajectory_bit_identical():
     assert np.array_equal(runs[0], runs[1])
 
 
-def test_the_default_model_is_byte_identical_to_the_one_before_these_options():
+def test_the_model_without_the_options_is_byte_identical_to_the_one_before_them():
     """MJCF digests of the examples' models, and of the two bodies above (bricks that merge, pairs
-    that are excluded), as main built them before sim.collision existed (commit 129bafc, MuJoCo 4.1.0)."""
+    that are excluded), as main built them before sim.collision existed (commit 129bafc, MuJoCo
+    4.1.0; "default" was then the stage-1 default, STAGE1_PHYSICS)."""
     recorded = json.loads(DIGESTS.read_text())
     if recorded["mujoco"] != mujoco.__version__:
         pytest.skip(f"digests recorded with MuJoCo {recorded['mujoco']}, running {mujoco.__version__}")
@@ -220,7 +222,7 @@ def test_the_default_model_is_byte_identical_to_the_one_before_these_options():
         spec = build_spec(
             body,
             terrain=ground,
-            physics=PhysicsSettings() if physics == "default" else LEGACY_PHYSICS,
+            physics=STAGE1_PHYSICS if physics == "default" else LEGACY_PHYSICS,
             targets=((1.0, -1.0),),
         )
         spec.compile()
@@ -230,6 +232,7 @@ def test_the_default_model_is_byte_identical_to_the_one_before_these_options():
 def test_the_options_are_off_by_default_validated_and_off_in_old_databases():
     assert not PhysicsSettings().merged_collision_boxes and not PhysicsSettings().exclude_unreachable_pairs
     assert not LEGACY_PHYSICS.merged_collision_boxes and not LEGACY_PHYSICS.exclude_unreachable_pairs
+    assert not STAGE1_PHYSICS.merged_collision_boxes and not STAGE1_PHYSICS.exclude_unreachable_pairs
     with pytest.raises(ValueError, match="merged_collision_boxes"):
         PhysicsSettings(merged_collision_boxes=1)
     stored = dataclasses.asdict(PhysicsSettings())
@@ -237,3 +240,5 @@ def test_the_options_are_off_by_default_validated_and_off_in_old_databases():
     physics = recorded_physics({"physics": stored})
     assert not physics.merged_collision_boxes and not physics.exclude_unreachable_pairs
     assert recorded_physics({"physics": {**stored, "merged_collision_boxes": True}}).merged_collision_boxes
+    # a database made with the stage-1 default (the reproduction study's) resumes with it
+    assert recorded_physics({"physics": dataclasses.asdict(STAGE1_PHYSICS)}) == STAGE1_PHYSICS
