@@ -143,6 +143,13 @@ def candidates() -> tuple[Candidate, ...]:
         Candidate(
             "default, merged boxes, unreachable pairs excluded", dataclasses.replace(default, **merged, **excluded)
         ),
+        # Stage 5, added after every row above had run on an idle machine under MuJoCo 4.1.0 (where
+        # 2 ms rugged passes): the stage-4 options on the 2 ms rugged step (flat: row 27's).
+        Candidate(
+            "2 ms, no islands, no frame contacts, merged boxes, unreachable pairs excluded",
+            at(0.002, **cheap, **merged, **excluded),
+            terrains=("rugged",),
+        ),
     )
 
 
