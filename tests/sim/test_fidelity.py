@@ -90,7 +90,8 @@ def test_the_full_study_resumes_from_the_committed_cache():
     labels = [c.label for c in candidates()]
     assert len(set(labels)) == len(labels)  # a label is part of each result's key
     assert labels[24:] == ["default, merged collision boxes", "default, unreachable pairs excluded",
-                           "default, merged boxes, unreachable pairs excluded"]  # fmt: skip
+                           "default, merged boxes, unreachable pairs excluded",
+                           "2 ms, no islands, no frame contacts, merged boxes, unreachable pairs excluded"]  # fmt: skip
 
 
 def test_the_cache_is_written_whole_sorted_and_through_a_rename(tmp_path):
