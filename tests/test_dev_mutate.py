@@ -283,16 +283,19 @@ def test_a_failed_write_leaves_the_record_as_it_was(tmp_path, monkeypatch):
 def test_verdicts_are_copied_while_mutmut_runs_and_when_it_is_stopped(tmp_path, monkeypatch):
     """dev.py calls ``progress`` while mutmut runs; on SIGTERM it stops mutmut as Ctrl-C does
     (SIGINT) and copies what mutmut left, then stops too."""
-    stopped = tmp_path / "stopped"
+    stopped, ready = tmp_path / "stopped", tmp_path / "ready"
     fake = tmp_path / "python"  # stands in for the venv's python running mutmut
-    fake.write_text(f"#!/bin/sh\ntrap 'echo SIGINT > {stopped}; exit 130' INT\nsleep 30 & wait\n")
+    fake.write_text(f"#!/bin/sh\ntrap 'echo SIGINT > {stopped}; exit 130' INT\ntouch {ready}\nsleep 30 & wait\n")
     fake.chmod(0o755)
     monkeypatch.setattr(dev, "SYNC_EVERY_S", 0.05)
-    calls = []
+    calls = []  # "call" per progress call, and "sent" where SIGTERM was sent
 
     def progress():
-        calls.append(len(calls))
-        if len(calls) == 3:
+        calls.append("call")
+        # Only once the fake has set its trap (a loaded machine can take longer than three
+        # periods to start a shell), so that it is SIGINT that stops it, not the default action.
+        if "sent" not in calls and ready.exists() and len(calls) >= 3:
+            calls.append("sent")
             os.kill(os.getpid(), signal.SIGTERM)
 
     previous = signal.signal(signal.SIGTERM, dev._terminate)
@@ -301,7 +304,8 @@ def test_verdicts_are_copied_while_mutmut_runs_and_when_it_is_stopped(tmp_path, 
             dev.mutmut(fake, "m", {"m": []}, {"m": []}, ["run"], nice=0, progress=progress)
     finally:
         signal.signal(signal.SIGTERM, previous)
-    assert len(calls) == 4  # three while it ran, one after it stopped
+    before, after = calls[: calls.index("sent")], calls[calls.index("sent") + 1 :]
+    assert len(before) >= 3 and len(after) == 1  # three or more while it ran, one after it stopped
     assert stopped.read_text() == "SIGINT\n"
 
 
