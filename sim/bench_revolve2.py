@@ -126,7 +126,10 @@ def revolve2(python: Path, body_name: str, terrain_name: str, seeds: Sequence[in
     if done.returncode != 0:
         tail = done.stderr.strip().splitlines()[-1:] or ["no message"]
         raise RuntimeError(f"revolve2 side ({python}): exit {done.returncode}: {tail[0]}")
-    return [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    rows = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    if len(rows) != len(seeds):
+        raise RuntimeError(f"revolve2 side ({python}): {len(rows)} results for {len(seeds)} brains")
+    return rows
 
 
 def setup(venv: Path = VENV) -> Path:
@@ -134,7 +137,11 @@ def setup(venv: Path = VENV) -> Path:
     if not (venv / "bin" / "python").exists():
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     python = venv / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "-q", *REVOLVE2_PACKAGES], check=True)
+    done = subprocess.run([str(python), "-m", "pip", "install", "-q", *REVOLVE2_PACKAGES], check=False)
+    if done.returncode != 0:
+        raise RuntimeError(
+            f"--setup: pip install {' '.join(REVOLVE2_PACKAGES)} into {venv} failed (exit {done.returncode})"
+        )
     return python
 
 
@@ -151,6 +158,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--body", choices=BODIES, action="append", help="only this body (repeatable)")
     parser.add_argument("--terrain", choices=TERRAINS, action="append", help="only this terrain (repeatable)")
     args = parser.parse_args(argv)
+    try:
+        return _compare(parser, args)
+    except RuntimeError as error:  # Revolve2's side or its installation failed: one line, no traceback
+        parser.exit(1, f"{parser.prog}: {error}\n")
+
+
+def _compare(parser: OneLineParser, args) -> int:
     python = setup() if args.setup else args.revolve2_python
     if not python.exists():
         parser.error(f"--revolve2-python: {python}: no such interpreter (run with --setup to create it)")

@@ -66,3 +66,14 @@ def test_a_missing_interpreter_is_one_line_and_exit_2(tmp_path, capsys):
     assert stop.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--revolve2-python" in err and "--setup" in err
+
+
+def test_a_revolve2_side_that_fails_is_one_line_and_exit_1(tmp_path, capsys):
+    broken = tmp_path / "python"  # an interpreter whose Revolve2 side dies, as a broken venv's would
+    broken.write_text("#!/bin/sh\necho 'ModuleNotFoundError: No module named revolve2' >&2\nexit 1\n")
+    broken.chmod(0o755)
+    with pytest.raises(SystemExit) as stop:
+        br.main(["--revolve2-python", str(broken), "--brains", "1", "--body", "plus", "--terrain", "flat"])
+    assert stop.value.code == 1
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "No module named revolve2" in captured.err
