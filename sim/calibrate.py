@@ -291,20 +291,6 @@ class Objective:
             return aligned_position_error(simulated, real, self.shifts_s)[0]
         return windowed_position_error(simulated, real, self.shifts_s, self.window_s)[0]
 
-    def best(self, space: Space) -> tuple[PhysicalParameters, float] | None:
-        """The lowest objective on all the runs of every parameter set simulated so far (the
-        bootstrap refits' included, whatever weights they minimised) that lies in ``space``: its
-        fitted parameters inside :data:`SEARCH` and the latency in range, the others at the
-        space's base (a store may hold sets of a fit of other parameters). First found on ties."""
-        best = None
-        for parameters, errors in self._cache.items():
-            if not space.contains(parameters):
-                continue
-            value = float(np.mean([e.mean() for e in errors]))
-            if best is None or value < best[1]:
-                best = (parameters, value)
-        return best
-
     def run_errors(self, candidates: Sequence[PhysicalParameters]) -> list[list[np.ndarray]]:
         """Per candidate, per group: the error against each run (m)."""
         from .parallel import Job, evaluate_jobs
@@ -348,21 +334,6 @@ class Space:
     names: tuple[str, ...]
     base: PhysicalParameters
     max_latency: int
-
-    def contains(self, parameters: PhysicalParameters) -> bool:
-        """Whether a parameter set is one this space can decode to: the fitted parameters in
-        their :data:`SEARCH` range (the latency in 0..max_latency), every other at the base."""
-        for name in NAMES:
-            value = getattr(parameters, name)
-            if name not in self.names:
-                if value != getattr(self.base, name):
-                    return False
-            elif name == LATENCY:
-                if not 0 <= value <= self.max_latency:
-                    return False
-            elif not SEARCH[name][0] <= value <= SEARCH[name][1]:
-                return False
-        return True
 
     def decode(self, z: Sequence[float]) -> PhysicalParameters:
         values: dict[str, Any] = {}
@@ -954,18 +925,6 @@ def calibrate(
                 progress=Progress(f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet),
             )
         )
-    # Every simulated set keeps its run errors, the bootstrap refits' too: a refit that came upon
-    # a lower point on all the runs than CMA-ES and the polish did makes that point the fit
-    # (polished again), and the verdicts are drawn there (docs/physics.md: the 30 fps benchmark).
-    best = objective.best(space)
-    if best is not None and best[1] < error_after:
-        if not quiet:
-            stream.write(
-                f"sim.calibrate: a parameter set simulated outside the fit (by a bootstrap refit, or in the store) "
-                f"has a lower error on all the runs ({best[1] * 1000:.2f} mm against {error_after * 1000:.2f} mm): "
-                "fitting from there\n"
-            )
-        fitted, error_after = polish(objective, best[0], names, max_latency=max_latency, rounds=polish_rounds)
     probes = probe(objective, fitted, names, max_latency=max_latency)
     sens = {n: pr.rise for n, pr in probes.items()}
     if align == "motion" and LATENCY in names and sens[LATENCY] < MIN_SENSITIVITY and not quiet:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -364,26 +364,3 @@ def test_a_fit_started_again_replays_its_stored_evaluations(runs, tmp_path):
     assert len(objective._cache) == first.evaluations and store.read_text().endswith("}\n")
     with pytest.raises(calibrate.CalibrationError, match="evaluations of this objective"):
         calibrate.Objective(groups, store=store, window_s=None)
-
-
-def test_the_fit_is_the_best_set_simulated_on_all_the_runs(runs, tmp_path):
-    """A parameter set simulated outside CMA-ES and the polish (a bootstrap refit's, or one in the
-    store) that scores lower on all the runs becomes the fit, and is judged there: here the hidden
-    physics itself, put in the store, against a fit too short to find it."""
-    groups = calibrate.run_groups([load_robot(SPIDER)], [runs], None)
-    kw = {"names": ("sliding_friction",), "budget": 2, "bootstrap": 0, "polish_rounds": 0, "quiet": True}
-    alone = calibrate.calibrate(groups, **kw)
-    assert alone.fitted.sliding_friction != pytest.approx(0.5, rel=0.15)  # too short a fit alone
-    truth = calibrate.Objective(groups, window_s=calibrate.WINDOW_S)
-    (errors,) = truth.run_errors([HIDDEN])
-    store = tmp_path / "evaluations.jsonl"
-    calibrate.Objective(groups, store=store, window_s=calibrate.WINDOW_S)  # writes the header
-    with open(store, "a") as f:
-        f.write(json.dumps({"parameters": asdict(HIDDEN), "run_errors_m": [e.tolist() for e in errors]}) + "\n")
-    result = calibrate.calibrate(groups, store=store, **kw)
-    assert result.fitted == HIDDEN and result.error_after_m == pytest.approx(float(np.mean([e.mean() for e in errors])))
-    assert result.error_after_m < alone.error_after_m
-    # a stored set outside the space (another parameter changed) is not taken
-    space = calibrate.Space(("sliding_friction",), DEFAULT, 4)
-    assert space.contains(HIDDEN) and not space.contains(replace(HIDDEN, servo_kp=6.0))
-    assert not space.contains(replace(HIDDEN, sliding_friction=calibrate.SEARCH["sliding_friction"][1] * 2))
