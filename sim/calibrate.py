@@ -120,6 +120,11 @@ PROBE_FACTOR = 1.25
 #: barely sees can be moved by any small error of the model's structure, which no run-to-run
 #: noise estimate measures.
 MIN_SENSITIVITY = 0.02
+#: The profile probe (practical identifiability, Raue et al. 2009): at each 25 % move of a
+#: continuous parameter the other continuous parameters are refitted by this many rounds of the
+#: coordinate polish, so a parameter that trades off against others is judged by how far the
+#: runs let it move when they follow it, not only with them held fixed.
+PROFILE_ROUNDS = 4
 #: Confidence of the interval that must lie inside :data:`SEARCH` (two-sided, Student t with the
 #: Welch-Satterthwaite degrees of freedom of the runs' noise), and of the latency's test against
 #: its neighbouring ticks.
@@ -596,13 +601,18 @@ class Probe:
     estimate), with ``rise_dof`` degrees of freedom. ``curvature_sigma``: a one-standard-deviation
     uncertainty relative to the value (log scale, ``expm1`` of the deviation) from the sandwich
     over the continuous parameters (:func:`probe`; inf: no upward curvature; nan: the latency),
-    with ``curvature_dof`` degrees of freedom (Welch-Satterthwaite over the robots' runs)."""
+    with ``curvature_dof`` degrees of freedom (Welch-Satterthwaite over the robots' runs).
+    ``profile_sigmas``: the same paired rise, in standard errors, when the other continuous
+    parameters are refitted at each move (a profile, :data:`PROFILE_ROUNDS`; nan: not measured,
+    or nothing else fitted), with ``profile_dof`` degrees of freedom."""
 
     rise: float
     rise_sigmas: float
     curvature_sigma: float
     rise_dof: float = math.nan
     curvature_dof: float = math.nan
+    profile_sigmas: float = math.nan
+    profile_dof: float = math.nan
 
 
 def _welch_dof(terms: Sequence[float], counts: Sequence[int]) -> float:
@@ -673,6 +683,15 @@ def probe(
             sigmas.append((_sigmas(mean, se), dof))
         weakest = min(sigmas, key=lambda sd: sd[0] if not math.isnan(sd[0]) else -math.inf)
         out[name] = Probe(min(rises), weakest[0], math.nan, weakest[1])
+        others = [o for o in names if o not in (name, LATENCY)]
+        if name != LATENCY and others:
+            refitted = [polish(objective, m, others, max_latency=max_latency, rounds=PROFILE_ROUNDS)[0] for m in moves]
+            profile = []
+            for e in objective.run_errors(refitted):
+                mean, se, dof = _combined([a - b for a, b in zip(e, e0, strict=True)])
+                profile.append((_sigmas(mean, se), dof))
+            low = min(profile, key=lambda sd: sd[0] if not math.isnan(sd[0]) else -math.inf)
+            out[name] = replace(out[name], profile_sigmas=low[0], profile_dof=low[1])
         if name != LATENCY:
             slopes[name] = [(u - d) / (2 * x) for u, d in zip(errors[0], errors[1], strict=True)]
             up[name] = (moves[0], _combined(errors[0])[0], _combined(errors[1])[0])
@@ -740,9 +759,10 @@ def interval(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[f
     * the marginal (Wald) half-width t s, s the larger of the curvature (sandwich) deviation,
       the bootstrap deviation (relative) and the refits' resolution, t the Student quantile of
       the curvature's degrees of freedom; it widens a parameter that trades off against others;
-    * the paired test's half-width: how far the parameter can move alone before the runs tell
-      it from the fit, each run's error difference tested at the t quantile of its degrees of
-      freedom. Near a minimum the rise grows with the square of the move and its run-to-run
+    * the paired test's half-width: how far the parameter can move before the runs tell it from
+      the fit, each run's error difference tested at the t quantile of its degrees of freedom,
+      with the others held (``rise_sigmas``) and with the others refitted (``profile_sigmas``),
+      the wider of the two. Near a minimum the rise grows with the square of the move and its run-to-run
       standard error with the move, so their ratio z grows in proportion to the move: the
       boundary is the probe's move times t / z. No curvature model is needed, so it also holds
       where the objective is rough at scales the curvature does not see (docs/decisions.md).
@@ -760,11 +780,12 @@ def interval(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[f
     if math.isfinite(bootstrap_std):
         parts.append(bootstrap_std / value)
     half = t * max(parts)
-    t_paired = t_quantile(p.rise_dof)
-    if not (math.isnan(p.rise_sigmas) or math.isnan(t_paired)):
-        if p.rise_sigmas <= 0:
-            return 0.0, math.inf
-        half = max(half, math.log(PROBE_FACTOR) * t_paired / p.rise_sigmas)
+    for z, dof in ((p.rise_sigmas, p.rise_dof), (p.profile_sigmas, p.profile_dof)):
+        t_paired = t_quantile(dof)
+        if not (math.isnan(z) or math.isnan(t_paired)):
+            if z <= 0:
+                return 0.0, math.inf
+            half = max(half, math.log(PROBE_FACTOR) * t_paired / z)
     return value * math.exp(-half), value * math.exp(half)
 
 
@@ -794,6 +815,11 @@ def judge(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[bool
         if p.rise_sigmas <= 0:
             reasons.append(
                 f"moving it alone by {move} lowers the trajectory error: the fit is not at a minimum along it"
+            )
+        elif p.profile_sigmas <= 0:
+            reasons.append(
+                f"moved by {move} with the other parameters refitted, the trajectory error does not rise: "
+                "the runs do not bound it"
             )
         elif math.isnan(lo):
             reasons.append("a robot has a single run: no run-to-run noise to judge it by")

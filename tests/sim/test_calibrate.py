@@ -145,7 +145,8 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     """The friction, which the five runs pin down, is identified with an uncertainty that is
     neither zero nor wide. Fitted jointly with the servo damping, which trades off against it on
     these runs, the fit moves to a low damping where a 25 % change of the friction is within the
-    runs' noise: the friction is no longer bounded, and the damping only within a factor of 20."""
+    runs' noise: the friction is no longer bounded, and the damping at most within a factor of 20
+    (with the other parameter refitted at each move, the profile, neither is bounded)."""
     groups = calibrate.run_groups([load_robot(SPIDER)], [varied], None)
     alone = calibrate.calibrate(
         groups, names=("sliding_friction",), budget=16, bootstrap=3, bootstrap_budget=7, quiet=True
@@ -165,9 +166,9 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
         groups, names=("sliding_friction", "servo_kd"), budget=40, bootstrap=2, bootstrap_budget=9, quiet=True
     )
     assert joint.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
-    assert not joint.identified["sliding_friction"] and "reaches past" in joint.notes["sliding_friction"]
+    assert not joint.identified["sliding_friction"] and "do not bound it" in joint.notes["sliding_friction"]
     lo, hi = joint.interval["servo_kd"]
-    assert lo <= DEFAULT.servo_kd <= hi and hi / lo > 10  # the runs' damping, within a factor of 20
+    assert lo <= DEFAULT.servo_kd <= hi and hi > 10 * lo  # the runs' damping, within a factor of 20 at best
     # the sandwich's ridge, measured, curves up: its deviations are finite (the paired test widens)
     assert math.isfinite(joint.curvature["servo_kd"]) and math.isfinite(joint.curvature["sliding_friction"])
 
@@ -196,6 +197,24 @@ def _probe(rise, z, curvature, dof=27.0):
         ("sliding_friction", 0.21, _probe(0.56, 9.0, 0.02), 0.0, False, "(0.2-2)"),  # at the bound
         ("servo_kd", 0.05, _probe(0.30, 3.0, math.inf), 0.002, False, "does not curve up"),
         ("servo_kd", 0.05, _probe(0.30, -0.5, 0.05), 0.002, False, "not at a minimum"),
+        # held alone it is bounded, but with the others refitted the runs let it move (a trade-off)
+        (
+            "servo_kd",
+            0.05,
+            replace(_probe(0.30, 3.0, 0.05), profile_sigmas=-0.2, profile_dof=27.0),
+            0.002,
+            False,
+            "refitted",
+        ),  # fmt: skip
+        (
+            "servo_kd",
+            0.05,
+            replace(_probe(0.30, 3.0, 0.05), profile_sigmas=0.1, profile_dof=27.0),
+            0.002,
+            False,
+            "reaches past",
+        ),  # fmt: skip
+        ("servo_kd", 0.05, replace(_probe(0.30, 3.0, 0.05), profile_sigmas=2.5, profile_dof=27.0), 0.002, True, ""),
         ("servo_kd", 0.05, Probe(0.30, math.nan, math.nan), math.nan, False, "single run"),  # no noise estimate
         ("control_latency_ticks", 2, _probe(0.30, 3.0, math.nan), 0.4, True, ""),
         ("control_latency_ticks", 2, _probe(0.30, 3.0, math.nan), 0.7, False, "ticks"),
@@ -364,3 +383,14 @@ def test_a_fit_started_again_replays_its_stored_evaluations(runs, tmp_path):
     assert len(objective._cache) == first.evaluations and store.read_text().endswith("}\n")
     with pytest.raises(calibrate.CalibrationError, match="evaluations of this objective"):
         calibrate.Objective(groups, store=store, window_s=None)
+
+
+def test_a_profile_that_rises_less_widens_the_interval():
+    held = _probe(0.5, 8.0, 0.01)
+    lo, hi = calibrate.interval("servo_kd", 0.05, held, 0.001)
+    followed = replace(held, profile_sigmas=2.0, profile_dof=27.0)
+    wide_lo, wide_hi = calibrate.interval("servo_kd", 0.05, followed, 0.001)
+    assert wide_lo < lo and wide_hi > hi
+    t = calibrate.t_quantile(27.0)
+    assert math.log(wide_hi / 0.05) == pytest.approx(math.log(calibrate.PROBE_FACTOR) * t / 2.0)
+    assert calibrate.interval("servo_kd", 0.05, replace(held, profile_sigmas=8.5, profile_dof=27.0), 0.001) == (lo, hi)
