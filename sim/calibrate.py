@@ -47,7 +47,8 @@ marginal deviation; inf along a direction where the objective does not curve up)
 Identifiability (:func:`judge`, docs/decisions.md): a parameter is *identified* when the data
 bound it, in the sense of practical identifiability (Raue et al. 2009, Bioinformatics 25:1923):
 its 95 % confidence interval (:func:`interval`: the file's uncertainty in log scale times the
-Student t quantile of the runs' degrees of freedom) lies inside the range searched,
+Student t quantile of the runs' degrees of freedom, widened to what paired tests of 25 % moves
+allow, with the other parameters held and with them refitted: the profile) lies inside the range searched,
 :data:`SEARCH`, the a-priori range the default stands for; and moving it alone by 25 % raises
 the trajectory error by at least 2 % (a guard against model error, which the runs' noise does
 not measure). The latency: one tick either way must raise the error by more than that t quantile
