@@ -285,15 +285,21 @@ def test_verdicts_are_copied_while_mutmut_runs_and_when_it_is_stopped(tmp_path, 
     (SIGINT) and copies what mutmut left, then stops too."""
     stopped, ready = tmp_path / "stopped", tmp_path / "ready"
     fake = tmp_path / "python"  # stands in for the venv's python running mutmut
-    fake.write_text(f"#!/bin/sh\ntrap 'echo SIGINT > {stopped}; exit 130' INT\ntouch {ready}\nsleep 30 & wait\n")
+    # A Python stand-in (a shell's trap was not reliable under load): it records SIGINT and exits
+    # as mutmut does on Ctrl-C, after saying it is ready to receive it.
+    fake.write_text(
+        f"#!{sys.executable}\nimport pathlib, signal, sys, time\n"
+        f"def stop(*_):\n    pathlib.Path({str(stopped)!r}).write_text('SIGINT\\n')\n    sys.exit(130)\n"
+        f"signal.signal(signal.SIGINT, stop)\npathlib.Path({str(ready)!r}).touch()\ntime.sleep(30)\n"
+    )
     fake.chmod(0o755)
     monkeypatch.setattr(dev, "SYNC_EVERY_S", 0.05)
     calls = []  # "call" per progress call, and "sent" where SIGTERM was sent
 
     def progress():
         calls.append("call")
-        # Only once the fake has set its trap (a loaded machine can take longer than three
-        # periods to start a shell), so that it is SIGINT that stops it, not the default action.
+        # Only once the fake has set its handler (a loaded machine can take longer than three
+        # periods to start it), so that it is SIGINT that stops it, not the default action.
         if "sent" not in calls and ready.exists() and len(calls) >= 3:
             calls.append("sent")
             os.kill(os.getpid(), signal.SIGTERM)
