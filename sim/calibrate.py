@@ -654,6 +654,21 @@ def t_quantile(dof: float, confidence: float = CONFIDENCE) -> float:
     return float(t.ppf(0.5 + confidence / 2, dof))
 
 
+def _weakest_rise(
+    errors: Sequence[Sequence[np.ndarray]], e0: Sequence[np.ndarray], f0: float
+) -> tuple[float, tuple[float, float]]:
+    """Over moves (each move's per-robot run errors, against ``e0`` at the optimum, whose
+    objective is ``f0``): the smallest relative rise of the objective, and the smallest rise in
+    run-to-run standard errors with its degrees of freedom (a robot with a single run: nan, which
+    counts as the smallest)."""
+    rises, sigmas = [], []
+    for e in errors:
+        mean, se, dof = _combined([a - b for a, b in zip(e, e0, strict=True)])
+        rises.append(mean / f0 if f0 > 0 else math.inf)
+        sigmas.append((_sigmas(mean, se), dof))
+    return min(rises), min(sigmas, key=lambda sd: sd[0] if not math.isnan(sd[0]) else -math.inf)
+
+
 def probe(
     objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int
 ) -> dict[str, Probe]:
@@ -677,22 +692,13 @@ def probe(
             out[name] = Probe(0.0, math.nan, math.nan)
             continue
         errors = objective.run_errors(moves)
-        rises, sigmas = [], []
-        for e in errors:
-            mean, se, dof = _combined([a - b for a, b in zip(e, e0, strict=True)])
-            rises.append(mean / f0 if f0 > 0 else math.inf)
-            sigmas.append((_sigmas(mean, se), dof))
-        weakest = min(sigmas, key=lambda sd: sd[0] if not math.isnan(sd[0]) else -math.inf)
-        out[name] = Probe(min(rises), weakest[0], math.nan, weakest[1])
+        rise, (z, dof) = _weakest_rise(errors, e0, f0)
+        out[name] = Probe(rise, z, math.nan, dof)
         others = [o for o in names if o not in (name, LATENCY)]
         if name != LATENCY and others:
             refitted = [polish(objective, m, others, max_latency=max_latency, rounds=PROFILE_ROUNDS)[0] for m in moves]
-            profile = []
-            for e in objective.run_errors(refitted):
-                mean, se, dof = _combined([a - b for a, b in zip(e, e0, strict=True)])
-                profile.append((_sigmas(mean, se), dof))
-            low = min(profile, key=lambda sd: sd[0] if not math.isnan(sd[0]) else -math.inf)
-            out[name] = replace(out[name], profile_sigmas=low[0], profile_dof=low[1])
+            _, (z, dof) = _weakest_rise(objective.run_errors(refitted), e0, f0)
+            out[name] = replace(out[name], profile_sigmas=z, profile_dof=dof)
         if name != LATENCY:
             slopes[name] = [(u - d) / (2 * x) for u, d in zip(errors[0], errors[1], strict=True)]
             up[name] = (moves[0], _combined(errors[0])[0], _combined(errors[1])[0])

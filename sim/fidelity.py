@@ -47,7 +47,7 @@ from sim import revde
 from sim.body_genotype import develop, random_body_genotype
 
 from .evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
-from .model import LEGACY_PHYSICS, PhysicsSettings, ServoModel
+from .model import LEGACY_PHYSICS, STAGE1_PHYSICS, PhysicsSettings, ServoModel
 from .parallel import process_pool
 from .terrain import Terrain
 
@@ -84,8 +84,8 @@ def candidates() -> tuple[Candidate, ...]:
         return dataclasses.replace(ref, timestep_s=timestep_s, **changes)
 
     cheap = {"islands": False, "hinge_frame_contacts": False}
-    # The default since the stage-1 decision, spelled out so that a later default changes no row.
-    default = dataclasses.replace(ref, **cheap, flat_timestep_s=0.0025)
+    # The stage-1 default (a fixed constant, so that a later default changes no row).
+    default = STAGE1_PHYSICS
     merged, excluded = {"merged_collision_boxes": True}, {"exclude_unreachable_pairs": True}
     return (
         # Stage 1: what the decision rests on: timesteps, the chaos floor, cheaper contacts.
