@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
-from shared_cpg.cli import OneLineParser, integer, number, workers
+from shared_cpg.cli import OneLineParser, integer, number, seed, workers
 from sim.calibrate import CONFIDENCE, WINDOW_S, curvature_text, interval_text, uncertainty_text
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
@@ -481,7 +481,7 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
 
 
 #: The settings that decide which runs are recorded: a resumed ``--out`` must have been started with them.
-RECORDING = ("robots", "runs", "duration", "fps", "size", "no_video", "align")
+RECORDING = ("robots", "runs", "duration", "fps", "size", "no_video", "align", "seed")
 MANIFEST = "reality.json"
 
 
@@ -541,6 +541,13 @@ def main(argv: list[str] | None = None) -> int:
         help="write the runs straight from the simulation (no video, no tracker) and fit them with --align none: "
         "a diagnostic of the fit alone",
     )
+    parser.add_argument(
+        "--seed",
+        type=seed(),
+        default=0,
+        help="the reality's draws: each run's physics, start place and heading, and the camera's noise (default 0; "
+        "another seed is an independent replicate of the benchmark)",
+    )
     parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
     args = parser.parse_args(argv)
     try:
@@ -590,11 +597,12 @@ def main(argv: list[str] | None = None) -> int:
         with process_pool(args.workers) as pool:
             executor = pool if args.workers > 1 else None
             if args.no_video:
-                simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration)
+                simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration, seed=args.seed)
             else:
                 record_runs(
                     robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
                     image_size=size, synchronized=out / "synchronized", motion=manifest["motion"], progress=say,
+                    seed=args.seed,
                 )  # fmt: skip
             recorded = time.perf_counter()
             fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
