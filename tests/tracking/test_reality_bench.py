@@ -115,3 +115,67 @@ def test_runs_without_video_resume_and_the_cli_refuses_a_foreign_folder(tmp_path
     assert "--resume" in capsys.readouterr().err
     assert reality_bench.main(["--no-video", "--out", str(bench), "--resume"]) == 2
     assert "other settings" in capsys.readouterr().err
+
+
+def test_another_seed_is_another_reality_and_a_resume_keeps_its_seed(tmp_path, capsys):
+    import argparse
+
+    from tracking.twin import reality_bench
+    from tracking.twin.reality_bench import simulate_runs
+
+    robot = load_robot(robot_file("spider"))
+    first = simulate_runs([robot], tmp_path / "seed0", runs=2, duration_s=1.0, seed=0)
+    again = simulate_runs([robot], tmp_path / "again", runs=2, duration_s=1.0, seed=0)
+    other = simulate_runs([robot], tmp_path / "seed7", runs=2, duration_s=1.0, seed=7)
+    assert first == again and all(a != b for a, b in zip(first, other, strict=True))
+    # a benchmark recorded with seed 0 is not resumed with another one (exit 2, one line)
+    bench = tmp_path / "bench"
+    bench.mkdir()
+    settings = dict(robots=["spider"], runs=1, duration=1.0, fps=15.0, size="1280x720", no_video=True, align="none")
+    manifest = reality_bench._manifest(argparse.Namespace(**settings, seed=0))
+    (bench / reality_bench.MANIFEST).write_text(json.dumps(manifest))
+    argv = ["--no-video", "--robots", "spider", "--runs", "1", "--duration", "1", "--out", str(bench), "--resume"]
+    assert reality_bench.main([*argv, "--seed", "7"]) == 2
+    err = capsys.readouterr().err
+    assert "other settings" in err and "seed" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
+    """The seed-0 camera benchmark (docs/calibration/reality-video30), replayed from its stored
+    evaluations: kd is outside 25 %, reported identified, with an interval that covers the hidden
+    value and is wider than 25 %, so the amended criterion is met; each way it could fail makes it
+    fail."""
+    import shutil
+
+    from tracking.twin.reality_bench import criterion
+
+    bench = tmp_path / "bench"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "docs" / "calibration" / "reality-video30", bench)
+    robots = [load_robot(robot_file(name)) for name in ("spider", "gecko", "snake")]
+    v = validate(robots, bench / "synchronized", budget=360, bootstrap=6, bootstrap_budget=40, align="none",
+                 quiet=True, store=bench / "evaluations-synchronized-window1.jsonl")  # fmt: skip
+    assert v.calibration.evaluations == 0  # everything replayed: the committed result, not a new fit
+    assert v.within["servo_kd"] is False and v.covered["servo_kd"] and not v.resolved["servo_kd"]
+    assert criterion(v) == (True, [])
+    assert report(v)[-1].endswith(": met")
+
+    def fails(**changes) -> list[str]:
+        met, failures = criterion(replace(v, **changes))
+        assert not met
+        return failures
+
+    assert fails(resolved={**v.resolved, "servo_kd": True}) == ["servo_kd outside its tolerance"]
+    assert fails(covered={**v.covered, "servo_kd": False}) == ["servo_kd's interval misses the hidden value"]
+    assert fails(covered={**v.covered, "sliding_friction": False}) == [
+        "sliding_friction's interval misses the hidden value"
+    ]
+    # friction is held to its tolerance however wide its interval
+    assert fails(within={**v.within, "sliding_friction": False}, resolved={**v.resolved, "sliding_friction": False}) == [
+        "sliding_friction outside its tolerance"
+    ]
+    assert fails(gap_cut=0.69) == ["gap cut 69 % < 70 %"]
+    c = v.calibration
+    unknown = {**v.within, "servo_kd": None, "servo_effort_nm": None}
+    calibration = replace(c, identified={**c.identified, "servo_kd": False, "servo_effort_nm": False})
+    assert fails(calibration=calibration, within=unknown) == ["servo_effort_nm not identified"]
+    assert "NOT met: servo_effort_nm not identified" in report(replace(v, calibration=calibration, within=unknown))[-1]

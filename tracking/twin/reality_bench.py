@@ -13,7 +13,9 @@ floor calibrated from the video (:mod:`tracking.floor_calibration`) and tracked 
 
 It prints the hidden against the recovered parameters with the tolerances of
 :data:`TOLERANCES`, the trajectory errors and the fitness gap per robot, and the share of the
-gap calibration removes (the issue asks for at least 70 %). The full run (three example robots,
+gap calibration removes (the issue asks for at least 70 %), and the verdict of the criterion of
+docs/physics.md (:func:`criterion`). ``--seed`` draws another reality of the same hidden physics
+(every run's variation, start and camera noise): an independent replicate. The full run (three example robots,
 ten 24 s runs each, 1280 x 720 at 30 fps) costs over an hour of CPU (docs/physics.md, "What the
 video benchmark costs"): run it niced in the background with ``--out`` in a folder you can
 commit, and ``--resume`` where it stopped (finished runs are kept as small files, without the
@@ -428,6 +430,38 @@ def coverage(c, hidden: PhysicalParameters = HIDDEN) -> tuple[dict[str, bool | N
     return covered, resolved
 
 
+#: The parameters the criterion holds to their tolerances only where the fit reports them identified.
+CONDITIONAL = ("servo_kp", "servo_kd")
+
+
+def criterion(v: Validation) -> tuple[bool, list[str]]:
+    """The benchmark's verdict by the criterion of docs/physics.md (amended for kp and kd on
+    23 December 2026, before the seed-7 replicate): (met, what fails, one phrase each).
+
+    Every fitted parameter but kp and kd must be reported identified, within :data:`TOLERANCES`,
+    with a 95 % interval that covers the hidden value. kp and kd, where reported identified: the
+    interval covers the hidden value, and the estimate is within the tolerance or the interval is
+    wider than it (the tool says itself that the runs do not hold the value that tightly); not
+    identified, they are a finding, not a failure. The fitness gap is cut by :data:`MIN_GAP_CUT`."""
+    failures = []
+    for name in v.calibration.names:
+        identified, within = v.calibration.identified[name], v.within[name]
+        covered = (v.covered or {}).get(name)
+        resolved = (v.resolved or {}).get(name)
+        if not identified:
+            if name not in CONDITIONAL:
+                failures.append(f"{name} not identified")
+            continue
+        if not covered:
+            failures.append(f"{name}'s interval misses the hidden value")
+        if not within and (name not in CONDITIONAL or resolved):
+            failures.append(f"{name} outside its tolerance")
+    if v.gap_cut is None or v.gap_cut < MIN_GAP_CUT:
+        cut = "n/a" if v.gap_cut is None else f"{100 * v.gap_cut:.0f} %"
+        failures.append(f"gap cut {cut} < {100 * MIN_GAP_CUT:.0f} %")
+    return not failures, failures
+
+
 def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     c = v.calibration
     lines = [
@@ -477,6 +511,11 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         truth = "n/a" if v.hidden_gap_cut is None else f"{100 * v.hidden_gap_cut:.0f} %"
         gaps = ", ".join(f"{e.robot_id} {e.gap:+.3f}" for e in v.hidden)
         lines.append(f"the hidden physics itself would remove {truth} (its gap: {gaps})")
+    met, failures = criterion(v)
+    lines.append(
+        "criterion (docs/physics.md, kp and kd as amended on 23 December 2026): "
+        + ("met" if met else "NOT met: " + "; ".join(failures))
+    )
     return lines
 
 
