@@ -170,9 +170,9 @@ def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
         "sliding_friction's interval misses the hidden value"
     ]
     # friction is held to its tolerance however wide its interval
-    assert fails(within={**v.within, "sliding_friction": False}, resolved={**v.resolved, "sliding_friction": False}) == [
-        "sliding_friction outside its tolerance"
-    ]
+    assert fails(
+        within={**v.within, "sliding_friction": False}, resolved={**v.resolved, "sliding_friction": False}
+    ) == ["sliding_friction outside its tolerance"]
     assert fails(gap_cut=0.69) == ["gap cut 69 % < 70 %"]
     c = v.calibration
     unknown = {**v.within, "servo_kd": None, "servo_effort_nm": None}
