@@ -179,3 +179,43 @@ def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
     calibration = replace(c, identified={**c.identified, "servo_kd": False, "servo_effort_nm": False})
     assert fails(calibration=calibration, within=unknown) == ["servo_effort_nm not identified"]
     assert "NOT met: servo_effort_nm not identified" in report(replace(v, calibration=calibration, within=unknown))[-1]
+
+
+def test_the_slice_finds_the_hidden_value_on_runs_that_do_not_vary(tmp_path):
+    from tracking.twin.reality_bench import simulate_runs, slice_objective
+
+    robot = load_robot(robot_file("spider"))
+    simulate_runs([robot], tmp_path / "runs", runs=2, duration_s=3.0, variation=0.0)
+    out = tmp_path / "slice-kd"
+    lines = slice_objective([robot], tmp_path / "runs", "servo_kd", (0.03, 0.05, 0.08), out=out)
+    rows = [line.split() for line in lines[2:]]
+    assert [float(r[0]) for r in rows] == [0.03, 0.05, 0.08]
+    errors = [float(r[1]) for r in rows]
+    assert errors[1] < 1e-6 < min(errors[0], errors[2]) and rows[1][-1] == "lowest"
+    assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out.with_suffix(".txt").read_text() == "\n".join(lines) + "\n"
+    stored = out.with_suffix(".jsonl").read_text()
+    assert len(stored.splitlines()) == 4  # the objective's header and the three parameter sets
+    assert slice_objective([robot], tmp_path / "runs", "servo_kd", (0.03, 0.05, 0.08), out=out) == lines
+    assert out.with_suffix(".jsonl").read_text() == stored  # replayed, nothing simulated again
+
+
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("friction=0.5", "NAME one of sliding_friction"),
+        ("servo_kd", "expected NAME=V1,V2,..."),
+        ("servo_kd=0.05,x", "comma-separated numbers"),
+        ("servo_kd=0.05,2", "servo_kd: expected values in [0, 1], got 2"),
+        ("control_latency_ticks=1.5", "expected whole values"),
+    ],
+)
+def test_a_bad_slice_is_one_line_exit_2(tmp_path, capsys, value, message):
+    from tracking.twin import reality_bench
+
+    with pytest.raises(SystemExit) as stop:
+        reality_bench.main(["--no-video", "--slice", value, "--out", str(tmp_path / "bench")])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "--slice" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "bench").exists()

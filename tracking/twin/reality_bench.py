@@ -39,7 +39,7 @@ import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, seed, workers
-from sim.calibrate import CONFIDENCE, WINDOW_S, curvature_text, interval_text, uncertainty_text
+from sim.calibrate import CONFIDENCE, LATENCY, WINDOW_S, curvature_text, interval_text, uncertainty_text
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -519,6 +519,94 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     return lines
 
 
+def parse_slice(text: str) -> tuple[str, tuple[float, ...]] | str:
+    """``NAME=V1,V2,...`` as (name, values), or a one-line problem."""
+    from sim.robot_physics import RANGES
+
+    name, sep, values = text.partition("=")
+    if not sep or name not in NAMES:
+        return f"expected NAME=V1,V2,... with NAME one of {', '.join(NAMES)}, got {text!r}"
+    try:
+        numbers = tuple(float(v) for v in values.split(","))
+    except ValueError:
+        return f"expected comma-separated numbers after {name}=, got {values!r}"
+    lo, hi = RANGES[name]
+    bad = [v for v in numbers if not lo <= v <= hi or (name == LATENCY and v != int(v))]
+    if bad:
+        whole = " whole" if name == LATENCY else ""
+        return f"{name}: expected{whole} values in [{lo:g}, {hi:g}], got {bad[0]:g}"
+    return name, tuple(int(v) if name == LATENCY else v for v in numbers)
+
+
+def slice_objective(
+    robots: Sequence[Robot],
+    runs_dir: Path,
+    name: str,
+    values: Sequence[float],
+    *,
+    hidden: PhysicalParameters = HIDDEN,
+    align: str = "none",
+    window_s: float | None = WINDOW_S,
+    executor=None,
+    out: Path | None = None,
+) -> list[str]:
+    """The fit's objective (:class:`sim.calibrate.Objective`) on the runs in ``runs_dir`` at each
+    of ``values`` of ``name``, the other parameters at the hidden ones: how sharply, and where, the
+    runs hold that parameter. With ``out``: ``out.txt`` (the table), ``out.png`` (the curve, the
+    hidden value marked) and ``out.jsonl`` (the evaluations, replayed when run again)."""
+    from sim.calibrate import ALIGNMENTS, Objective, run_groups
+
+    groups = run_groups(robots, [runs_dir], ("flat",))
+    store = None if out is None else out.with_suffix(".jsonl")
+    objective = Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor, store=store)
+    sets = [replace(hidden, **{name: v}) for v in values]
+    errors = objective(sets)
+    per_group = objective.run_errors(sets)
+    best = int(np.argmin(errors))
+    runs = ", ".join(f"{g.robot.id} {len(g.runs)}" for g in groups)
+    lines = [
+        f"the objective along {name} on the runs in {runs_dir} ({runs} runs), the others at the hidden values; "
+        f"hidden {name} {getattr(hidden, name):g}",
+        f"{name:>24}{'objective (mm)':>16}" + "".join(f"{g.robot.id:>10}" for g in groups),
+    ]
+    for v, e, pg in zip(values, errors, per_group, strict=True):
+        mark = "  <- lowest" if v == values[best] else ""
+        lines.append(f"{v:>24g}{1000 * e:>16.4f}" + "".join(f"{1000 * float(np.mean(x)):>10.4f}" for x in pg) + mark)
+    if out is not None:
+        from shared_cpg.files import write_text_atomic
+
+        write_text_atomic(out.with_suffix(".txt"), "\n".join(lines) + "\n")
+        _slice_plot(out.with_suffix(".png"), name, values, errors, per_group, groups, getattr(hidden, name))
+    return lines
+
+
+def _slice_plot(path: Path, name, values, errors, per_group, groups, hidden_value) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from shared_cpg.files import write_bytes_atomic
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
+    for g, k in zip(groups, range(len(groups)), strict=True):
+        ax.plot(values, [1000 * float(np.mean(pg[k])) for pg in per_group], "o-", lw=1, ms=3, alpha=0.6,
+                label=g.robot.id)  # fmt: skip
+    ax.plot(values, [1000 * e for e in errors], "ko-", lw=2, ms=4, label="objective (mean of the robots)")
+    ax.axvline(hidden_value, color="tab:red", ls="--", label=f"hidden {hidden_value:g}")
+    ax.set_xlabel(name)
+    ax.set_ylabel("trajectory error (mm)")
+    ax.set_title(f"the fit's objective along {name}, the others at the hidden values", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
 #: The settings that decide which runs are recorded: a resumed ``--out`` must have been started with them.
 RECORDING = ("robots", "runs", "duration", "fps", "size", "no_video", "align", "seed")
 MANIFEST = "reality.json"
@@ -587,6 +675,12 @@ def main(argv: list[str] | None = None) -> int:
         help="the reality's draws: each run's physics, start place and heading, and the camera's noise (default 0; "
         "another seed is an independent replicate of the benchmark)",
     )
+    parser.add_argument(
+        "--slice",
+        metavar="NAME=V1,V2,...",
+        help="instead of fitting: the fit's objective on the runs at each value of one parameter, the others at the "
+        "hidden values (a diagnostic of how sharply the runs hold it); a table and a plot go to --out",
+    )
     parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
     args = parser.parse_args(argv)
     try:
@@ -600,6 +694,11 @@ def main(argv: list[str] | None = None) -> int:
         args.budget, args.bootstrap, args.bootstrap_budget = 160, 2, 24
     if args.no_video:
         args.align = "none"
+    cut = None
+    if args.slice is not None:
+        cut = parse_slice(args.slice)
+        if isinstance(cut, str):
+            parser.error(f"--slice: {cut}")
     import json
 
     from shared_cpg.files import write_json_atomic, write_text_atomic
@@ -646,8 +745,14 @@ def main(argv: list[str] | None = None) -> int:
             recorded = time.perf_counter()
             fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
             for align, folder in [f for f in fits if args.align in ("both", f[0])]:
-                say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
                 tag = f"{folder}-window{window or 0:g}"
+                if cut is not None:
+                    say(f"tracking.twin.reality_bench: the objective along {cut[0]} on the runs in {out / folder}")
+                    lines = slice_objective(robots, out / folder, *cut, align=align, window_s=window,
+                                            executor=executor, out=out / f"slice-{tag}-{cut[0]}")  # fmt: skip
+                    print("\n".join(lines))
+                    continue
+                say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
                 v = validate(
                     robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
                     bootstrap_budget=args.bootstrap_budget, executor=executor, align=align, window_s=window,
@@ -670,6 +775,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if args.out is None:
             shutil.rmtree(out, ignore_errors=True)
+    if cut is not None:
+        if args.out is not None:
+            print(f"\ntables, plots and evaluations in {out}")
+        return 0
     print(
         f"tracking.twin.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
         f"({'simulated, no video' if args.no_video else f'{args.fps:g} fps {args.size} twin videos'}) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
