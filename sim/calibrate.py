@@ -28,9 +28,12 @@ The optimizer is CMA-ES (``cma``, N. Hansen's reference implementation: docs/dep
 says why) in a box: every continuous parameter in log scale between the bounds of
 :data:`SEARCH`, the latency as a continuous coordinate rounded to whole ticks; at the end every
 latency in 0..``--max-latency`` is tried at the optimum (the objective is flat in between; a
-CMA-ES run that stalls is first restarted with twice the population while the budget lasts),
-then a coordinate search polishes the optimum (the objective has kinks where CMA-ES's last steps
-can stop short).
+CMA-ES run that stalls is first restarted with twice the population while the budget lasts).
+Then the latency profile (:func:`latency_profile`): at every other tick the continuous
+parameters are fitted again from the start (``--latency-budget`` sets each, default half of
+``--budget``), and the best tick wins; the latency trades off against the servo damping, and a
+joint fit that settles on a wrong tick early does not leave it. Last, a coordinate search
+polishes the optimum (the objective has kinks where CMA-ES's last steps can stop short).
 
 Uncertainty, two estimates side by side. Bootstrap: ``--bootstrap B`` refits B times on the runs
 resampled with replacement within each robot, each refit a local search from the optimum that
@@ -141,6 +144,13 @@ BOOTSTRAP_STEP = 0.03
 #: population (IPOP), if the budget leaves at least two stall periods for the new run.
 STALL_GENERATIONS = 8
 STALL_IMPROVEMENT = 0.01
+#: The latency profile (:func:`latency_profile`): after the joint fit, the continuous parameters
+#: are fitted again from the start at every other tick, each with this share of ``budget``
+#: (``--latency-budget``). The latency trades off against the servo damping (one tick less and a
+#: much stiffer, more damped servo follow nearly the same path), and a joint CMA-ES that settles
+#: on a tick early cannot leave its basin: the sweep over ticks at its optimum holds the damping
+#: that suits its tick (docs/physics.md, "The seed-7 replicate").
+LATENCY_PROFILE_SHARE = 0.5
 
 
 #: First-line format of an :class:`Objective`'s evaluation store.
@@ -488,6 +498,48 @@ def _best_latency(
     errors = objective(candidates, weights)
     k = int(np.argmin(errors))
     return candidates[k], errors[k]
+
+
+def latency_profile(
+    objective: Objective,
+    names: Sequence[str],
+    start: PhysicalParameters,
+    fitted: PhysicalParameters,
+    error: float,
+    *,
+    budget: int,
+    max_latency: int,
+    seed: int,
+    progress: Callable[[int], Callable[..., None] | None] = lambda tick: None,
+) -> tuple[PhysicalParameters, float, dict[int, float]]:
+    """Fit the continuous parameters of ``names`` from ``start`` at every tick of latency but
+    ``fitted``'s (CMA-ES, ``budget`` parameter sets each); returns the best of those fits and
+    ``fitted`` (error ``error``), its error, and the best error found at each tick. A profile
+    over the discrete parameter: each tick is judged with the others fitted to it, not held at
+    another tick's optimum. Nothing to do (the fit returned as it is) when the latency is not
+    fitted, is fitted alone, or ``budget`` is 0."""
+    continuous = tuple(n for n in names if n != LATENCY)
+    per_tick = {fitted.control_latency_ticks: error}
+    if LATENCY not in names or not continuous or budget < 1:
+        return fitted, error, per_tick
+    best, best_error = fitted, error
+    for tick in range(max_latency + 1):
+        if tick == fitted.control_latency_ticks:
+            continue
+        base = replace(start, control_latency_ticks=tick)
+        found, found_error = cma_fit(
+            objective,
+            Space(continuous, base, max_latency),
+            start=base,
+            budget=budget,
+            sigma=2.5,
+            seed=seed + 101 + tick,
+            progress=progress(tick),
+        )
+        per_tick[tick] = found_error
+        if found_error < best_error:
+            best, best_error = found, found_error
+    return best, best_error, dict(sorted(per_tick.items()))
 
 
 def polish(
@@ -884,6 +936,7 @@ class Calibration:
     curvature: dict[str, float] | None = None  # curvature estimate, relative to the value
     rise_sigmas: dict[str, float] | None = None  # Probe.rise_sigmas
     interval: dict[str, tuple[float, float]] | None = None  # CONFIDENCE interval, continuous parameters
+    latency_errors: dict[int, float] | None = None  # latency_profile: the best error at each tick
 
 
 def calibrate(
@@ -902,6 +955,7 @@ def calibrate(
     window_s: float | None = WINDOW_S,
     restarts: bool = True,
     polish_rounds: int = 12,
+    latency_budget: int | None = None,
     quiet: bool = False,
     stream=None,
     store: Path | None = None,
@@ -912,7 +966,9 @@ def calibrate(
     --start motion``: each run's start offset is fitted) or ``"none"`` (t = 0 of a run is the
     instant its controller started: a synchronised start). ``window_s``: the objective's window
     (None: the whole run). ``store``: the objective's evaluation store (:class:`Objective`), so
-    that an interrupted fit started again replays what it had simulated.
+    that an interrupted fit started again replays what it had simulated. ``latency_budget``:
+    parameter sets per tick of :func:`latency_profile` (None: :data:`LATENCY_PROFILE_SHARE` of
+    ``budget``; 0: no profile).
     """
     stream = stream or sys.stderr
     if align not in ALIGNMENTS:
@@ -941,6 +997,19 @@ def calibrate(
         seed=seed,
         restarts=restarts,
         progress=Progress("fit", budget, stream=stream, quiet=quiet),
+    )
+    if latency_budget is None:
+        latency_budget = int(LATENCY_PROFILE_SHARE * budget)
+    fitted, error_after, latency_errors = latency_profile(
+        objective,
+        names,
+        start,
+        fitted,
+        error_after,
+        budget=latency_budget,
+        max_latency=max_latency,
+        seed=seed,
+        progress=lambda tick: Progress(f"latency {tick}", latency_budget, stream=stream, quiet=quiet),
     )
     fitted, error_after = polish(objective, fitted, names, max_latency=max_latency, rounds=polish_rounds)
     rng = np.random.default_rng(seed)
@@ -1000,6 +1069,7 @@ def calibrate(
         {n: pr.curvature_sigma for n, pr in probes.items()},
         {n: pr.rise_sigmas for n, pr in probes.items()},
         intervals,
+        latency_errors if len(latency_errors) > 1 else None,
     )
 
 
@@ -1044,6 +1114,7 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
                 for n, (lo, hi) in (c.interval or {}).items()
             },
             "notes": c.notes,
+            "latency_profile_m": None if c.latency_errors is None else {str(k): v for k, v in c.latency_errors.items()},
             "bootstrap": [{n: getattr(e, n) for n in c.names} for e in c.bootstrap],
             "evaluations": c.evaluations,
             "settings": settings,
@@ -1076,7 +1147,18 @@ def report_lines(c: Calibration) -> list[str]:
         f"trajectory error ({what}, mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "
         f"{c.error_after_m * 1000:.1f} mm after ({c.evaluations} parameter sets simulated)"
     )
+    if c.latency_errors:
+        lines.append(latency_profile_text(c))
     return lines
+
+
+def latency_profile_text(c: Calibration) -> str:
+    """One line: the best error found at each tick of latency, the others fitted to it."""
+    ticks = ", ".join(
+        f"{k}: {1000 * e:.2f} mm" + (" (kept)" if k == c.fitted.control_latency_ticks else "")
+        for k, e in c.latency_errors.items()
+    )
+    return f"latency profile (the continuous parameters fitted at each tick, before the polish): {ticks}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1109,6 +1191,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--budget", type=integer(0, 100000), default=240, help="parameter sets the fit may simulate (default 240)"
+    )
+    parser.add_argument(
+        "--latency-budget",
+        type=integer(0, 100000),
+        help=f"parameter sets of the latency profile per tick: the continuous parameters fitted again at every "
+        f"other tick (default {LATENCY_PROFILE_SHARE:g} x --budget; 0: none)",
     )
     parser.add_argument(
         "--bootstrap", type=integer(0, 100000), default=8, help="bootstrap refits over resampled runs (default 8)"
@@ -1172,6 +1260,7 @@ def main(argv: list[str] | None = None) -> int:
             bootstrap=args.bootstrap,
             bootstrap_budget=args.bootstrap_budget,
             max_latency=args.max_latency,
+            latency_budget=args.latency_budget,
             seed=args.rng_seed,
             terrain_seed=args.seed,
             executor=executor,
@@ -1183,6 +1272,7 @@ def main(argv: list[str] | None = None) -> int:
         "align": args.align,
         "window_s": args.window or None,
         "budget": args.budget,
+        "latency_budget": args.latency_budget,
         "bootstrap": args.bootstrap,
         "bootstrap_budget": args.bootstrap_budget,
         "max_latency": args.max_latency,

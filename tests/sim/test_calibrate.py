@@ -394,3 +394,42 @@ def test_a_profile_that_rises_less_widens_the_interval():
     t = calibrate.t_quantile(27.0)
     assert math.log(wide_hi / 0.05) == pytest.approx(math.log(calibrate.PROBE_FACTOR) * t / 2.0)
     assert calibrate.interval("servo_kd", 0.05, replace(held, profile_sigmas=8.5, profile_dof=27.0), 0.001) == (lo, hi)
+
+
+def test_the_latency_profile_leaves_a_basin_the_joint_fit_settled_in(tmp_path):
+    """The seed-7 failure of the reality benchmark, small: the runs have two ticks of latency and
+    the simulator's damping, the joint fit ended at one tick with a damping nine times too high.
+    The sweep over ticks at that optimum keeps the damping that suits one tick; the profile fits
+    the damping again at every other tick and finds two ticks and the true damping."""
+    robot = load_robot(SPIDER)
+    hidden = replace(DEFAULT, sliding_friction=0.5, control_latency_ticks=2)
+    sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(hidden))
+    for k in range(2):
+        _write_run(tmp_path / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory)
+    groups = calibrate.run_groups([robot], [tmp_path], ("flat",))
+    objective = calibrate.Objective(groups, shifts_s=(0.0,), window_s=1.0)
+    names = ("servo_kd", "control_latency_ticks")
+    stuck = replace(hidden, servo_kd=0.45, control_latency_ticks=1)
+    error = objective([stuck])[0]
+    # what the fit did before the profile: the sweep at the optimum does not leave one tick
+    swept, _ = calibrate._best_latency(objective, calibrate.Space(names, stuck, 3), stuck, None)
+    assert swept.control_latency_ticks != 2
+    start = replace(hidden, servo_kd=0.2, control_latency_ticks=0)  # the parameters not fitted as in the runs
+    best, best_error, per_tick = calibrate.latency_profile(
+        objective, names, start, stuck, error, budget=24, max_latency=3, seed=0
+    )
+    assert best.control_latency_ticks == 2 and best.servo_kd == pytest.approx(0.05, rel=0.1)
+    assert best_error < 0.2 * error and best_error == min(per_tick.values()) == per_tick[2]
+    assert sorted(per_tick) == [0, 1, 2, 3] and per_tick[1] == error
+    # nothing to profile: the latency not fitted, fitted alone, or no budget
+    for what, budget in (((("servo_kd",)), 24), ((("control_latency_ticks",)), 24), (names, 0)):
+        assert calibrate.latency_profile(
+            objective, what, start, stuck, error, budget=budget, max_latency=3, seed=0
+        ) == (stuck, error, {1: error})
+    # the fit runs it, reports it and writes it into the physics file
+    c = calibrate.calibrate(groups, names=names, start=start, budget=16, bootstrap=0, align="none", quiet=True)
+    assert c.fitted.control_latency_ticks == 2 and sorted(c.latency_errors) == [0, 1, 2, 3, 4]
+    line = calibrate.report_lines(c)[-1]
+    assert line.startswith("latency profile") and "2: " in line and "(kept)" in line
+    doc = calibrate.physics_file(c, groups, settings={})
+    assert doc.fit["latency_profile_m"] == {str(k): e for k, e in c.latency_errors.items()}
