@@ -39,7 +39,15 @@ import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, seed, workers
-from sim.calibrate import CONFIDENCE, LATENCY, WINDOW_S, curvature_text, interval_text, uncertainty_text
+from sim.calibrate import (
+    CONFIDENCE,
+    LATENCY,
+    WINDOW_S,
+    curvature_text,
+    interval_text,
+    latency_profile_text,
+    uncertainty_text,
+)
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -493,6 +501,8 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         f"default physics, {1000 * c.error_after_m:.1f} mm calibrated, {1000 * v.hidden_error_m:.1f} mm with the "
         "hidden physics"
     )
+    if c.latency_errors:
+        lines.append(latency_profile_text(c))
     lines.append(
         f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
         f"{'final err before/after (m)':>28}{'DTW before/after (m)':>24}"
