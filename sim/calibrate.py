@@ -1141,7 +1141,7 @@ def report_lines(c: Calibration) -> list[str]:
         curv = curvature_text(value, (c.curvature or {}).get(name, math.nan))
         ident = "yes" if c.identified[name] else c.notes.get(name, "no")
         span = interval_text(*(c.interval or {}).get(name, (math.nan, math.nan)))
-        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{boot:>14}{curv:>14}{span:>18}  {ident}")
+        lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{boot:>14}{curv:>14} {span:>17}  {ident}")
     what = "whole runs" if c.window_s is None else f"{c.window_s:g} s windows"
     lines.append(
         f"trajectory error ({what}, mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "

@@ -494,7 +494,7 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         boot = uncertainty_text(name, got, (c.bootstrap_std or {}).get(name, math.nan))
         curv = curvature_text(got, (c.curvature or {}).get(name, math.nan))
         span = "" if name == "control_latency_ticks" else interval_text(*(c.interval or {}).get(name, (math.nan,) * 2))
-        lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{boot:>9}{curv:>9}{span:>16}{tol:>11}  {verdict}")
+        lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{got:>11.4g}{boot:>9}{curv:>9} {span:>15}{tol:>11}  {verdict}")
     what = "whole runs" if c.window_s is None else f"displacements in {c.window_s:g} s windows"
     lines.append(
         f"trajectory error (mean distance at the 5 Hz samples, {what}): {1000 * c.error_before_m:.1f} mm with the "
