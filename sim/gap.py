@@ -221,7 +221,8 @@ def summary(entries: list[GapEntry]) -> dict[str, float]:
 # ------------------------------------------------------------------------------------------ report
 
 
-def _png(fig) -> bytes:
+def figure_png(fig) -> bytes:
+    """A matplotlib figure as PNG bytes (for an atomic write), the figure closed."""
     import matplotlib.pyplot as plt
 
     buffer = io.BytesIO()
@@ -252,7 +253,7 @@ def boxplot_png(entries: list[GapEntry]) -> bytes:
     ax.set_title("Real fitness per robot and terrain (red dot: mean), simulated marked")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def trajectories_png(entries: list[GapEntry], calibrated: list[GapEntry] | None = None) -> bytes:
@@ -306,7 +307,7 @@ def trajectories_png(entries: list[GapEntry], calibrated: list[GapEntry] | None 
         ax.legend(loc="best", fontsize=7)
     for ax in axes.ravel()[len(entries) :]:
         ax.axis("off")
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _loss(e: GapEntry) -> str:

@@ -597,9 +597,10 @@ def _slice_plot(path: Path, name, values, errors, per_group, groups, hidden_valu
     import matplotlib.pyplot as plt
 
     from shared_cpg.files import write_bytes_atomic
+    from sim.gap import figure_png
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
-    for g, k in zip(groups, range(len(groups)), strict=True):
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for k, g in enumerate(groups):
         ax.plot(values, [1000 * float(np.mean(pg[k])) for pg in per_group], "o-", lw=1, ms=3, alpha=0.6,
                 label=g.robot.id)  # fmt: skip
     ax.plot(values, [1000 * e for e in errors], "ko-", lw=2, ms=4, label="objective (mean of the robots)")
@@ -608,13 +609,7 @@ def _slice_plot(path: Path, name, values, errors, per_group, groups, hidden_valu
     ax.set_ylabel("trajectory error (mm)")
     ax.set_title(f"the fit's objective along {name}, the others at the hidden values", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    import io
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    plt.close(fig)
-    write_bytes_atomic(path, buffer.getvalue())
+    write_bytes_atomic(path, figure_png(fig))
 
 
 #: The settings that decide which runs are recorded: a resumed ``--out`` must have been started with them.
