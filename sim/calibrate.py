@@ -32,8 +32,11 @@ CMA-ES run that stalls is first restarted with twice the population while the bu
 Then the latency profile (:func:`latency_profile`): at every other tick the continuous
 parameters are fitted again from the start (``--latency-budget`` sets each, default half of
 ``--budget``), and the best tick wins; the latency trades off against the servo damping, and a
-joint fit that settles on a wrong tick early does not leave it. Last, a coordinate search
-polishes the optimum (the objective has kinks where CMA-ES's last steps can stop short).
+joint fit that settles on a wrong tick early does not leave it. Then the refinement
+(:func:`refine`): CMA-ES again from the best point with a narrower step, in rounds, while a round
+gains at least 1 % (``--refine-budget`` sets in all, default twice ``--budget``): the fits before
+it stop in the objective's long valleys short of their floor. Last, a coordinate search polishes
+the optimum (the objective has kinks where CMA-ES's last steps can stop short).
 
 Uncertainty, two estimates side by side. Bootstrap: ``--bootstrap B`` refits B times on the runs
 resampled with replacement within each robot, each refit a local search from the optimum that
@@ -151,6 +154,17 @@ STALL_IMPROVEMENT = 0.01
 #: on a tick early cannot leave its basin: the sweep over ticks at its optimum holds the damping
 #: that suits its tick (docs/physics.md, "The seed-7 replicate").
 LATENCY_PROFILE_SHARE = 0.5
+
+#: The refinement after the latency profile (:func:`refine`): CMA-ES started again from the best
+#: point with this step (the search coordinates span 0-10; the first fit starts with 2.5), in
+#: rounds of :data:`REFINE_ROUND` parameter sets, :data:`REFINE_SHARE` x ``--budget`` in all by
+#: default, until a round improves the error by less than :data:`STALL_IMPROVEMENT`. The fits
+#: above stop in the objective's valleys (friction against torque, gain against damping) short
+#: of their floor; a fresh, narrower run from the point they reached goes on down the valley
+#: (docs/physics.md: three fits of the success-rate study and seed 7's no-video fit).
+REFINE_SIGMA = 1.0
+REFINE_ROUND = 200
+REFINE_SHARE = 2.0
 
 
 #: First-line format of an :class:`Objective`'s evaluation store.
@@ -540,6 +554,47 @@ def latency_profile(
         if found_error < best_error:
             best, best_error = found, found_error
     return best, best_error, dict(sorted(per_tick.items()))
+
+
+def refine(
+    objective: Objective,
+    names: Sequence[str],
+    best: PhysicalParameters,
+    error: float,
+    *,
+    budget: int,
+    max_latency: int,
+    seed: int,
+    round_budget: int = REFINE_ROUND,
+    progress: Callable[[int], Callable[..., None] | None] = lambda k: None,
+) -> tuple[PhysicalParameters, float, tuple[float, ...]]:
+    """CMA-ES over the continuous parameters of ``names`` (the latency held), started again from
+    ``best`` with step :data:`REFINE_SIGMA`, round after round of ``round_budget`` parameter sets
+    while ``budget`` lasts, until a round improves the error by less than
+    :data:`STALL_IMPROVEMENT`; returns the best point, its error and the error after each round
+    (empty: nothing to refine, fewer than two continuous parameters or ``budget`` 0; one such
+    parameter is fitted on a grid over its whole range already)."""
+    continuous = tuple(n for n in names if n != LATENCY)
+    rounds: list[float] = []
+    spent = 0
+    while len(continuous) > 1 and spent < budget:
+        size = min(round_budget, budget - spent)
+        found, found_error = cma_fit(
+            objective,
+            Space(continuous, best, max_latency),
+            start=best,
+            budget=size,
+            sigma=REFINE_SIGMA,
+            seed=seed + 211 + 7919 * len(rounds),
+            restarts=False,
+            progress=progress(len(rounds) + 1),
+        )
+        spent += size
+        previous, best, error = error, found, found_error  # cma_fit keeps its start if nothing beats it
+        rounds.append(error)
+        if previous - error < STALL_IMPROVEMENT * previous:
+            break
+    return best, error, tuple(rounds)
 
 
 def polish(
@@ -937,6 +992,7 @@ class Calibration:
     rise_sigmas: dict[str, float] | None = None  # Probe.rise_sigmas
     interval: dict[str, tuple[float, float]] | None = None  # CONFIDENCE interval, continuous parameters
     latency_errors: dict[int, float] | None = None  # latency_profile: the best error at each tick
+    refine_errors: tuple[float, ...] | None = None  # refine: the error before it, then after each round
 
 
 def calibrate(
@@ -956,6 +1012,7 @@ def calibrate(
     restarts: bool = True,
     polish_rounds: int = 12,
     latency_budget: int | None = None,
+    refine_budget: int | None = None,
     quiet: bool = False,
     stream=None,
     store: Path | None = None,
@@ -968,7 +1025,8 @@ def calibrate(
     (None: the whole run). ``store``: the objective's evaluation store (:class:`Objective`), so
     that an interrupted fit started again replays what it had simulated. ``latency_budget``:
     parameter sets per tick of :func:`latency_profile` (None: :data:`LATENCY_PROFILE_SHARE` of
-    ``budget``; 0: no profile).
+    ``budget``; 0: no profile). ``refine_budget``: parameter sets of :func:`refine` (None:
+    :data:`REFINE_SHARE` of ``budget``; 0: no refinement).
     """
     stream = stream or sys.stderr
     if align not in ALIGNMENTS:
@@ -1010,6 +1068,19 @@ def calibrate(
         max_latency=max_latency,
         seed=seed,
         progress=lambda tick: Progress(f"latency {tick}", latency_budget, stream=stream, quiet=quiet),
+    )
+    if refine_budget is None:
+        refine_budget = int(REFINE_SHARE * budget)
+    profiled_error = error_after
+    fitted, error_after, refined = refine(
+        objective,
+        names,
+        fitted,
+        error_after,
+        budget=refine_budget,
+        max_latency=max_latency,
+        seed=seed,
+        progress=lambda k: Progress(f"refine {k}", min(REFINE_ROUND, refine_budget), stream=stream, quiet=quiet),
     )
     fitted, error_after = polish(objective, fitted, names, max_latency=max_latency, rounds=polish_rounds)
     rng = np.random.default_rng(seed)
@@ -1070,6 +1141,7 @@ def calibrate(
         {n: pr.rise_sigmas for n, pr in probes.items()},
         intervals,
         latency_errors if len(latency_errors) > 1 else None,
+        (float(profiled_error), *refined) if refined else None,
     )
 
 
@@ -1115,6 +1187,7 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
             },
             "notes": c.notes,
             "latency_profile_m": None if c.latency_errors is None else {str(k): v for k, v in c.latency_errors.items()},
+            "refine_m": None if c.refine_errors is None else list(c.refine_errors),
             "bootstrap": [{n: getattr(e, n) for n in c.names} for e in c.bootstrap],
             "evaluations": c.evaluations,
             "settings": settings,
@@ -1149,6 +1222,8 @@ def report_lines(c: Calibration) -> list[str]:
     )
     if c.latency_errors:
         lines.append(latency_profile_text(c))
+    if c.refine_errors:
+        lines.append(refine_text(c))
     return lines
 
 
@@ -1159,6 +1234,14 @@ def latency_profile_text(c: Calibration) -> str:
         for k, e in c.latency_errors.items()
     )
     return f"latency profile (the continuous parameters fitted at each tick, before the polish): {ticks}"
+
+
+def refine_text(c: Calibration) -> str:
+    """One line: the error before the refinement and after each of its rounds."""
+    steps = " -> ".join(f"{1000 * e:.2f}" for e in c.refine_errors)
+    return (
+        f"refinement (CMA-ES again from the best point, rounds of up to {REFINE_ROUND}, before the polish): {steps} mm"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1197,6 +1280,12 @@ def main(argv: list[str] | None = None) -> int:
         type=integer(0, 100000),
         help=f"parameter sets of the latency profile per tick: the continuous parameters fitted again at every "
         f"other tick (default {LATENCY_PROFILE_SHARE:g} x --budget; 0: none)",
+    )
+    parser.add_argument(
+        "--refine-budget",
+        type=integer(0, 100000),
+        help=f"parameter sets of the refinement: CMA-ES again from the best point, in rounds of {REFINE_ROUND}, "
+        f"until a round gains less than {100 * STALL_IMPROVEMENT:g} % (default {REFINE_SHARE:g} x --budget; 0: none)",
     )
     parser.add_argument(
         "--bootstrap", type=integer(0, 100000), default=8, help="bootstrap refits over resampled runs (default 8)"
@@ -1261,6 +1350,7 @@ def main(argv: list[str] | None = None) -> int:
             bootstrap_budget=args.bootstrap_budget,
             max_latency=args.max_latency,
             latency_budget=args.latency_budget,
+            refine_budget=args.refine_budget,
             seed=args.rng_seed,
             terrain_seed=args.seed,
             executor=executor,
@@ -1273,6 +1363,7 @@ def main(argv: list[str] | None = None) -> int:
         "window_s": args.window or None,
         "budget": args.budget,
         "latency_budget": args.latency_budget,
+        "refine_budget": args.refine_budget,
         "bootstrap": args.bootstrap,
         "bootstrap_budget": args.bootstrap_budget,
         "max_latency": args.max_latency,

@@ -144,9 +144,10 @@ def varied(tmp_path_factory) -> Path:
 def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     """The friction, which the five runs pin down, is identified with an uncertainty that is
     neither zero nor wide. Fitted jointly with the servo damping, which trades off against it on
-    these runs, the fit moves to a low damping where a 25 % change of the friction is within the
-    runs' noise: the friction is no longer bounded, and the damping at most within a factor of 20
-    (with the other parameter refitted at each move, the profile, neither is bounded)."""
+    these runs, both are identified, and their intervals cover the hidden values. Without the
+    refinement the joint fit stops short, at a low damping where a 25 % change of the friction is
+    within the runs' noise: there the friction is not bounded, and the damping at most within a
+    factor of 20 (with the other parameter refitted at each move, the profile, neither is)."""
     groups = calibrate.run_groups([load_robot(SPIDER)], [varied], None)
     alone = calibrate.calibrate(
         groups, names=("sliding_friction",), budget=16, bootstrap=3, bootstrap_budget=7, quiet=True
@@ -165,12 +166,26 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     joint = calibrate.calibrate(
         groups, names=("sliding_friction", "servo_kd"), budget=40, bootstrap=2, bootstrap_budget=9, quiet=True
     )
-    assert joint.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
-    assert not joint.identified["sliding_friction"] and "do not bound it" in joint.notes["sliding_friction"]
-    lo, hi = joint.interval["servo_kd"]
+    assert joint.identified == {"sliding_friction": True, "servo_kd": True}, joint.notes
+    for name in joint.names:
+        lo, hi = joint.interval[name]
+        assert lo <= getattr(HIDDEN, name) <= hi and hi < 5 * lo
+    short = calibrate.calibrate(
+        groups,
+        names=("sliding_friction", "servo_kd"),
+        budget=40,
+        refine_budget=0,
+        bootstrap=2,
+        bootstrap_budget=9,
+        quiet=True,
+    )
+    assert short.error_after_m > 1.1 * joint.error_after_m and short.fitted.servo_kd < 0.5 * joint.fitted.servo_kd
+    assert short.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
+    assert not short.identified["sliding_friction"] and "do not bound it" in short.notes["sliding_friction"]
+    lo, hi = short.interval["servo_kd"]
     assert lo <= DEFAULT.servo_kd <= hi and hi > 10 * lo  # the runs' damping, within a factor of 20 at best
     # the sandwich's ridge, measured, curves up: its deviations are finite (the paired test widens)
-    assert math.isfinite(joint.curvature["servo_kd"]) and math.isfinite(joint.curvature["sliding_friction"])
+    assert math.isfinite(short.curvature["servo_kd"]) and math.isfinite(short.curvature["sliding_friction"])
 
 
 Probe = calibrate.Probe
@@ -433,3 +448,49 @@ def test_the_latency_profile_leaves_a_basin_the_joint_fit_settled_in(tmp_path):
     assert line.startswith("latency profile") and "2: " in line and "(kept)" in line
     doc = calibrate.physics_file(c, groups, settings={})
     assert doc.fit["latency_profile_m"] == {str(k): e for k, e in c.latency_errors.items()}
+
+
+def test_the_refinement_goes_on_down_a_valley_the_fit_stopped_in(tmp_path):
+    """Friction against torque is a valley of the objective: a point up it (both too high) has
+    its error cut tenfold by the rounds of CMA-ES from it; no round makes the fit worse, and the
+    rounds stop once one gains nothing (from the hidden physics: one round, the same point)."""
+    robot = load_robot(SPIDER)
+    hidden = replace(DEFAULT, sliding_friction=0.5, servo_effort_nm=0.6)
+    sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(hidden))
+    for k in range(2):
+        _write_run(tmp_path / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory)
+    groups = calibrate.run_groups([robot], [tmp_path], ("flat",))
+    objective = calibrate.Objective(groups, shifts_s=(0.0,), window_s=1.0)
+    names = ("sliding_friction", "servo_effort_nm")
+    stuck = replace(hidden, sliding_friction=1.0, servo_effort_nm=1.2)
+    error = objective([stuck])[0]
+    best, best_error, rounds = calibrate.refine(
+        objective, names, stuck, error, budget=90, round_budget=30, max_latency=3, seed=0
+    )
+    assert best_error < 0.1 * error and best_error == objective([best])[0] == rounds[-1]
+    assert best.servo_effort_nm == pytest.approx(0.6, rel=0.05)
+    assert len(rounds) == 3 and list(rounds) == sorted(rounds, reverse=True)
+    exact = objective([hidden])[0]
+    assert calibrate.refine(objective, names, hidden, exact, budget=90, round_budget=30, max_latency=3, seed=0) == (
+        hidden,
+        exact,
+        (exact,),
+    )
+    # nothing to refine: one continuous parameter (fitted on a grid over its range), or no budget
+    for what, budget in ((("servo_kd", "control_latency_ticks"), 90), (names, 0)):
+        assert calibrate.refine(objective, what, stuck, error, budget=budget, max_latency=3, seed=0) == (
+            stuck,
+            error,
+            (),
+        )
+    # the fit runs it after the first fit, reports it and writes it into the physics file
+    c = calibrate.calibrate(
+        groups, names=names, start=stuck, budget=12, refine_budget=40, bootstrap=0, align="none", quiet=True
+    )
+    assert c.refine_errors is not None and len(c.refine_errors) >= 2
+    assert list(c.refine_errors) == sorted(c.refine_errors, reverse=True) and c.error_after_m <= c.refine_errors[-1]
+    line = calibrate.report_lines(c)[-1]
+    assert line.startswith("refinement") and f"{1000 * c.refine_errors[0]:.2f} -> " in line
+    assert calibrate.physics_file(c, groups, settings={}).fit["refine_m"] == list(c.refine_errors)
+    assert calibrate.calibrate(groups, names=names, start=stuck, budget=12, refine_budget=0, bootstrap=0,
+                               align="none", quiet=True).refine_errors is None  # fmt: skip

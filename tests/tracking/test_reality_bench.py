@@ -144,7 +144,7 @@ def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
     """The seed-0 camera benchmark (docs/calibration/reality-video30), replayed from its stored
     evaluations: kd is outside 25 %, reported identified, with an interval that covers the hidden
     value and is wider than 25 %, so the amended criterion is met; each way it could fail makes it
-    fail."""
+    fail. The benchmark predates the refinement (--refine-budget 0 replays it as it was made)."""
     import shutil
 
     from tracking.twin.reality_bench import criterion
@@ -153,7 +153,7 @@ def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
     shutil.copytree(Path(__file__).resolve().parents[2] / "docs" / "calibration" / "reality-video30", bench)
     robots = [load_robot(robot_file(name)) for name in ("spider", "gecko", "snake")]
     v = validate(robots, bench / "synchronized", budget=360, bootstrap=6, bootstrap_budget=40, align="none",
-                 quiet=True, store=bench / "evaluations-synchronized-window1.jsonl")  # fmt: skip
+                 refine_budget=0, quiet=True, store=bench / "evaluations-synchronized-window1.jsonl")  # fmt: skip
     assert v.calibration.evaluations == 0  # everything replayed: the committed result, not a new fit
     assert v.within["servo_kd"] is False and v.covered["servo_kd"] and not v.resolved["servo_kd"]
     assert criterion(v) == (True, [])

@@ -42,10 +42,12 @@ from shared_cpg.cli import OneLineParser, integer, number, seed, workers
 from sim.calibrate import (
     CONFIDENCE,
     LATENCY,
+    REFINE_SHARE,
     WINDOW_S,
     curvature_text,
     interval_text,
     latency_profile_text,
+    refine_text,
     uncertainty_text,
 )
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
@@ -366,6 +368,7 @@ def validate(
     bootstrap: int = 8,
     bootstrap_budget: int = 60,
     max_latency: int = 4,
+    refine_budget: int | None = None,
     executor=None,
     align: str = "motion",
     window_s: float | None = WINDOW_S,
@@ -386,6 +389,7 @@ def validate(
         bootstrap=bootstrap,
         bootstrap_budget=bootstrap_budget,
         max_latency=max_latency,
+        refine_budget=refine_budget,
         executor=executor,
         align=align,
         window_s=window_s,
@@ -503,6 +507,8 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     )
     if c.latency_errors:
         lines.append(latency_profile_text(c))
+    if c.refine_errors:
+        lines.append(refine_text(c))
     lines.append(
         f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
         f"{'final err before/after (m)':>28}{'DTW before/after (m)':>24}"
@@ -640,6 +646,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--bootstrap-budget", type=integer(1, 100000), default=50, help="parameter sets per refit (default 50)"
     )
+    parser.add_argument(
+        "--refine-budget",
+        type=integer(0, 100000),
+        help="parameter sets of the fit's refinement (sim.calibrate --refine-budget; default twice --budget; 0: "
+        "none, as in the benchmarks committed before it, 24 December 2026)",
+    )
     parser.add_argument("--workers", type=workers(), default=2, help="processes that film and simulate (default 2)")
     parser.add_argument(
         "--out",
@@ -760,7 +772,8 @@ def main(argv: list[str] | None = None) -> int:
                 say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
                 v = validate(
                     robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
-                    bootstrap_budget=args.bootstrap_budget, executor=executor, align=align, window_s=window,
+                    bootstrap_budget=args.bootstrap_budget, refine_budget=args.refine_budget, executor=executor,
+                    align=align, window_s=window,
                     store=out / f"evaluations-{tag}.jsonl",
                 )  # fmt: skip
                 c = v.calibration
@@ -772,7 +785,11 @@ def main(argv: list[str] | None = None) -> int:
                     ),
                     out / f"physics-{folder}.json",
                 )
-                settings = f"budget {args.budget}, {args.bootstrap} bootstrap refits of {args.bootstrap_budget}"
+                refine = int(REFINE_SHARE * args.budget) if args.refine_budget is None else args.refine_budget
+                settings = (
+                    f"budget {args.budget}, refine budget {refine}, {args.bootstrap} bootstrap refits of "
+                    f"{args.bootstrap_budget}"
+                )
                 write_text_atomic(
                     out / f"report-{tag}.txt", f"--align {align}, {settings}\n" + "\n".join(report(v)) + "\n"
                 )
