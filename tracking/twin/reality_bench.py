@@ -650,7 +650,7 @@ def main(argv: list[str] | None = None) -> int:
         "--refine-budget",
         type=integer(0, 100000),
         help="parameter sets of the fit's refinement (sim.calibrate --refine-budget; default twice --budget; 0: "
-        "none, as in the benchmarks committed before it, 24 December 2026)",
+        "none, as in the benchmarks committed before it, 23 December 2026)",
     )
     parser.add_argument("--workers", type=workers(), default=2, help="processes that film and simulate (default 2)")
     parser.add_argument(
