@@ -726,6 +726,7 @@ def main(argv: list[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     manifest = _manifest(args)
+    refine_budget = int(REFINE_SHARE * args.budget) if args.refine_budget is None else args.refine_budget
     if args.out is not None:
         found = args.out / MANIFEST
         if found.exists():
@@ -785,9 +786,8 @@ def main(argv: list[str] | None = None) -> int:
                     ),
                     out / f"physics-{folder}.json",
                 )
-                refine = int(REFINE_SHARE * args.budget) if args.refine_budget is None else args.refine_budget
                 settings = (
-                    f"budget {args.budget}, refine budget {refine}, {args.bootstrap} bootstrap refits of "
+                    f"budget {args.budget}, refine budget {refine_budget}, {args.bootstrap} bootstrap refits of "
                     f"{args.bootstrap_budget}"
                 )
                 write_text_atomic(
@@ -804,7 +804,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"tracking.twin.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
         f"({'simulated, no video' if args.no_video else f'{args.fps:g} fps {args.size} twin videos'}) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
-        f"{args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {time.perf_counter() - recorded:.0f} s "
+        f"refine budget {refine_budget}, {args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {time.perf_counter() - recorded:.0f} s "
         f"on {args.workers} worker(s)"
     )
     titles = {
