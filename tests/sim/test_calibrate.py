@@ -411,18 +411,24 @@ def test_a_profile_that_rises_less_widens_the_interval():
     assert calibrate.interval("servo_kd", 0.05, replace(held, profile_sigmas=8.5, profile_dof=27.0), 0.001) == (lo, hi)
 
 
+def _exact_runs(root: Path, hidden):
+    """Two runs of the spider that are its simulation under ``hidden``, and their windowed
+    objective with a synchronised start."""
+    robot = load_robot(SPIDER)
+    sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(hidden))
+    for k in range(2):
+        _write_run(root / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory)
+    groups = calibrate.run_groups([robot], [root], ("flat",))
+    return groups, calibrate.Objective(groups, shifts_s=(0.0,), window_s=1.0)
+
+
 def test_the_latency_profile_leaves_a_basin_the_joint_fit_settled_in(tmp_path):
     """The seed-7 failure of the reality benchmark, small: the runs have two ticks of latency and
     the simulator's damping, the joint fit ended at one tick with a damping nine times too high.
     The sweep over ticks at that optimum keeps the damping that suits one tick; the profile fits
     the damping again at every other tick and finds two ticks and the true damping."""
-    robot = load_robot(SPIDER)
     hidden = replace(DEFAULT, sliding_friction=0.5, control_latency_ticks=2)
-    sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(hidden))
-    for k in range(2):
-        _write_run(tmp_path / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory)
-    groups = calibrate.run_groups([robot], [tmp_path], ("flat",))
-    objective = calibrate.Objective(groups, shifts_s=(0.0,), window_s=1.0)
+    groups, objective = _exact_runs(tmp_path, hidden)
     names = ("servo_kd", "control_latency_ticks")
     stuck = replace(hidden, servo_kd=0.45, control_latency_ticks=1)
     error = objective([stuck])[0]
@@ -454,13 +460,8 @@ def test_the_refinement_goes_on_down_a_valley_the_fit_stopped_in(tmp_path):
     """Friction against torque is a valley of the objective: a point up it (both too high) has
     its error cut tenfold by the rounds of CMA-ES from it; no round makes the fit worse, and the
     rounds stop once one gains nothing (from the hidden physics: one round, the same point)."""
-    robot = load_robot(SPIDER)
     hidden = replace(DEFAULT, sliding_friction=0.5, servo_effort_nm=0.6)
-    sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(hidden))
-    for k in range(2):
-        _write_run(tmp_path / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory)
-    groups = calibrate.run_groups([robot], [tmp_path], ("flat",))
-    objective = calibrate.Objective(groups, shifts_s=(0.0,), window_s=1.0)
+    groups, objective = _exact_runs(tmp_path, hidden)
     names = ("sliding_friction", "servo_effort_nm")
     stuck = replace(hidden, sliding_friction=1.0, servo_effort_nm=1.2)
     error = objective([stuck])[0]
