@@ -556,6 +556,12 @@ def latency_profile(
     return best, best_error, dict(sorted(per_tick.items()))
 
 
+def resolved_refine_budget(budget: int, refine_budget: int | None) -> int:
+    """The refinement's parameter sets: ``refine_budget``, or :data:`REFINE_SHARE` x ``budget``
+    when it is None."""
+    return int(REFINE_SHARE * budget) if refine_budget is None else refine_budget
+
+
 def refine(
     objective: Objective,
     names: Sequence[str],
@@ -1069,8 +1075,7 @@ def calibrate(
         seed=seed,
         progress=lambda tick: Progress(f"latency {tick}", latency_budget, stream=stream, quiet=quiet),
     )
-    if refine_budget is None:
-        refine_budget = int(REFINE_SHARE * budget)
+    refine_budget = resolved_refine_budget(budget, refine_budget)
     profiled_error = error_after
     fitted, error_after, refined = refine(
         objective,
@@ -1220,11 +1225,13 @@ def report_lines(c: Calibration) -> list[str]:
         f"trajectory error ({what}, mean over robots and runs): {c.error_before_m * 1000:.1f} mm before, "
         f"{c.error_after_m * 1000:.1f} mm after ({c.evaluations} parameter sets simulated)"
     )
-    if c.latency_errors:
-        lines.append(latency_profile_text(c))
-    if c.refine_errors:
-        lines.append(refine_text(c))
-    return lines
+    return lines + search_lines(c)
+
+
+def search_lines(c: Calibration) -> list[str]:
+    """What the search did after its first fit: the latency profile's line and the refinement's,
+    each where it ran."""
+    return ([latency_profile_text(c)] if c.latency_errors else []) + ([refine_text(c)] if c.refine_errors else [])
 
 
 def latency_profile_text(c: Calibration) -> str:

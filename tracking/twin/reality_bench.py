@@ -42,12 +42,11 @@ from shared_cpg.cli import OneLineParser, integer, number, seed, workers
 from sim.calibrate import (
     CONFIDENCE,
     LATENCY,
-    REFINE_SHARE,
     WINDOW_S,
     curvature_text,
     interval_text,
-    latency_profile_text,
-    refine_text,
+    resolved_refine_budget,
+    search_lines,
     uncertainty_text,
 )
 from sim.robot_physics import NAMES, PhysicalParameters, settings_with
@@ -505,10 +504,7 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         f"default physics, {1000 * c.error_after_m:.1f} mm calibrated, {1000 * v.hidden_error_m:.1f} mm with the "
         "hidden physics"
     )
-    if c.latency_errors:
-        lines.append(latency_profile_text(c))
-    if c.refine_errors:
-        lines.append(refine_text(c))
+    lines += search_lines(c)
     lines.append(
         f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
         f"{'final err before/after (m)':>28}{'DTW before/after (m)':>24}"
@@ -726,7 +722,7 @@ def main(argv: list[str] | None = None) -> int:
         print(line, file=sys.stderr, flush=True)
 
     manifest = _manifest(args)
-    refine_budget = int(REFINE_SHARE * args.budget) if args.refine_budget is None else args.refine_budget
+    refine_budget = resolved_refine_budget(args.budget, args.refine_budget)
     if args.out is not None:
         found = args.out / MANIFEST
         if found.exists():
@@ -773,7 +769,7 @@ def main(argv: list[str] | None = None) -> int:
                 say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
                 v = validate(
                     robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
-                    bootstrap_budget=args.bootstrap_budget, refine_budget=args.refine_budget, executor=executor,
+                    bootstrap_budget=args.bootstrap_budget, refine_budget=refine_budget, executor=executor,
                     align=align, window_s=window,
                     store=out / f"evaluations-{tag}.jsonl",
                 )  # fmt: skip
