@@ -31,6 +31,8 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
+from shared_cpg.native import quiet_native
+
 from .hardware import CameraSettings
 
 # OpenCV's own warnings ("can't open camera by index") would print before the one line that says
@@ -119,7 +121,8 @@ class VideoCaptureSource:
         self, source: str | int, *, width_px: int | None = None, height_px: int | None = None, fps: float | None = None
     ):
         self.source = source
-        self.capture = cv2.VideoCapture(source)
+        with quiet_native():
+            self.capture = cv2.VideoCapture(source)
         if not self.capture.isOpened():
             raise CameraError(f"camera.source: expected an OpenCV video source, {source!r} cannot be opened")
         self.is_file = isinstance(source, str) and not source.isdigit() and "://" not in source
@@ -132,7 +135,8 @@ class VideoCaptureSource:
         file_fps = self.capture.get(cv2.CAP_PROP_FPS) if self.is_file else 0.0
         self.period_s = 1.0 / file_fps if file_fps and file_fps > 0 else 0.0
         self._next_s: float | None = None
-        ok, first = self.capture.read()
+        with quiet_native():
+            ok, first = self.capture.read()
         if not ok or first is None:
             self.capture.release()
             raise CameraError(f"camera.source: expected frames from {source!r}, none could be read")

@@ -198,6 +198,14 @@ def output_path(text: str) -> Path:
     return path
 
 
+def output_folder(text: str) -> Path:
+    """An argparse type for a folder to write: :func:`output_path`, and not an existing file."""
+    path = output_path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a file, expected a folder (new, or one this tool wrote)")
+    return path
+
+
 def output_file(kind: str, is_own):
     """An argparse type for a file to write: :func:`output_path`, then absent or a file of the same
     ``kind`` (``is_own(path)``, see :func:`shared_cpg.outputs.check_output_file`), which is replaced."""

@@ -57,6 +57,8 @@ def robot_from_dict(data: Any, *, source: str = "<robot>", body: Body | None = N
         )
     r.obj(top, "", allowed=_TOP_KEYS, required=("id", "body", "brain"))
     robot_id = r.string(top["id"], "id")
+    if not robot_id.isprintable():  # a lone surrogate or a control character cannot be printed or logged
+        raise r.fail("id", f"expected printable text (no control characters or lone surrogates), got {ascii(robot_id)}")
     control_hz = r.number(
         top.get("control_hz", DEFAULT_CONTROL_HZ), "control_hz", low=CONTROL_HZ_MIN, high=CONTROL_HZ_MAX
     )

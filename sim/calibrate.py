@@ -78,7 +78,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -169,6 +169,28 @@ REFINE_SHARE = 2.0
 
 #: First-line format of an :class:`Objective`'s evaluation store.
 STORE_FORMAT = "calibrate-evaluations"
+#: Version 2: parameter sets rounded to :data:`SIGNIFICANT_DIGITS` before they are simulated and
+#: stored. Version 1 stores (unrounded sets) are still read and replayed (:class:`Objective`).
+STORE_VERSION = 2
+
+#: Significant digits of every continuous parameter the fit simulates (:func:`snapped`). CMA-ES's
+#: proposals go through BLAS and LAPACK, whose kernels differ by CPU in the last bits; rounded to
+#: 6 digits, two machines' proposals name the same parameter set unless a value falls within
+#: about 1e-14 of a rounding boundary (odds of about 1e-8 a value, 1e-4 a 2,000-set fit), so
+#: they simulate the same sets and the fit takes the same path (docs/decisions.md,
+#: docs/reliability.md). A millionth of a value is far below anything the runs resolve.
+SIGNIFICANT_DIGITS = 6
+
+
+def snapped(p: PhysicalParameters) -> PhysicalParameters:
+    """``p`` with every float rounded to :data:`SIGNIFICANT_DIGITS` significant digits (decimal,
+    correctly rounded: the same on every machine)."""
+    changes = {
+        f.name: float(f"{getattr(p, f.name):.{SIGNIFICANT_DIGITS}g}")
+        for f in fields(p)
+        if isinstance(getattr(p, f.name), float)
+    }
+    return replace(p, **changes)
 
 
 class CalibrationError(ValueError):
@@ -239,6 +261,13 @@ class Objective:
             the same store and seed replays its earlier steps from it instead of simulating them
             (CMA-ES is deterministic given its seed and the errors). Its first line records the
             objective (window, shifts, runs); a store of another objective is refused.
+
+    Every parameter set is simulated, stored and looked up as :func:`snapped` gives it, so a
+    proposal that differs from another machine's in the last bits is the same set. A version-1
+    store (written before the rounding) keeps its unrounded sets: a proposal is looked up
+    exactly first, then by its rounded value, and :meth:`points` names the set that was
+    simulated, so such a store replays as it was made on the machine that made it and, to the
+    stored set, on any other.
     """
 
     def __init__(
@@ -257,15 +286,17 @@ class Objective:
         self.executor = executor
         self.shifts_s = tuple(shifts_s)
         self.evaluations = 0
-        self._cache: dict[PhysicalParameters, np.ndarray] = {}
+        self._cache: dict[PhysicalParameters, list[np.ndarray]] = {}
+        self._by_rounded: dict[PhysicalParameters, PhysicalParameters] = {}  # version-1 sets only
         self.store = None if store is None else Path(store)
         if self.store is not None:
             self._load_store()
 
-    def _header(self) -> dict:
+    def _header(self, version: int = STORE_VERSION) -> dict:
         return {
             "format": STORE_FORMAT,
-            "version": 1,
+            "version": version,
+            **({"significant_digits": SIGNIFICANT_DIGITS} if version >= 2 else {}),
             "window_s": self.window_s,
             "shifts_s": list(self.shifts_s),
             "terrain_seed": self.seed,
@@ -290,14 +321,15 @@ class Objective:
             return
         text = self.store.read_text(encoding="utf-8")
         lines = text.split("\n")
-        if lines[0] != header:
+        if lines[0] not in (header, json.dumps(self._header(version=1))):
             raise CalibrationError(f"{self.store}: expected the evaluations of this objective (first line {header})")
         whole = lines[:-1]  # the text after the last newline is a line cut short by a crash
         for line in whole[1:]:
             doc = json.loads(line)
-            self._cache[PhysicalParameters(**doc["parameters"])] = [
-                np.array(e, dtype=float) for e in doc["run_errors_m"]
-            ]
+            p = PhysicalParameters(**doc["parameters"])
+            self._cache[p] = [np.array(e, dtype=float) for e in doc["run_errors_m"]]
+            if snapped(p) != p:  # version 1: found again by its rounded value (the first such set)
+                self._by_rounded.setdefault(snapped(p), p)
         if lines[-1]:
             write_text_atomic(self.store, "\n".join(whole) + "\n")
 
@@ -321,11 +353,24 @@ class Objective:
             return aligned_position_error(simulated, real, self.shifts_s)[0]
         return windowed_position_error(simulated, real, self.shifts_s, self.window_s)[0]
 
+    def points(self, candidates: Sequence[PhysicalParameters]) -> list[PhysicalParameters]:
+        """The parameter set each candidate stands for: the one simulated (or to be simulated) in
+        its place (:func:`snapped`, or a version-1 store's set)."""
+        out = []
+        for p in candidates:
+            if p not in self._cache:
+                p = snapped(p)
+                p = self._by_rounded.get(p, p)
+            out.append(p)
+        return out
+
     def run_errors(self, candidates: Sequence[PhysicalParameters]) -> list[list[np.ndarray]]:
-        """Per candidate, per group: the error against each run (m)."""
+        """Per candidate, per group: the error against each run (m), of the set :meth:`points`
+        names."""
         from .parallel import Job, evaluate_jobs
         from .terrain import Terrain
 
+        candidates = self.points(candidates)
         todo = [p for p in dict.fromkeys(candidates) if p not in self._cache]
         jobs = [
             Job(g.robot, Terrain(g.terrain, self.seed), _extended(g.protocol), settings_with(p))
@@ -355,6 +400,13 @@ class Objective:
             ]
             out.append(float(np.mean(per_group)))
         return out
+
+
+def _canonical(objective: Callable[..., list[float]], candidates: Sequence[PhysicalParameters]) -> list:
+    """The sets an objective simulates for ``candidates`` (:meth:`Objective.points`; a plain
+    function of candidates, as in tests, simulates them as they are)."""
+    points = getattr(objective, "points", None)
+    return list(candidates) if points is None else points(candidates)
 
 
 @dataclass(frozen=True)
@@ -454,11 +506,12 @@ def cma_fit(
         step = 10.0 / (coarse - 1)
         best_z = zs[int(np.argmin(errors))]
         fine = list(np.linspace(max(best_z - step, 0.0), min(best_z + step, 10.0), max(budget - coarse, 3)))
-        grid = [space.decode([z]) for z in zs + fine]
+        grid = _canonical(objective, [space.decode([z]) for z in zs + fine])
         errors = objective(grid, weights)
         if progress is not None:
             progress(len(grid), min(errors), grid[int(np.argmin(errors))], space.names)
         return _best_latency(objective, space, grid[int(np.argmin(errors))], weights)
+    start = _canonical(objective, [start])[0]
     best, best_error, done = start, objective([start], weights)[0], 1
     popsize, run = 4 + int(3 * math.log(len(space.names))), 0  # cma's default population
 
@@ -476,7 +529,7 @@ def cma_fit(
         history: list[float] = []
         while not es.stop() and done < budget:
             zs = es.ask()
-            candidates = [space.decode(z) for z in zs]
+            candidates = _canonical(objective, [space.decode(z) for z in zs])
             errors = objective(candidates, weights)
             es.tell(zs, errors)
             done += len(zs)
@@ -509,6 +562,7 @@ def _best_latency(
     candidates = [best]
     if LATENCY in space.names:
         candidates = [replace(best, control_latency_ticks=k) for k in range(space.max_latency + 1)]
+    candidates = _canonical(objective, candidates)
     errors = objective(candidates, weights)
     k = int(np.argmin(errors))
     return candidates[k], errors[k]
@@ -616,6 +670,7 @@ def polish(
     """Coordinate search after CMA-ES: each parameter times and divided by ``factor`` (the latency
     one tick either way), the best move taken, until none helps or ``rounds`` are spent. The
     objective has kinks (a foot that starts to slip), where CMA-ES's last steps can stop short."""
+    best = _canonical(objective, [best])[0]
     error = objective([best], weights)[0]
     for _ in range(rounds):
         moves = []
@@ -626,6 +681,7 @@ def polish(
             else:
                 lo, hi = SEARCH[name]
                 moves += [replace(best, **{name: min(max(v, lo), hi)}) for v in (value * factor, value / factor)]
+        moves = _canonical(objective, moves)
         errors = objective(moves, weights)
         k = int(np.argmin(errors))
         if errors[k] >= error:
@@ -1292,7 +1348,7 @@ def main(argv: list[str] | None = None) -> int:
         "--refine-budget",
         type=integer(0, 100000),
         help=f"parameter sets of the refinement: CMA-ES again from the best point, in rounds of {REFINE_ROUND}, "
-        f"until a round gains less than {100 * STALL_IMPROVEMENT:g} % (default {REFINE_SHARE:g} x --budget; 0: none)",
+        f"until a round gains less than {100 * STALL_IMPROVEMENT:g} %% (default {REFINE_SHARE:g} x --budget; 0: none)",
     )
     parser.add_argument(
         "--bootstrap", type=integer(0, 100000), default=8, help="bootstrap refits over resampled runs (default 8)"

@@ -52,6 +52,7 @@ from shared_cpg.cpg import INITIAL_STATE
 from shared_cpg.fitness import REACH_RADIUS_M
 from shared_cpg.steering import joint_sides
 
+from . import exact
 from .model import PhysicsSettings, build_model, build_spec
 from .terrain import FLAT, Terrain
 
@@ -186,10 +187,10 @@ def cpg_transition(brain: BrainParameters, *, dt_s: float) -> np.ndarray:
     scaled = w * 2.0**-squarings
     result = np.eye(n)
     for k in range(TAYLOR_DEGREE, 0, -1):
-        result = (scaled @ result) / k
+        result = exact.matmul(scaled, result) / k
         result[np.diag_indices(n)] += 1.0
     for _ in range(squarings):
-        result = result @ result
+        result = exact.matmul(result, result)
     return result
 
 
@@ -203,15 +204,19 @@ def cpg_outputs(brain: BrainParameters, *, control_hz: float, ticks: int) -> np.
     phi = cpg_transition(brain, dt_s=1.0 / control_hz)
     powers = np.empty((_BLOCK, 2 * n, 2 * n))
     powers[0] = np.eye(2 * n)
-    for j in range(1, _BLOCK):
-        powers[j] = phi @ powers[j - 1]
-    jump = phi @ powers[-1]
+    done, step = 1, phi  # Phi^j for j < _BLOCK by doubling: powers[k:2k] = powers[0:k] Phi^k
+    while done < _BLOCK:
+        more = min(done, _BLOCK - done)
+        powers[done : done + more] = exact.matmul(powers[:more], step)
+        done += more
+        step = exact.matmul(step, step)
+    jump = exact.matmul(powers[-1], phi)
     state = np.full(2 * n, INITIAL_STATE)
     states = np.empty((ticks + _BLOCK, 2 * n))
     for start in range(0, ticks, _BLOCK):
-        states[start : start + _BLOCK] = powers @ state
-        state = jump @ state
-    return np.tanh(states[:ticks, :n])
+        states[start : start + _BLOCK] = exact.matmul(powers, state)
+        state = exact.matmul(jump, state)
+    return exact.tanh(states[:ticks, :n])
 
 
 def core_pose(qpos: np.ndarray) -> tuple[float, float, float]:

@@ -35,7 +35,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from shared_cpg.cli import OneLineParser, existing_file, integer, max_workers, number, output_path, seed, workers
+from shared_cpg.cli import OneLineParser, existing_file, integer, max_workers, number, output_folder, seed, workers
 from shared_cpg.files import atomic_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error, writer_lock
 from shared_cpg.provenance import git_version
@@ -48,6 +48,7 @@ from sim.evolution import (
     EvolutionConfig,
     GenerationReport,
     Run,
+    check_resumable,
     config_from_dict,
     config_to_dict,
     database_path,
@@ -118,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
         "without it --executor dask starts a LocalCluster",
     )  # fmt: skip
     parser.add_argument(
-        "--out", type=output_path, default=Path("results"), help="output folder for databases and best robots"
+        "--out", type=output_folder, default=Path("results"), help="output folder for databases and best robots"
     )
     parser.add_argument(
         "--resume", action="store_true",
@@ -477,6 +478,14 @@ def _evolve(
                     randomizations[(env, system)] = resumed_randomization(
                         args.randomization, meta, explicit=bool(args.randomize), path=path
                     )
+                connection = storage.connect(path)
+                try:  # every refusal before the banner: a resume with other settings starts nothing
+                    for run_id in range(args.first_run, args.first_run + args.runs):
+                        check_resumable(
+                            connection, run_id, system=system, env=env, seed=args.seed, config=configs[(env, system)]
+                        )
+                finally:
+                    connection.close()
             except (storage.StorageError, ConfigError) as error:
                 return _fail(str(error))
     if not args.no_plot:

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from shared_cpg import Robot, robot_from_dict, save_robot
-from shared_cpg.cli import OneLineParser, output_path
+from shared_cpg.cli import OneLineParser, output_folder
 from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.provenance import git_version
 from shared_cpg.terrains import TERRAIN_KINDS
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("databases", nargs="+", type=Path, help="experiment databases (OUT/<env>-<system>.sqlite)")
     parser.add_argument(
-        "--out", type=output_path, default=Path("best"), help="folder for the robot.json files (default: best)"
+        "--out", type=output_folder, default=Path("best"), help="folder for the robot.json files (default: best)"
     )
     args = parser.parse_args(argv)
     try:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shared_cpg import Robot, RobotFileError, load_robot, robot_sha256
-from shared_cpg.cli import OneLineParser, output_path, seed
+from shared_cpg.cli import OneLineParser, output_folder, seed
 from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import RealRun, TrackedRunError, load_tracked_run
@@ -418,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FILE",
         help="physics.json from python -m sim.calibrate: also simulate with it and show the gap before and after",
     )
-    parser.add_argument("--out", type=output_path, default="gap_report", help="report folder (default gap_report)")
+    parser.add_argument("--out", type=output_folder, default="gap_report", help="report folder (default gap_report)")
     args = parser.parse_args(argv)
     from .robot_physics import PhysicsFileError, load_physics, physics_to_dict, settings_with
 

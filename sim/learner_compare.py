@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from shared_cpg.cli import OneLineParser, integer, output_path, workers
+from shared_cpg.cli import OneLineParser, integer, output_folder, workers
 from shared_cpg.cli import seed as seed_range
 from sim import analysis, storage
 from sim.body_genotype import develop, genotype_from_dict, random_body_genotype
@@ -226,7 +226,9 @@ def summarise(out: Path) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m sim.learner_compare", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=output_path, default=Path("results/learners"), help="results folder (resumable)")
+    parser.add_argument(
+        "--out", type=output_folder, default=Path("results/learners"), help="results folder (resumable)"
+    )
     parser.add_argument("--preset", choices=tuple(PRESETS), default="study", help="protocol and learning budget")
     parser.add_argument("--bodies", type=integer(1, 10_000), default=6, help="random generation-0 bodies")
     parser.add_argument("--min-hinges", type=integer(0, 9), default=3, help="bodies with fewer hinges are skipped")

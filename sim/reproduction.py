@@ -69,7 +69,7 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import SIM_TARGETS
-from shared_cpg.cli import OneLineParser, output_path
+from shared_cpg.cli import OneLineParser, output_folder
 from shared_cpg.files import publish
 from sim import analysis, storage
 from sim.environments import ENVIRONMENTS
@@ -846,15 +846,6 @@ def json_config(e: Any) -> str:
     )
 
 
-def _has_a_generation(path: Path) -> bool:
-    """Whether a database (of a study in progress, say) holds a committed generation."""
-    connection = storage.connect(path)
-    try:
-        return any(r["last_generation"] >= 0 for r in storage.runs(connection))
-    finally:
-        connection.close()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(
         prog="python -m sim.reproduction",
@@ -874,21 +865,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="a folder this command wrote before (summary.csv, cells.csv, transfers.csv): its cells are added; "
         "may be the --out folder, and may be given more than once",
     )  # fmt: skip
-    parser.add_argument("--out", type=output_path, default=Path("docs/reproduction"), help="output folder")
+    parser.add_argument("--out", type=output_folder, default=Path("docs/reproduction"), help="output folder")
     args = parser.parse_args(argv)
     if not args.results_dirs and not args.cells:
         parser.error("expected RESULTS_DIR or --cells DIR (or both)")
     from sim.report import ReportInputError, find_databases, load_experiments
+    from sim.report.loading import has_a_generation, started_databases
 
     say = lambda line: print(line, file=sys.stderr)  # noqa: E731
     try:
         paths = [p for folder in args.results_dirs for p in find_databases(folder)]
-        started = [p for p in paths if _has_a_generation(p)]
-        if args.results_dirs and not started and not args.cells:
-            where = ", ".join(map(str, args.results_dirs))
-            raise ReportInputError(where, "expected a database with a committed generation, found none")
-        for p in sorted(set(paths) - set(started)):
-            say(f"{p}: no committed generation yet, left out")
+        if args.cells:  # cells alone are enough: no started database is needed
+            started = [p for p in paths if has_a_generation(p)]
+            for p in sorted(set(paths) - set(started)):
+                say(f"{p}: no committed generation yet (still being written?), left out")
+        else:
+            started = started_databases(paths, ", ".join(map(str, args.results_dirs)), say=say)
         sources = [("the databases", cells(load_experiments(started)) if started else [])]
         sources += [(str(folder), read_cells(folder)) for folder in args.cells]
     except (ReportInputError, storage.StorageError, CellsInputError) as error:

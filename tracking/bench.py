@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared_cpg.cli import OneLineParser, number, output_path
+from shared_cpg.cli import OneLineParser, number, output_folder
 
 if TYPE_CHECKING:
     from tracking.track import TrackedRun
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         default=8.0,
         help="seconds of motion to render (default 8)",
     )
-    parser.add_argument("--keep", type=output_path, help="keep the rendered video and outputs in this folder")
+    parser.add_argument("--keep", type=output_folder, help="keep the rendered video and outputs in this folder")
     parser.add_argument("--noise", type=number(0.0, 100.0), default=2.5, help="sensor noise, grey levels (default 2.5)")
     parser.add_argument("--blur", type=number(0.0, 20.0), default=0.7, help="optical blur sigma, pixels (default 0.7)")
     args = parser.parse_args(argv)

@@ -8,9 +8,6 @@ that cannot be opened or read raises :class:`SourceError` with one line naming i
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,30 +15,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from shared_cpg.native import quiet_native
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 class SourceError(ValueError):
     """A frame source that cannot be used; the message is one line."""
-
-
-@contextlib.contextmanager
-def _quiet_native_stderr() -> Iterator[None]:
-    """Silence what OpenCV and FFmpeg print on file descriptor 2 while a source is opened
-    (``moov atom not found``, camera probing warnings): the user gets our one line instead."""
-    try:
-        saved = os.dup(2)
-    except OSError:
-        yield
-        return
-    try:
-        with open(os.devnull, "wb") as devnull:
-            sys.stderr.flush()
-            os.dup2(devnull.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
 
 
 def _grey(frame: np.ndarray) -> np.ndarray:
@@ -64,7 +44,7 @@ class FrameSource:
         self._capture: cv2.VideoCapture | None = None
         path = Path(spec)
         if self.live:
-            with _quiet_native_stderr():
+            with quiet_native():
                 self._capture = cv2.VideoCapture(int(spec))
             if not self._capture.isOpened():
                 raise SourceError(f"{spec}: source: expected a working camera with this index, none could be opened")
@@ -86,7 +66,7 @@ class FrameSource:
                 raise SourceError(
                     f"{spec}: source: expected a video file, a folder of images or a camera index; no such file"
                 )
-            with _quiet_native_stderr():
+            with quiet_native():
                 self._capture = cv2.VideoCapture(str(path))
                 ok = self._capture.isOpened()
                 if ok:

@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
-from shared_cpg.cli import OneLineParser, number, output_path
+from shared_cpg.cli import OneLineParser, number, output_folder
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import SAMPLE_HZ
@@ -472,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", required=True, help="camera calibration JSON (python -m calibration.camera)")
     parser.add_argument("--floor", required=True, help="floor calibration JSON (python -m calibration.floor)")
     parser.add_argument(
-        "--out", type=output_path, required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png"
+        "--out", type=output_folder, required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png"
     )
     parser.add_argument("--robot", help="robot.json of the robot on the floor (its id and hash go into fitness.json)")
     parser.add_argument(

@@ -52,7 +52,7 @@ from .config import (
     recorded_physics,
 )
 from .learning import LearningJob, LearningOutcome, learn_all
-from .loop import GenerationReport, Run
+from .loop import GenerationReport, Run, check_resumable
 from .streams import child_streams, stream
 from .variation import Individual, make_child_genotypes, select_parents, select_survivors
 
@@ -66,6 +66,7 @@ __all__ = [
     "LearningJob",
     "LearningOutcome",
     "Run",
+    "check_resumable",
     "child_streams",
     "config_from_dict",
     "config_to_dict",

@@ -64,6 +64,24 @@ def _learned_genotype(outcome: LearningOutcome) -> np.ndarray:
     return bg.inverse(outcome.job.start_genotype, slots, outcome.best_vector)
 
 
+def check_resumable(
+    connection: sqlite3.Connection, run_id: int, *, system: str, env: str, seed: int, config: EvolutionConfig
+) -> None:
+    """Raise :class:`storage.StorageError` (one line) when the database holds ``run_id`` made with
+    another system, environment, seed or config; nothing when it matches or is not there yet
+    (``sim.evolve`` asks before it announces any work)."""
+    row = storage.run_row(connection, run_id)
+    if row is None:
+        return
+    stored = normalised_config(json.loads(row["config"]))
+    config_json = json.dumps(config_to_dict(config), sort_keys=True)
+    if (row["system"], row["env"], row["seed"], stored) != (system, env, seed, config_json):
+        raise storage.StorageError(
+            f"run {run_id}: the database holds a run with another system, environment, seed or config; "
+            "expected the same ones to resume (or use another --out)"
+        )
+
+
 class Run:
     """One repetition of one experiment, stored in ``connection`` as ``run_id``."""
 
@@ -120,12 +138,7 @@ class Run:
                     ],
                 )
             return 0, [], 0
-        stored = normalised_config(json.loads(row["config"]))
-        if (row["system"], row["env"], row["seed"], stored) != (self.system, self.env, self.seed, config_json):
-            raise storage.StorageError(
-                f"run {self.run_id}: the database holds a run with another system, environment, seed or config; "
-                "expected the same ones to resume (or use another --out)"
-            )
+        check_resumable(self.db, self.run_id, system=self.system, env=self.env, seed=self.seed, config=self.config)
         last = int(row["last_generation"])
         if last < 0:
             return 0, [], 0

@@ -7,7 +7,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from shared_cpg.cli import OneLineParser, integer, output_path, workers
+from shared_cpg.cli import OneLineParser, integer, output_folder, workers
 from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
 
 from .claims import paper_claims
@@ -21,7 +21,7 @@ from .figures import (
     figure_transferability,
     summary,
 )
-from .loading import Experiment, ReportInputError, find_databases, load_experiments
+from .loading import Experiment, ReportInputError, find_databases, load_experiments, started_databases
 from .page import what_was_run, write_html
 from .rendering import WORKER_FLAG, figure_best_robots, render_worker
 from .robustness import ROBUSTNESS_DRAWS, figure_robustness
@@ -111,7 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         "--out",
-        type=output_path,
+        type=output_folder,
         default=None,
         help="report folder (default: RESULTS_DIR/report): new, empty or an earlier report (replaced); "
         "a folder holding anything else is refused",
@@ -145,10 +145,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             print(line, file=sys.stderr, flush=True)
 
+    def warn(line: str) -> None:  # what the report leaves out is said even with --quiet
+        print(line, file=sys.stderr, flush=True)
+
     out = args.out if args.out is not None else args.results_dir / "report"
     try:
         check_new_folder(out, tool=TOOL)
-        paths = find_databases(args.results_dir)
+        paths = started_databases(find_databases(args.results_dir), str(args.results_dir), say=warn)
         experiments = load_experiments(paths, workers=args.workers, progress=say)
         report = build_report(
             experiments, out, render=args.render, progress=say, robustness_draws=args.robustness_draws

@@ -87,6 +87,41 @@ def find_databases(results_dir: Path) -> list[Path]:
     return found
 
 
+def has_a_generation(path: Path) -> bool:
+    """Whether a database holds a committed generation. False for one a running ``sim.evolve``
+    has created but not yet committed a generation to (the report leaves it out and says so);
+    a file that is not a readable database of this toolkit (no tables, not SQLite) is left to
+    :func:`load_experiment` to refuse."""
+    if storage.is_unstarted(path):
+        return True
+    try:
+        connection = storage.connect(path)
+    except storage.StorageError:
+        return True
+    try:
+        return any(r["last_generation"] >= 0 for r in storage.runs(connection))
+    except sqlite3.DatabaseError:
+        return True
+    finally:
+        connection.close()
+
+
+def started_databases(paths: Sequence[Path], where: str, *, say) -> list[Path]:
+    """The databases of ``paths`` with a committed generation; one line through ``say`` names
+    each one left out.
+
+    Raises:
+        ReportInputError: none has a committed generation (``where``: the folders searched).
+    """
+    started = [p for p in paths if has_a_generation(p)]
+    if paths and not started:
+        raise ReportInputError(where, "expected a database with a committed generation, found none")
+    for p in paths:
+        if p not in started:
+            say(f"{p}: no committed generation yet (still being written?), left out")
+    return started
+
+
 def robot_body(robot_json: dict, where: str) -> Body:
     try:
         return robot_from_dict(robot_json, source=where).body

@@ -67,11 +67,15 @@ def test_log_paths_that_cannot_be_written_are_refused_before_anything_moves(file
     assert earlier.read_bytes() == b"an earlier run"
 
 
-@pytest.mark.parametrize("source", ["97", "not-a-video.avi"])
+@pytest.mark.parametrize("source", ["97", "not-a-video.avi", "garbage.mp4"])
 def test_a_camera_that_cannot_be_opened_is_one_line_without_opencvs_own_messages(files, tmp_path, source):
+    # garbage.mp4 goes through FFmpeg's mp4 demuxer, which logs "moov atom not found" on its own
     robot_path, hw_path = files
     if source.endswith(".avi"):
         (tmp_path / source).write_text("not a video")
+        source = str(tmp_path / source)
+    elif source.endswith(".mp4"):
+        (tmp_path / source).write_bytes(bytes(range(256)) * 12)
         source = str(tmp_path / source)
     done = subprocess.run(
         [sys.executable, str(ROOT / "firmware_pi" / "run.py"), str(robot_path), "--hardware", str(hw_path),

@@ -208,3 +208,15 @@ def test_an_unknown_option_is_one_line_without_the_usage(command, module, capsys
         assert stopped.value.code == 2
         line = one_line(err)
         assert "usage:" not in err and "error" in line, (command, words, err)
+
+
+@pytest.mark.parametrize("command, module", COMMANDS.items())
+def test_every_help_exits_0_without_a_traceback(command, module, capsys):
+    # argparse expands "%" in help texts only when it prints them: a lone "%" crashes --help alone
+    for words, parser in _parsers(capture_parser(module)):
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as stopped:
+            parser.parse_args(["--help"])
+        out, err = capsys.readouterr()
+        assert stopped.value.code == 0, (command, words, err)
+        assert out.startswith("usage:") and err == "", (command, words)

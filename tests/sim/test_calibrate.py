@@ -469,7 +469,9 @@ def test_the_refinement_goes_on_down_a_valley_the_fit_stopped_in(tmp_path):
         objective, names, stuck, error, budget=90, round_budget=30, max_latency=3, seed=0
     )
     assert best_error < 0.1 * error and best_error == objective([best])[0] == rounds[-1]
-    assert best.servo_effort_nm == pytest.approx(0.6, rel=0.05)
+    # from +100 % to within 15 %: where in the valley's floor the rounds stop varies with the seed
+    # and with last-digit changes of the objective (seeds 0-2, sets rounded to 6-17 digits: +0 to +11 %)
+    assert best.servo_effort_nm == pytest.approx(0.6, rel=0.15)
     assert len(rounds) == 3 and list(rounds) == sorted(rounds, reverse=True)
     exact = objective([hidden])[0]
     assert calibrate.refine(objective, names, hidden, exact, budget=90, round_budget=30, max_latency=3, seed=0) == (
@@ -495,3 +497,48 @@ def test_the_refinement_goes_on_down_a_valley_the_fit_stopped_in(tmp_path):
     assert calibrate.physics_file(c, groups, settings={}).fit["refine_m"] == list(c.refine_errors)
     assert calibrate.calibrate(groups, names=names, start=stuck, budget=12, refine_budget=0, bootstrap=0,
                                align="none", quiet=True).refine_errors is None  # fmt: skip
+
+
+FIT_SCRIPT = """
+import sys
+from pathlib import Path
+from shared_cpg import load_robot
+from sim import calibrate
+groups = calibrate.run_groups([load_robot(sys.argv[1])], [Path(sys.argv[2])], None)
+names = ("sliding_friction", "servo_kp", "servo_effort_nm", "control_latency_ticks")
+c = calibrate.calibrate(groups, names=names, budget=60, latency_budget=12, refine_budget=24, bootstrap=2,
+                        bootstrap_budget=12, max_latency=2, quiet=True, store=Path(sys.argv[3]))
+print(c.evaluations, c.fitted)
+"""
+
+
+@pytest.mark.replay
+def test_a_fit_simulates_the_same_sets_whatever_the_blas_and_numpy_kernels(runs, tmp_path):
+    """CMA-ES's proposals go through BLAS and LAPACK, whose kernels differ by CPU in the last
+    bits; the fit rounds every set before simulating it (calibrate.snapped), so the same fit
+    under other kernels (OpenBLAS's generic ones, NumPy's dispatch at its baseline: what
+    ``python3 dev.py replay`` sets) writes the same store byte for byte, and ends at the same
+    point. Without the rounding the stores differ from the first sets on."""
+    import os
+    import subprocess
+    import sys
+
+    from dev import other_numerics
+
+    def fit(env, store):
+        done = subprocess.run(
+            [sys.executable, "-c", FIT_SCRIPT, str(SPIDER), str(runs), str(store)],
+            capture_output=True, text=True, env={**env, "PYTHONPATH": str(ROOT)}, timeout=600, check=True,
+        )  # fmt: skip
+        return done.stdout
+
+    here, there = (
+        fit(os.environ, tmp_path / "here.jsonl"),
+        fit(other_numerics(Path(sys.executable)), tmp_path / "there.jsonl"),
+    )
+    assert (tmp_path / "here.jsonl").read_bytes() == (tmp_path / "there.jsonl").read_bytes()
+    assert here == there and int(here.split()[0]) > 100
+    stored = [json.loads(line)["parameters"] for line in (tmp_path / "here.jsonl").read_text().splitlines()[1:]]
+    assert all(
+        calibrate.snapped(calibrate.PhysicalParameters(**p)) == calibrate.PhysicalParameters(**p) for p in stored
+    )

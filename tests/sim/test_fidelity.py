@@ -83,6 +83,7 @@ def test_a_small_study_runs_resumes_from_its_cache_and_reports(tmp_path):
     assert json.loads(cache.read_text().splitlines()[-1])["key"] == json.loads(lines[-1])["key"]
 
 
+@pytest.mark.replay
 def test_the_full_study_resumes_from_the_committed_cache():
     from sim.fidelity import CACHE_PATH, candidates
 

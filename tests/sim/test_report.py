@@ -258,8 +258,9 @@ def test_database_without_runs(tmp_path, capsys):
     from sim import storage
 
     storage.connect(tmp_path / "flat_0-darwinian.sqlite", create=True).close()
-    assert report.main([str(tmp_path), "--quiet"]) == 2
-    assert "runs table is empty" in _one_error_line(capsys)
+    assert report.main([str(tmp_path), "--quiet"]) == 2  # as sim.evolve leaves it before a run starts
+    line = _one_error_line(capsys)
+    assert "expected a database with a committed generation, found none" in line and "left out" not in line
 
 
 def test_unknown_option_exits_2(tmp_path, capsys):
@@ -352,8 +353,10 @@ def test_an_earlier_report_is_replaced_but_a_file_added_to_it_is_kept(micro_resu
 def test_out_that_is_a_file_or_read_only_is_one_line(micro_results, tmp_path, capsys):
     afile = tmp_path / "afile"
     afile.write_text("keep")
-    assert report.main([str(micro_results), "--out", str(afile), "--quiet"]) == 2
-    assert "is a file" in _one_error_line(capsys)
+    with pytest.raises(SystemExit) as refused:
+        report.main([str(micro_results), "--out", str(afile), "--quiet"])
+    err = capsys.readouterr().err
+    assert refused.value.code == 2 and "is a file" in err and len(err.strip().splitlines()) == 1
     assert afile.read_text() == "keep"
     if os.geteuid() == 0:
         pytest.skip("root writes into read-only folders")

@@ -170,7 +170,7 @@ def test_the_command_leaves_out_databases_without_a_generation_and_refuses_an_em
     capsys.readouterr()
     assert reproduction.main([str(tmp_path / "r"), "--out", str(tmp_path / "out")]) == 0
     err = capsys.readouterr().err
-    assert "rugged_5-darwinian.sqlite: no committed generation yet, left out" in err
+    assert "rugged_5-darwinian.sqlite: no committed generation yet (still being written?), left out" in err
     assert (tmp_path / "out" / "summary.csv").read_text().count("\nflat_0,lamarckian,0,") == 4
     (tmp_path / "empty").mkdir()
     storage.connect(tmp_path / "empty" / "flat_0-lamarckian.sqlite", create=True).close()

@@ -140,6 +140,7 @@ def test_another_seed_is_another_reality_and_a_resume_keeps_its_seed(tmp_path, c
     assert "other settings" in err and "seed" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.replay
 def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
     """The seed-0 camera benchmark (docs/calibration/reality-video30), replayed from its stored
     evaluations: kd is outside 25 %, reported identified, with an interval that covers the hidden

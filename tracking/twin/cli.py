@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     pass
 
-from shared_cpg.cli import OneLineParser, number, output_path, seed
+from shared_cpg.cli import OneLineParser, number, output_folder, seed
 from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.terrains import TERRAIN_KINDS
 from tracking.calibration_files import (
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         description="Render an overhead video of a simulated robot in the tracking arena, with ground truth.",
     )
     parser.add_argument("--robot", help="robot.json to simulate (default: a scripted path, no physics)")
-    parser.add_argument("--out", type=output_path, required=True, help="output folder")
+    parser.add_argument("--out", type=output_folder, required=True, help="output folder")
     parser.add_argument(
         "--duration", type=number(0.0, 600.0, low_open=True), default=8.0, help="seconds of motion (default 8)"
     )

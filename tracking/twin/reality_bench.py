@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
-from shared_cpg.cli import OneLineParser, integer, number, seed, workers
+from shared_cpg.cli import OneLineParser, integer, number, output_folder, seed, workers
 from sim.calibrate import (
     CONFIDENCE,
     LATENCY,
@@ -651,7 +651,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=workers(), default=2, help="processes that film and simulate (default 2)")
     parser.add_argument(
         "--out",
-        type=Path,
+        type=output_folder,
         help="keep everything here: the tracked runs (small files, no video), each fit's evaluations, physics "
         "file and report (default: a temp folder, removed at the end)",
     )
