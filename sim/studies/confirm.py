@@ -1,0 +1,285 @@
+"""``python -m sim.studies.confirm``: the confirmatory reproduction of the paper (docs/reproduction.md).
+
+    python -m sim.studies.confirm power                 # the power analysis on the pilot's cells
+    python -m sim.studies.confirm run --out data/confirmatory [--runs 20] [--workers 2]
+    python -m sim.studies.confirm export DB --run K --out data/confirmatory
+
+``run`` evolves the declared cells one run index at a time (run k of all six environments, both
+systems, before run k + 1), each (environment, run) pair as one ``sim.evolve`` into a scratch
+folder beside ``--out``; as soon as a pair ends, its two cells are exported as compact CSV files
+(:func:`export_cell`) into ``OUT/cells/ENV-SYSTEM-RR/`` and the databases are removed. A cell is
+done when its folder is whole (written through a rename), so a killed or interrupted ``run``
+continues where it stopped, and a cell already exported is never evolved again. Databases are
+never kept: the CSV files hold every number the declared analysis uses.
+
+Per cell, three files:
+
+* ``generations.csv``: per generation, the terrain, the population's mean and best fitness
+  (after learning), the newborns' mean fitness before learning and mean learning delta;
+* ``children.csv``: per robot born after generation 0, its fitness before and after learning
+  and its similarity to its fitter parent (cosine of the learned brain arrays; APTED tree edit
+  distance of the bodies);
+* ``switches.csv``: per terrain change and survivor, its fitness in the old terrain, after
+  re-learning in the new one (what the system does: the paper's transferability), and of its
+  unchanged controller in the new terrain (no learning: the same starting point for both
+  systems, the declared transferability measure).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from shared_cpg import robot_from_dict
+from shared_cpg.cli import OneLineParser, integer, output_folder, seed, workers
+from shared_cpg.files import write_text_atomic
+
+#: The declared design (docs/reproduction.md, "Declaration"): root seed, preset and runs.
+SEED = 1
+PRESET = "study"
+RUNS = 20
+SYSTEMS = ("lamarckian", "darwinian")
+PILOT = Path(__file__).resolve().parents[2] / "docs" / "reproduction" / "summary.csv"
+
+GENERATIONS_HEADER = ("generation", "terrain", "mean_fitness", "best_fitness", "mean_fitness_before",
+                      "mean_learning_delta", "newborns")  # fmt: skip
+CHILDREN_HEADER = ("generation", "robot_id", "fitness_before", "fitness_after", "controller_similarity",
+                   "tree_distance")  # fmt: skip
+SWITCHES_HEADER = ("generation", "terrain_old", "terrain_new", "robot_id", "fitness_old", "fitness_relearned",
+                   "fitness_transferred")  # fmt: skip
+
+
+def _csv(header: Sequence[str], rows: Sequence[Sequence]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    for row in rows:
+        writer.writerow(["" if isinstance(v, float) and not math.isfinite(v) else repr(v) if isinstance(v, float)
+                         else v for v in row])  # fmt: skip
+    return buffer.getvalue()
+
+
+def cell_name(env: str, system: str, run_id: int) -> str:
+    return f"{env}-{system}-{run_id:02d}"
+
+
+def _mean(values: Sequence[float]) -> float:
+    return math.fsum(values) / len(values) if values else math.nan
+
+
+def export_cell(database: Path, run_id: int, cells_dir: Path, *, executor=None) -> Path:
+    """Write the three CSV files of one cell (the run ``run_id`` of ``database``) into
+    ``cells_dir/ENV-SYSTEM-RR/``, whole (a temporary folder renamed); returns the folder."""
+    from sim import storage
+    from sim.evolution import config_from_dict, recorded_physics
+    from sim.parallel import evaluate_robots
+    from sim.report.loading import load_experiment
+    from sim.terrain import Terrain
+
+    e = load_experiment(database)
+    run = next(r for r in e.runs if int(r["run_id"]) == run_id)
+    if not run.get("finished"):
+        raise ValueError(f"{database}: run {run_id} is not finished")
+    members = [p for p in e.population if int(p["run_id"]) == run_id]
+    born = [r for r in e.robots if int(r["run_id"]) == run_id]
+    generations = []
+    for g in sorted({int(p["generation"]) for p in members}):
+        pop = [p["fitness_after"] for p in members if int(p["generation"]) == g]
+        kids = [r for r in born if int(r["generation"]) == g]
+        generations.append((
+            g, run["schedule"][g], _mean(pop), max(pop), _mean([r["fitness_before"] for r in kids]),
+            _mean([r["fitness_after"] - r["fitness_before"] for r in kids]), len(kids),
+        ))  # fmt: skip
+    children = [
+        (int(r["generation"]), int(r["robot_id"]), float(r["fitness_before"]), float(r["fitness_after"]),
+         float(r["controller_similarity"]), float(r["tree_distance"]))
+        for r in sorted(born, key=lambda r: (r["generation"], r["robot_id"]))
+        if r.get("fitter_parent_id") is not None
+    ]  # fmt: skip
+    config = config_from_dict(run["config"], source=str(database))
+    physics = recorded_physics(run["config"])
+    switches = sorted(
+        (r for r in e.reevaluations if int(r["run_id"]) == run_id), key=lambda r: (r["generation"], r["robot_id"])
+    )
+    connection = storage.connect(database)
+    try:  # each survivor's controller as it was before the change: its latest phenotype before it
+        robots = [robot_from_dict(_phenotype_before(connection, r), source=str(database)) for r in switches]
+    finally:
+        connection.close()
+    transferred: list[float] = []
+    for r, robot in zip(switches, robots, strict=True):
+        (result,) = evaluate_robots([robot], terrain=Terrain(r["terrain_new"], seed=config.terrain_seed),
+                                    protocol=config.protocol, physics=physics, executor=executor)  # fmt: skip
+        transferred.append(float(result.fitness))
+    switch_rows = [
+        (int(r["generation"]), r["terrain_old"], r["terrain_new"], int(r["robot_id"]), float(r["fitness_old"]),
+         float(r["fitness_after"]), t)
+        for r, t in zip(switches, transferred, strict=True)
+    ]  # fmt: skip
+    final = cells_dir / cell_name(e.env, e.system, run_id)
+    partial = cells_dir / f".{final.name}.partial"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    write_text_atomic(partial / "generations.csv", _csv(GENERATIONS_HEADER, generations))
+    write_text_atomic(partial / "children.csv", _csv(CHILDREN_HEADER, children))
+    write_text_atomic(partial / "switches.csv", _csv(SWITCHES_HEADER, switch_rows))
+    os.replace(partial, final)
+    return final
+
+
+def _phenotype_before(connection, reevaluation: dict) -> dict:
+    """The survivor's robot.json before the change at ``reevaluation["generation"]``: from its
+    last re-evaluation before it, else from its birth."""
+    row = connection.execute(
+        "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ? AND generation < ? "
+        "ORDER BY generation DESC LIMIT 1",
+        (reevaluation["run_id"], reevaluation["robot_id"], reevaluation["generation"]),
+    ).fetchone()
+    if row is None:
+        row = connection.execute(
+            "SELECT robot_json FROM robots WHERE run_id = ? AND robot_id = ?",
+            (reevaluation["run_id"], reevaluation["robot_id"]),
+        ).fetchone()
+    return json.loads(row[0])
+
+
+# --- the power analysis on the pilot ----------------------------------------------------------
+
+
+def pilot_endpoint(path: Path = PILOT, *, last: int = 3) -> dict[str, dict[str, np.ndarray]]:
+    """Per pilot environment and system: each run's primary endpoint, the population's mean
+    fitness averaged over the last ``last`` generations."""
+    by: dict[tuple[str, str, int], dict[int, float]] = {}
+    with open(path, newline="", encoding="utf-8") as f:
+        for row in csv.DictReader(f):
+            by.setdefault((row["env"], row["system"], int(row["run"])), {})[int(row["generation"])] = float(
+                row["mean_fitness"]
+            )
+    out: dict[str, dict[str, list[float]]] = {}
+    for (env, system, _run), curve in sorted(by.items()):
+        end = max(curve)
+        out.setdefault(env, {}).setdefault(system, []).append(_mean([curve[g] for g in range(end - last + 1, end + 1)]))
+    return {env: {s: np.array(v) for s, v in systems.items()} for env, systems in out.items()}
+
+
+def mann_whitney_power(d: float, n: int, alpha: float, *, draws: int = 4000, seed: int = 0) -> float:
+    """Power of the two-sided Mann-Whitney U test at ``alpha`` for normal samples ``d``
+    standard deviations apart, ``n`` a side (simulated, ``draws`` studies)."""
+    from scipy import stats
+
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((draws, n)) + d
+    b = rng.standard_normal((draws, n))
+    p = stats.mannwhitneyu(a, b, axis=1, alternative="two-sided", method="asymptotic").pvalue
+    return float(np.mean(p < alpha))
+
+
+def power_table(*, sizes: Sequence[int] = (5, 10, 20, 30, 40, 60, 80), alpha: float = 0.05 / 6) -> list[str]:
+    """The pilot's standardized differences of the primary endpoint and the power they give."""
+    pilot = pilot_endpoint()
+    lines = [
+        f"primary endpoint on the pilot (mean fitness over the last 3 generations), alpha {alpha:.4f} (Holm's first step)"
+    ]
+    lines.append("| env | Lamarckian | Darwinian | d (pooled SD) | " + " | ".join(f"n={n}" for n in sizes) + " |")
+    lines.append("|---|---|---|---|" + "---|" * len(sizes))
+    for env, systems in pilot.items():
+        lam, dar = systems["lamarckian"], systems["darwinian"]
+        sd = math.sqrt((lam.var(ddof=1) + dar.var(ddof=1)) / 2)
+        d = (lam.mean() - dar.mean()) / sd
+        powers = " | ".join(f"{mann_whitney_power(d, n, alpha):.2f}" for n in sizes)
+        lines.append(f"| {env} | {lam.mean():.3f} +- {lam.std(ddof=1):.3f} | {dar.mean():.3f} +- {dar.std(ddof=1):.3f} "
+                     f"| {d:.2f} | {powers} |")  # fmt: skip
+    for d in (0.5, 0.8):
+        powers = " | ".join(f"{mann_whitney_power(d, n, alpha):.2f}" for n in sizes)
+        lines.append(f"| (a difference of d = {d}) | | | {d:.2f} | {powers} |")
+    return lines
+
+
+# --- the driver -------------------------------------------------------------------------------
+
+
+def planned_cells(runs: int) -> list[tuple[int, str, str]]:
+    from sim.environments import ENVIRONMENTS
+
+    return [(k, env, system) for k in range(runs) for env in ENVIRONMENTS for system in SYSTEMS]
+
+
+def run_study(out: Path, *, runs: int, workers: int, preset: str = PRESET, say=print) -> int:
+    """Evolve and export every declared cell not yet in ``out/cells``; returns 0, or
+    ``sim.evolve``'s exit code where it stopped (run again to resume)."""
+    from sim.environments import ENVIRONMENTS
+
+    cells_dir = out / "cells"
+    cells_dir.mkdir(parents=True, exist_ok=True)
+    plan = planned_cells(runs)
+    done = {p.name for p in cells_dir.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    started, finished = time.monotonic(), 0
+    todo = sum(1 for k, env, system in plan if cell_name(env, system, k) not in done)
+    say(f"sim.studies.confirm: {len(plan) - todo} of {len(plan)} cells done, {todo} to go -> {cells_dir}")
+    scratch = out.parent / f".{out.name}-scratch"
+    for k in range(runs):
+        for env in ENVIRONMENTS:
+            names = [cell_name(env, s, k) for s in SYSTEMS]
+            if all(n in done for n in names):
+                continue
+            folder = scratch / f"{env}-{k:02d}"
+            command = [sys.executable, "-m", "sim.evolve", "--preset", preset, "--env", env, "--system", "both",
+                       "--seed", str(SEED), "--first-run", str(k), "--runs", "1", "--workers", str(workers),
+                       "--out", str(folder), "--no-export", "--no-plot"]  # fmt: skip
+            if folder.exists():
+                command.append("--resume")
+            code = subprocess.run(command).returncode
+            if code != 0:
+                say(
+                    f"sim.studies.confirm: sim.evolve stopped with exit code {code} at {env} run {k}; run again to resume"
+                )
+                return code
+            for system, name in zip(SYSTEMS, names, strict=True):
+                if name not in done:
+                    export_cell(folder / f"{env}-{system}.sqlite", k, cells_dir)
+                    done.add(name)
+                    finished += 1
+            shutil.rmtree(folder)
+            rate = finished / (time.monotonic() - started)
+            left = sum(1 for kk, e, s in plan if cell_name(e, s, kk) not in done)
+            say(f"sim.studies.confirm: {len(plan) - left}/{len(plan)} cells, {rate * 3600:.1f} cells/h, "
+                f"ETA {left / rate / 3600:.1f} h; last {env} run {k}")  # fmt: skip
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = OneLineParser(prog="python -m sim.studies.confirm", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("power", help="the power analysis on the pilot's cells")
+    run = sub.add_parser("run", help="evolve and export the declared cells (resumable)")
+    run.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
+    run.add_argument("--runs", type=integer(1, 1000), default=RUNS, help=f"runs a side (default {RUNS})")
+    run.add_argument("--workers", type=workers(), default=2, help="worker processes (default 2)")
+    run.add_argument("--preset", default=PRESET, help=f"sim.evolve preset (declared: {PRESET}; others only to try it)")
+    export = sub.add_parser("export", help="export one finished run of a database as a cell")
+    export.add_argument("database", help="experiment database (.sqlite)")
+    export.add_argument("--run", type=seed(), required=True, help="run id")
+    export.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
+    args = parser.parse_args(argv)
+    if args.command == "power":
+        print("\n".join(power_table()))
+        return 0
+    if args.command == "export":
+        print(export_cell(Path(args.database), args.run, args.out / "cells"))
+        return 0
+    return run_study(args.out, runs=args.runs, workers=args.workers, preset=args.preset)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
