@@ -10,7 +10,7 @@ the same on a laptop and on the Pi:
 * wall-clock scheduling: lateness of a real-time run on the fake bus (mean and max, and the
   drift of the last tick against its deadline);
 * software in the loop (``--sil``): a whole physical-protocol run with the rendered camera
-  against the simulated time it covers, and against ``sim.evaluator.evaluate`` of the robot.
+  against the simulated time it covers, and against ``sim.physics.evaluator.evaluate`` of the robot.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import numpy as np
 
 from shared_cpg import Controller, load_robot
 from shared_cpg.cli import OneLineParser, number
+from shared_cpg.protocol import PHYSICAL_PROTOCOL
 
 from .fake_bus import fake_servo_hat
 from .hardware import CameraSettings, default_hardware
@@ -137,14 +138,14 @@ def bench_sil(robot, duration_s: float) -> None:
         )
     finally:
         plant.close()
-    evaluate_s = result.plant_summary["reference_wall_s"]  # sim.evaluator.evaluate, timed by the plant
+    evaluate_s = result.plant_summary["reference_wall_s"]  # sim.physics.evaluator.evaluate, timed by the plant
     sil_s = time.perf_counter() - t0 - evaluate_s
     print(
         f"software in the loop: {duration_s:g} s simulated in {sil_s:.2f} s wall ({duration_s / sil_s:.1f}x real time), "
         f"{plant.frames_rendered} frames rendered ({plant.camera_note or 'camera on'}), setup {setup_s:.2f} s"
     )
     print(
-        f"  sim.evaluator.evaluate of the same robot: {evaluate_s:.2f} s -> SIL costs {sil_s / evaluate_s:.1f}x an evaluation"
+        f"  sim.physics.evaluator.evaluate of the same robot: {evaluate_s:.2f} s -> SIL costs {sil_s / evaluate_s:.1f}x an evaluation"
     )
     print(f"  {result.summary_line()}")
 
@@ -188,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         f"  lateness mean/max = {lateness[0] / (1e3 * period_s) * 100:.2f}% / {lateness[1] / (1e3 * period_s) * 100:.1f}% of the period"
     )
     if args.sil:
-        bench_sil(robot, 24.0)
+        bench_sil(robot, PHYSICAL_PROTOCOL.duration_s)
     return 0
 
 

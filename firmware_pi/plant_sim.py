@@ -7,7 +7,7 @@ only the world swapped at its lowest boundaries:
   register-level fake chip (:mod:`firmware_pi.fake_bus`). Before every stretch of physics the
   plant decodes each channel's pulse back to a joint target with the inverse of the hardware
   file's calibration (so clamping, slew limiting and the 4.9 us PWM step all act, as on the
-  robot) and hands it to the simulated servos (:class:`sim.evaluator.Simulation`). A channel that
+  robot) and hands it to the simulated servos (:class:`sim.physics.evaluator.Simulation`). A channel that
   is off keeps its last target.
 * **Camera.** A camera is added to the simulated core (front top edge, looking along the body's
   +x, the hardware file's resolution and horizontal field of view) through ``spec_hook``. Frames
@@ -23,7 +23,7 @@ only the world swapped at its lowest boundaries:
 
 The core's trajectory is sampled at the protocol's 5 Hz and scored with
 :func:`shared_cpg.point_navigation_fitness` on :data:`shared_cpg.PHYSICAL_TARGETS`, next to
-:func:`sim.evaluator.evaluate` of the same robot under ``PHYSICAL_PROTOCOL`` (what
+:func:`sim.physics.evaluator.evaluate` of the same robot under ``PHYSICAL_PROTOCOL`` (what
 ``python -m sim.evaluate --protocol physical`` reports), whose steering uses the true pose
 instead of a camera. This is the only module of :mod:`firmware_pi` that imports MuJoCo or
 :mod:`sim`, and only ``--plant sim`` imports it.
@@ -46,6 +46,7 @@ from mcap_log import NullLog
 from shared_cpg import Robot, point_navigation_fitness
 from shared_cpg.files import atomic_path
 from shared_cpg.fitness import REACH_RADIUS_M
+from shared_cpg.protocol import PHYSICAL_PROTOCOL
 
 from .fake_bus import fake_servo_hat
 from .hardware import Hardware, check_robot_mapping
@@ -57,12 +58,12 @@ CAMERA_POS_M = (0.040, 0.0, 0.036)
 
 
 def physics_settings(path: str | Path):
-    """The simulator settings of a physics file (``--physics``; ``sim.robot_physics``).
+    """The simulator settings of a physics file (``--physics``; ``sim.physics.robot_physics``).
 
     Raises:
-        sim.robot_physics.PhysicsFileError: a file that cannot be used (one line).
+        sim.physics.robot_physics.PhysicsFileError: a file that cannot be used (one line).
     """
-    from sim.robot_physics import load_physics, settings_with
+    from sim.physics.robot_physics import load_physics, settings_with
 
     return settings_with(load_physics(path).parameters)
 
@@ -142,7 +143,7 @@ class SimPlant:
         terrain: "flat" or "rugged".
         seed: terrain seed.
         camera: render the on-board camera (False: no steering).
-        compare: also evaluate the robot with ``sim.evaluator.evaluate`` (physical protocol).
+        compare: also evaluate the robot with ``sim.physics.evaluator.evaluate`` (physical protocol).
         targets: the targets in order (default: the physical protocol's, SPEC 9).
         plot_path: write a PNG of both paths here when the run ends.
         progress: receives human-readable notes.
@@ -156,7 +157,7 @@ class SimPlant:
         robot: Robot,
         hardware: Hardware,
         *,
-        duration_s: float = 24.0,
+        duration_s: float = PHYSICAL_PROTOCOL.duration_s,
         terrain: str = "flat",
         seed: int = 0,
         camera: bool = True,
@@ -168,12 +169,12 @@ class SimPlant:
     ):
         import dataclasses
 
-        from sim.render import NoGLBackend, choose_gl_backend
+        from sim.physics.render import NoGLBackend, choose_gl_backend
 
-        choose_gl_backend()  # before mujoco is imported for the first time (sim.evaluator does)
-        from sim.evaluator import PHYSICAL_PROTOCOL, Simulation
-        from sim.render import open_renderer
-        from sim.terrain import Terrain
+        choose_gl_backend()  # before mujoco is imported for the first time (sim.physics.evaluator does)
+        from sim.physics.evaluator import PHYSICAL_PROTOCOL, Simulation
+        from sim.physics.render import open_renderer
+        from sim.physics.terrain import Terrain
 
         self.robot = robot
         self.hardware = hardware
@@ -328,7 +329,7 @@ class SimPlant:
             log.pose("/sim/core_pose", time_ns=at(t), x=x, y=y, yaw_rad=self.sim.core_pose()[2])
 
     def summary(self) -> dict[str, Any]:
-        """Score the run (physical protocol) and compare with ``sim.evaluator.evaluate``."""
+        """Score the run (physical protocol) and compare with ``sim.physics.evaluator.evaluate``."""
         score = point_navigation_fitness(self.samples, self.targets) if self.samples else None
         result: dict[str, Any] = {
             "terrain": self.terrain.kind,
@@ -351,7 +352,7 @@ class SimPlant:
         if self.camera_note:
             lines.append(self.camera_note)
         if self.compare:
-            from sim.evaluator import evaluate
+            from sim.physics.evaluator import evaluate
 
             label = (
                 "sim.evaluate --protocol physical"

@@ -57,6 +57,7 @@ from typing import Any
 from shared_cpg.cli import OneLineParser, number, output_file, seed
 from shared_cpg.files import write_json_atomic
 from shared_cpg.outputs import describe_os_error, starts_with
+from shared_cpg.protocol import PHYSICAL_PROTOCOL
 from shared_cpg.terrains import TERRAIN_KINDS
 
 from .hardware import Hardware
@@ -104,7 +105,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--duration",
         type=number(0.0, MAX_DURATION_S, low_open=True),
-        default=24.0,
+        default=PHYSICAL_PROTOCOL.duration_s,
         metavar="S",
         help="run length in seconds (default: %(default)s, the physical protocol)",
     )
@@ -260,7 +261,7 @@ def main(
 
                     try:
                         physics = physics_settings(args.physics)
-                    except ValueError as error:  # sim.robot_physics.PhysicsFileError: one line
+                    except ValueError as error:  # sim.physics.robot_physics.PhysicsFileError: one line
                         raise InputError(str(error)) from None
                 plant = SimPlant(
                     robot,

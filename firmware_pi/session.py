@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from shared_cpg import Controller, Robot, RobotFileError, dumps_robot, load_robot
+from shared_cpg.protocol import PHYSICAL_PROTOCOL
 from shared_cpg.provenance import git_version
 
 from .hardware import Hardware, HardwareFileError, check_robot_mapping, dumps_hardware, load_hardware
@@ -149,7 +150,7 @@ def run(
     *,
     bus: Any,
     clock: Clock | None = None,
-    duration_s: float = 24.0,
+    duration_s: float = PHYSICAL_PROTOCOL.duration_s,
     frame_source: Any = None,
     steering: Any = None,
     log_path: str | Path | None = None,

@@ -42,7 +42,7 @@ def robot_from_dict(data: Any, *, source: str = "<robot>", body: Body | None = N
     """Validate a parsed ``robot.json`` document and build the :class:`Robot`.
 
     ``body``: the :class:`Body` that ``data["body"]`` builds, where the caller built it before
-    from the same document (sim.parallel keeps one per body document and worker); its modules
+    from the same document (sim.physics.parallel keeps one per body document and worker); its modules
     are then not read and placed again. The rest of the document is read as always.
     """
     r = FieldReader(source, RobotFileError)

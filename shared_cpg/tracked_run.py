@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from .files import write_bytes_atomic, write_json_atomic
+from .protocol import SAMPLE_HZ  # the scored trajectory's rate: the robot's contract defines it
 
 __all__ = [
     "CLOCK",
@@ -41,8 +42,7 @@ __all__ = [
 
 FORMAT = "tracked-run"
 VERSION = 1
-#: Rate of the scored trajectory (the simulator samples its trajectory at the same rate).
-SAMPLE_HZ = 5.0
+
 #: The one time base of a tracked run's files (``fitness.json`` carries it as ``clock``).
 CLOCK = (
     "t_s, after_s and before_s in trajectory.csv, frames.csv and fitness.json are seconds from the run's start; "

@@ -24,8 +24,7 @@ import time
 from shared_cpg.cli import USAGE_ERROR, OneLineParser, existing_file, number, output_file, seed
 from shared_cpg.outputs import starts_with
 from shared_cpg.terrains import TERRAIN_KINDS
-
-from .render import choose_gl_backend
+from sim.physics.render import choose_gl_backend
 
 #: Target coordinates lie in the 10 x 10 m arena.
 _COORDINATE = number(-5.0, 5.0)
@@ -101,12 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     import dataclasses
 
     from shared_cpg import RobotFileError, load_robot
-
-    from .evaluator import Protocol, evaluate, protocol_by_name
-    from .model import PhysicsSettings
-    from .render import NoGLBackend, render_evaluation
-    from .robot_physics import PhysicsFileError, load_physics, settings_with
-    from .terrain import Terrain
+    from sim.physics.evaluator import Protocol, evaluate, protocol_by_name
+    from sim.physics.model import PhysicsSettings
+    from sim.physics.render import NoGLBackend, render_evaluation
+    from sim.physics.robot_physics import PhysicsFileError, load_physics, settings_with
+    from sim.physics.terrain import Terrain
 
     prog = "sim.evaluate"
     try:

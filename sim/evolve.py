@@ -39,8 +39,6 @@ from shared_cpg.cli import OneLineParser, existing_file, integer, max_workers, n
 from shared_cpg.files import atomic_path
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error, writer_lock
 from shared_cpg.provenance import git_version
-from sim import storage
-from sim.environments import ENVIRONMENTS
 from sim.evolution import (
     PRESETS,
     SYSTEMS,
@@ -54,11 +52,13 @@ from sim.evolution import (
     database_path,
     planned_evaluations,
     recorded_physics,
+    storage,
 )
+from sim.evolution.environments import ENVIRONMENTS
 from sim.export import export_best
-from sim.learners import DEFAULT_LEARNER, LEARNERS
-from sim.parallel import process_pool
-from sim.robot_physics import PhysicsFileError, Randomization, load_physics, settings_with
+from sim.learning.learners import DEFAULT_LEARNER, LEARNERS
+from sim.physics.parallel import process_pool
+from sim.physics.robot_physics import PhysicsFileError, Randomization, load_physics, settings_with
 
 TOOL = "sim.evolve"
 #: Repetitions one command may run (the paper: 10 per experiment).

@@ -12,7 +12,7 @@ The exported file carries, in ``meta``:
 * ``provenance``: experiment (env, system), run, generation born, robot id, seed, the preset,
   the database file and the toolkit's git version;
 * ``fitness``: ``{flat: {sim, physical}, rugged: {sim, physical}}``, the robot evaluated again
-  with :mod:`sim.evaluator` on both terrains under both protocols (SPEC 5: 60 s, targets
+  with :mod:`sim.physics.evaluator` on both terrains under both protocols (SPEC 5: 60 s, targets
   (1, -1), (0, -2); SPEC 9: 24 s, targets (0.4, 0), (0, -0.4)) with the physics the database
   recorded (``sim.evolution.recorded_physics``); each entry holds fitness, targets reached and
   path length;
@@ -33,11 +33,10 @@ from shared_cpg.cli import OneLineParser, output_folder
 from shared_cpg.outputs import OutputError, OutputFolder
 from shared_cpg.provenance import git_version
 from shared_cpg.terrains import TERRAIN_KINDS
-from sim import storage
-from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
-from sim.evolution import recorded_physics
-from sim.parallel import evaluate_robots
-from sim.terrain import Terrain
+from sim.evolution import recorded_physics, storage
+from sim.physics.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL
+from sim.physics.parallel import evaluate_robots
+from sim.physics.terrain import Terrain
 
 TOOL = "sim.export"
 

@@ -22,11 +22,11 @@ CORE = {
     "shared_cpg.steering",
     "shared_cpg.fitness",
     "shared_cpg.body",
-    "sim.brain_genotype",
-    "sim.body_genotype",
-    "sim.revde",
-    "sim.environments",
-    "sim.analysis",
+    "sim.genome.brain_genotype",
+    "sim.genome.body_genotype",
+    "sim.learning.revde",
+    "sim.evolution.environments",
+    "sim.report.analysis",
 }
 
 

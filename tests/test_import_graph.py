@@ -35,8 +35,9 @@ def _module_name(path: Path, root: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def imported_modules(path: Path, root: Path = ROOT) -> set[str]:
-    """Absolute names of every module ``path`` imports, wherever the import statement is."""
+def imported_modules(path: Path, root: Path = ROOT, *, submodules: set[str] = frozenset()) -> set[str]:
+    """Absolute names of every module ``path`` imports, wherever the import statement is;
+    ``from P import name`` counts as ``P.name`` where that is one of ``submodules``."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     package = _module_name(path, root).split(".")
     if path.name != "__init__.py":
@@ -47,11 +48,13 @@ def imported_modules(path: Path, root: Path = ROOT) -> set[str]:
             names |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
             if node.level == 0:
-                names.add(node.module or "")
+                module = node.module or ""
             else:
                 base = package[: len(package) - (node.level - 1)]
                 assert len(base) > 0, f"{path}: relative import climbs out of its package"
-                names.add(".".join(base + ([node.module] if node.module else [])))
+                module = ".".join(base + ([node.module] if node.module else []))
+            subs = {f"{module}.{a.name}" for a in node.names} & submodules
+            names |= subs if len(subs) == len(node.names) else subs | {module}
         elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", None)) in (
             "import_module",
             "__import__",
@@ -115,3 +118,63 @@ def test_the_parser_sees_lazy_relative_and_dynamic_imports(tmp_path):
     )
     assert imported_modules(probe, tmp_path) == {"tracking", "sim.terrain", "importlib", "calibration.camera"}
     assert set(package_edges(tmp_path)) == {("sim", "tracking"), ("sim", "calibration")}
+
+
+#: sim's rooms (sub-packages; "commands": the modules at sim's top level, the documented
+#: ``python -m sim.*`` entry points) and what each may import inside sim. sim/__init__.py says
+#: what each room is for.
+SIM_ALLOWED: dict[str, set[str]] = {
+    "physics": set(),
+    "genome": set(),
+    "learning": set(),
+    "reality": {"physics"},
+    "evolution": {"physics", "genome", "learning"},
+    "report": {"physics", "genome", "evolution"},
+    "studies": {"physics", "genome", "learning", "reality", "evolution", "report", "commands"},
+    "commands": {"physics", "learning", "reality", "evolution", "report", "commands"},
+}
+
+
+def _room(path: Path) -> str:
+    parts = path.relative_to(ROOT / "sim").parts
+    return parts[0] if len(parts) > 1 else "commands"
+
+
+def sim_room_edges() -> dict[tuple[str, str], set[str]]:
+    edges: dict[tuple[str, str], set[str]] = {}
+    for path in sorted((ROOT / "sim").rglob("*.py")):
+        if path == ROOT / "sim" / "__init__.py":
+            continue
+        source = _room(path)
+        for name in imported_modules(path):
+            parts = name.split(".")
+            if parts[0] != "sim" or len(parts) < 2:
+                continue
+            target = parts[1] if parts[1] in SIM_ALLOWED and parts[1] != "commands" else "commands"
+            if target != source or source == "commands":
+                if (source, target) != ("commands", "commands") or parts[1] not in SIM_ALLOWED:
+                    edges.setdefault((source, target), set()).add(str(path.relative_to(ROOT)))
+    return edges
+
+
+def test_every_room_of_sim_imports_only_the_rooms_below_it():
+    assert {p.parent.name for p in (ROOT / "sim").glob("*/__init__.py")} == set(SIM_ALLOWED) - {"commands"}
+    upward = {f"{a} -> {b}": sorted(f) for (a, b), f in sim_room_edges().items() if b not in SIM_ALLOWED[a]}
+    assert upward == {}
+    rooms = {a: targets - {a} for a, targets in SIM_ALLOWED.items()}
+    list(TopologicalSorter(rooms).static_order())  # no cycle among the rooms
+    assert not any(b == "studies" for _, b in sim_room_edges())  # nothing in the library uses a study
+
+
+def test_no_module_of_sim_imports_itself_in_a_circle():
+    paths = {_module_name(p, ROOT): p for p in sorted((ROOT / "sim").rglob("*.py"))}
+    modules = set(paths)
+    graph = {
+        name: {n if n in modules else n.rsplit(".", 1)[0] for n in imported_modules(path, submodules=modules)}
+        & modules - {name, "sim"}
+        for name, path in paths.items()
+    }
+    try:
+        list(TopologicalSorter(graph).static_order())
+    except CycleError as error:
+        raise AssertionError(f"an import circle: {' -> '.join(error.args[1])}") from None

@@ -50,6 +50,7 @@ import numpy as np
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
 from shared_cpg.cli import OneLineParser, number, output_folder
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error
+from shared_cpg.protocol import PHYSICAL_PROTOCOL
 from shared_cpg.terrains import TERRAIN_KINDS
 from shared_cpg.tracked_run import SAMPLE_HZ
 from tracking.calibration_files import (
@@ -95,7 +96,7 @@ class TrackSettings:
     tag_id: int = 0
     tag_height_m: float = 0.0603
     tag_yaw_rad: float = 0.0
-    duration_s: float = 24.0
+    duration_s: float = PHYSICAL_PROTOCOL.duration_s
     targets: tuple[tuple[float, float], ...] = PHYSICAL_TARGETS
     start: str = "motion"
     motion_threshold_m: float = 0.01
@@ -483,15 +484,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--duration",
         type=number(0.0, 3600.0, low_open=True),
-        default=24.0,
-        help="run length in seconds (default 24, SPEC 9)",
+        default=PHYSICAL_PROTOCOL.duration_s,
+        help=f"run length in seconds (default {PHYSICAL_PROTOCOL.duration_s:g}, SPEC 9)",
     )
     parser.add_argument(
         "--targets",
         nargs="+",
-        default=["0.4,0", "0,-0.4"],
+        default=[f"{x:g},{y:g}" for x, y in PHYSICAL_PROTOCOL.targets],
         metavar="X,Y",
-        help="targets in the start frame, m (default 0.4,0 0,-0.4)",
+        help="targets in the start frame, m (default "
+        + " ".join(f"{x:g},{y:g}" for x, y in PHYSICAL_PROTOCOL.targets)
+        + ")",
     )
     parser.add_argument(
         "--start",

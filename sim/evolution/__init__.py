@@ -1,7 +1,7 @@
 """The evolution loop of SPEC 8: (mu + lambda) evolution of bodies and brains with RevDE learning.
 
 One *run* evolves ``population_size`` (mu) robots for ``generations`` generations in one
-environment (:mod:`sim.environments`) under one *system*:
+environment (:mod:`sim.evolution.environments`) under one *system*:
 
 * generation 0: mu random robots (a random CPPN with 10 NEAT mutations, a uniform random brain
   genotype) are born;
@@ -10,7 +10,7 @@ environment (:mod:`sim.environments`) under one *system*:
   parent first) with probability 0.8, else a copy of the fitter parent's, then mutated with
   probability 0.8; its brain genotype is the fitter parent's heritable brain genotype with every
   gene, with probability 0.8, getting N(0, 0.5) added (asexual, SPEC 3);
-* every newborn learns: RevDE (:mod:`sim.revde`) searches its brain parameter vector starting
+* every newborn learns: RevDE (:mod:`sim.learning.revde`) searches its brain parameter vector starting
   from the inherited one; fitness before learning = the inherited vector's score, fitness after
   = the best found;
 * Lamarckian: the learned vector is written back into the genotype (inverse map), which is
@@ -30,17 +30,17 @@ the key), so Lamarckian and Darwinian runs with the same seed start from identic
 
 Learning runs in lock-step: all learners of a generation (the children and, at a terrain
 change, the survivors) ask RevDE for their candidates, every candidate of every learner is
-evaluated concurrently through :func:`sim.parallel.evaluate_brains`, and each learner is told
+evaluated concurrently through :func:`sim.physics.parallel.evaluate_brains`, and each learner is told
 its rewards. A body without hinges has nothing to learn: it is evaluated once and that fitness
 stands for every assessment of its budget.
 
 The package, one job per module: :mod:`~sim.evolution.config` (the configuration and presets),
 :mod:`~sim.evolution.streams` (the random streams), :mod:`~sim.evolution.learning` (lock-step
 RevDE), :mod:`~sim.evolution.variation` (selection and variation) and :mod:`~sim.evolution.loop`
-(:class:`Run`); every SQL statement is in :mod:`sim.storage`.
+(:class:`Run`); every SQL statement is in :mod:`sim.evolution.storage`.
 """
 
-from .config import (
+from sim.evolution.config import (
     PRESETS,
     SYSTEMS,
     ConfigError,
@@ -51,10 +51,10 @@ from .config import (
     planned_evaluations,
     recorded_physics,
 )
-from .learning import LearningJob, LearningOutcome, learn_all
-from .loop import GenerationReport, Run, check_resumable
-from .streams import child_streams, stream
-from .variation import Individual, make_child_genotypes, select_parents, select_survivors
+from sim.evolution.learning import LearningJob, LearningOutcome, learn_all
+from sim.evolution.loop import GenerationReport, Run, check_resumable
+from sim.evolution.streams import child_streams, stream
+from sim.evolution.variation import Individual, make_child_genotypes, select_parents, select_survivors
 
 __all__ = [
     "PRESETS",

@@ -10,14 +10,15 @@ from typing import Any
 
 from shared_cpg import SIM_TARGETS
 from shared_cpg.cli import SEED_MAX, Range, check_number, integer, number
+from shared_cpg.protocol import DEFAULT_CONTROL_HZ, PHYSICAL_PROTOCOL
 from shared_cpg.robot_json import CONTROL_HZ_MAX, CONTROL_HZ_MIN
-from sim import learners, revde
-from sim.body_genotype import (
+from sim.evolution.environments import terrain_schedule
+from sim.genome.body_genotype import (
     NeatParameters,
 )
-from sim.environments import terrain_schedule
-from sim.evaluator import Protocol
-from sim.model import ARENA_SIZE_M, LEGACY_PHYSICS, PhysicsSettings, ServoModel
+from sim.learning import learners, revde
+from sim.physics.evaluator import Protocol
+from sim.physics.model import ARENA_SIZE_M, LEGACY_PHYSICS, PhysicsSettings, ServoModel
 
 SYSTEMS = ("lamarckian", "darwinian")
 ARENA_HALF_M = ARENA_SIZE_M / 2
@@ -39,7 +40,7 @@ class EvolutionConfig:
         brain_mutation_sigma: standard deviation of that noise.
         initial_brain_scale: generation 0 brain genes are U(-scale, scale).
         learning: RevDE settings; ``learning.budget`` assessments per learner, in the same
-            rounds whatever the learner (:mod:`sim.learners`).
+            rounds whatever the learner (:mod:`sim.learning.learners`).
         learner: ``revde`` (SPEC 7), ``random`` (the control) or ``cma`` (CMA-ES).
         evaluation_duration_s: simulated seconds per assessment.
         sample_hz: trajectory sampling rate for the fitness.
@@ -48,7 +49,7 @@ class EvolutionConfig:
         terrain_seed: seed of the rugged height field.
         neat: body genotype mutation settings.
         physics: the MuJoCo settings of every assessment (recorded with the run; a database
-            whose config has none was made with :data:`sim.model.LEGACY_PHYSICS`).
+            whose config has none was made with :data:`sim.physics.model.LEGACY_PHYSICS`).
     """
 
     preset: str = "paper"
@@ -66,7 +67,7 @@ class EvolutionConfig:
     evaluation_duration_s: float = 60.0
     sample_hz: float = 5.0
     targets: tuple[tuple[float, float], ...] = SIM_TARGETS
-    control_hz: float = 20.0
+    control_hz: float = DEFAULT_CONTROL_HZ
     terrain_seed: int = 0
     neat: NeatParameters = field(default_factory=NeatParameters)
     physics: PhysicsSettings = field(default_factory=PhysicsSettings)
@@ -103,7 +104,7 @@ PRESETS: dict[str, EvolutionConfig] = {
         offspring_size=5,
         generations=12,
         learning=revde.RevDEParameters(population_size=4, iterations=3),
-        evaluation_duration_s=24.0,
+        evaluation_duration_s=PHYSICAL_PROTOCOL.duration_s,
         targets=tuple((x * 0.4, y * 0.4) for x, y in SIM_TARGETS),
     ),
     # Tests: seconds.
@@ -188,7 +189,7 @@ def config_from_dict(
 
 def recorded_physics(config: dict[str, Any]) -> PhysicsSettings:
     """The physics a stored run's config (``runs.config`` or the metadata's ``config``) was
-    evaluated with: its ``physics`` object, or :data:`~sim.model.LEGACY_PHYSICS` for a database
+    evaluated with: its ``physics`` object, or :data:`~sim.physics.model.LEGACY_PHYSICS` for a database
     made before the config recorded physics."""
     if "physics" not in config:
         return LEGACY_PHYSICS

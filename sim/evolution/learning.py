@@ -1,4 +1,4 @@
-"""Lifetime learning in lock-step: every learner (RevDE by default, :mod:`sim.learners`) asks, all candidates are evaluated at once, each is told."""
+"""Lifetime learning in lock-step: every learner (RevDE by default, :mod:`sim.learning.learners`) asks, all candidates are evaluated at once, each is told."""
 
 from __future__ import annotations
 
@@ -9,18 +9,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared_cpg import Robot
-from sim import brain_genotype as bg
-from sim import learners
-from sim.body_genotype import (
+from sim.evolution.config import EvolutionConfig
+from sim.genome import brain_genotype as bg
+from sim.genome.body_genotype import (
     BodyGenotype,
     develop,
 )
-from sim.evaluator import EvaluationResult
-from sim.parallel import Job, evaluate_brains, evaluate_jobs
-from sim.robot_physics import Randomization, parameters_of, settings_with
-from sim.terrain import Terrain
-
-from .config import EvolutionConfig
+from sim.learning import learners
+from sim.physics.evaluator import EvaluationResult
+from sim.physics.parallel import Job, evaluate_brains, evaluate_jobs
+from sim.physics.robot_physics import Randomization, parameters_of, settings_with
+from sim.physics.terrain import Terrain
 
 
 @dataclass(frozen=True)

@@ -15,24 +15,23 @@ from typing import Any
 import numpy as np
 
 from shared_cpg import BrainParameters, Robot, robot_to_dict
-from sim import brain_genotype as bg
-from sim import storage
-from sim.body_genotype import (
+from sim.evolution import storage
+from sim.evolution.config import SYSTEMS, EvolutionConfig, config_to_dict, normalised_config
+from sim.evolution.environments import environment, terrain_schedule
+from sim.evolution.learning import LearningJob, LearningOutcome, learn_all
+from sim.evolution.streams import INIT, PHYSICS, RELEARN, RELEARN_PHYSICS, SELECT, child_streams, stream
+from sim.evolution.variation import Individual, make_child_genotypes, select_parents, select_survivors
+from sim.genome import brain_genotype as bg
+from sim.genome.body_genotype import (
     develop,
     genotype_from_dict,
     genotype_to_dict,
     random_body_genotype,
 )
-from sim.environments import environment, terrain_schedule
-from sim.evaluator import EvaluationResult
-from sim.morphology import descriptors
-from sim.robot_physics import Randomization
-from sim.terrain import Terrain
-
-from .config import SYSTEMS, EvolutionConfig, config_to_dict, normalised_config
-from .learning import LearningJob, LearningOutcome, learn_all
-from .streams import INIT, PHYSICS, RELEARN, RELEARN_PHYSICS, SELECT, child_streams, stream
-from .variation import Individual, make_child_genotypes, select_parents, select_survivors
+from sim.genome.morphology import descriptors
+from sim.physics.evaluator import EvaluationResult
+from sim.physics.robot_physics import Randomization
+from sim.physics.terrain import Terrain
 
 
 @dataclass(frozen=True)

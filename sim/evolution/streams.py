@@ -3,14 +3,14 @@
 The key is ``(environment, run, generation, slot, purpose)`` under the experiment's seed
 (``numpy.random.SeedSequence`` spawn keys), so a resumed run re-derives the generators an
 uninterrupted one would have used, and no two environments share a stream
-(:func:`sim.environments.stream_key`).
+(:func:`sim.evolution.environments.stream_key`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from sim.environments import stream_key
+from sim.evolution.environments import stream_key
 
 INIT, SELECT, BODY, BRAIN, LEARN, RELEARN, PHYSICS, RELEARN_PHYSICS = range(8)
 

@@ -7,14 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim import brain_genotype as bg
-from sim.body_genotype import (
+from sim.evolution.config import EvolutionConfig
+from sim.genome import brain_genotype as bg
+from sim.genome.body_genotype import (
     BodyGenotype,
     crossover,
 )
-from sim.body_genotype import mutate as mutate_body
-
-from .config import EvolutionConfig
+from sim.genome.body_genotype import mutate as mutate_body
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ system, see ``docs/database.md``) found under ``RESULTS_DIR`` and writes, into `
 
 What each figure shows, and the choices behind it (which robots, which test), is written in the
 report itself and in ``docs/report.md``. The statistics are the pure functions of
-:mod:`sim.analysis`; this module only loads, aggregates and draws.
+:mod:`sim.report.analysis`; this module only loads, aggregates and draws.
 
 The report is built in a temporary folder beside ``--out`` and moved into place at the end, so
 a failure never leaves a half-written report. ``--out`` must be new, empty, or an earlier
@@ -30,10 +30,10 @@ draws the figures and tables, :mod:`~sim.report.rendering` pictures the best rob
 :mod:`~sim.report.page` writes the HTML, :mod:`~sim.report.cli` is the command.
 """
 
-from .cli import build_report, main
-from .common import ENV_ORDER, SYSTEM_COLOURS, Section, Setups, terrain_changes
-from .figures import _ellipse as _ellipse
-from .figures import (
+from sim.report.cli import build_report, main
+from sim.report.common import ENV_ORDER, SYSTEM_COLOURS, Section, Setups, terrain_changes
+from sim.report.figures import _ellipse as _ellipse
+from sim.report.figures import (
     figure_fitness,
     figure_learning_delta,
     figure_pca,
@@ -42,8 +42,8 @@ from .figures import (
     figure_transferability,
     summary,
 )
-from .lineage import repr_tree
-from .loading import (
+from sim.report.lineage import repr_tree
+from sim.report.loading import (
     DATABASE_SUFFIXES,
     Experiment,
     FinalRobot,
@@ -52,9 +52,9 @@ from .loading import (
     load_experiment,
     load_experiments,
 )
-from .page import what_was_run, write_html
-from .rendering import RENDER_SIZE_PX, draw_body, figure_best_robots, render_robots
-from .rendering import _gl_candidates as _gl_candidates
+from sim.report.page import what_was_run, write_html
+from sim.report.rendering import RENDER_SIZE_PX, draw_body, figure_best_robots, render_robots
+from sim.report.rendering import _gl_candidates as _gl_candidates
 
 # _ellipse and _gl_candidates are re-exported for the tests, which check them directly.
 __all__ = [

@@ -1,14 +1,13 @@
-"""The report's section on the paper's claims: :mod:`sim.reproduction` on the loaded experiments."""
+"""The report's section on the paper's claims: :mod:`sim.report.reproduction` on the loaded experiments."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
 
-from sim import reproduction
-
-from .common import Section
-from .loading import Experiment
+from sim.report import reproduction
+from sim.report.common import Section
+from sim.report.loading import Experiment
 
 
 def paper_claims(experiments: Sequence[Experiment], out: Path) -> Section:

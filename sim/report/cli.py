@@ -9,10 +9,9 @@ from pathlib import Path
 
 from shared_cpg.cli import OneLineParser, integer, output_folder, workers
 from shared_cpg.outputs import OutputError, check_new_folder, staging_folder
-
-from .claims import paper_claims
-from .common import Section, Setups
-from .figures import (
+from sim.report.claims import paper_claims
+from sim.report.common import Section, Setups
+from sim.report.figures import (
     figure_fitness,
     figure_learning_delta,
     figure_pca,
@@ -21,10 +20,10 @@ from .figures import (
     figure_transferability,
     summary,
 )
-from .loading import Experiment, ReportInputError, find_databases, load_experiments, started_databases
-from .page import what_was_run, write_html
-from .rendering import WORKER_FLAG, figure_best_robots, render_worker
-from .robustness import ROBUSTNESS_DRAWS, figure_robustness
+from sim.report.loading import Experiment, ReportInputError, find_databases, load_experiments, started_databases
+from sim.report.page import what_was_run, write_html
+from sim.report.rendering import WORKER_FLAG, figure_best_robots, render_worker
+from sim.report.robustness import ROBUSTNESS_DRAWS, figure_robustness
 
 TOOL = "sim.report"
 

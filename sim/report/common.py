@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import analysis
-from ..environments import ENVIRONMENTS
-from ..evolution import SYSTEMS
-from .loading import Experiment
+from sim.evolution import SYSTEMS
+from sim.evolution.environments import ENVIRONMENTS
+from sim.report import analysis
+from sim.report.loading import Experiment
 
 SYSTEM_COLOURS = {"lamarckian": "#e6761e", "darwinian": "#1f6fb4"}
 ENV_ORDER = ENVIRONMENTS

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import analysis, morphology
-from .common import (
+from sim.genome import morphology
+from sim.report import analysis
+from sim.report.common import (
     N_TRAJECTORIES,
     Section,
     Setups,
@@ -22,8 +23,8 @@ from .common import (
     save_figure,
     write_csv,
 )
-from .loading import robot_body
-from .page import html_table
+from sim.report.loading import robot_body
+from sim.report.page import html_table
 
 
 def figure_fitness(setups: Setups, out: Path) -> Section:

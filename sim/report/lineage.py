@@ -6,9 +6,10 @@ import math
 import sqlite3
 
 from shared_cpg import Body
-
-from .. import analysis, morphology, storage
-from ..brain_genotype import gene_slots
+from sim.evolution import storage
+from sim.genome import morphology
+from sim.genome.brain_genotype import gene_slots
+from sim.report import analysis
 
 #: What a robot of the initial population gets: the paper counts its similarity as 0.
 NO_PARENT = {
@@ -55,7 +56,7 @@ def similarity_to_parent(
     ``controller_similarity``: cosine of the learned brain genotypes (the whole 440 x 14 array);
     ``expressed_similarity``: the same over the genes the child's body expresses;
     ``descriptor_distance``: between the morphological descriptors; ``tree_distance``: APTED
-    between the module trees. ``child`` and ``parent`` are rows of ``sim.storage.robots``.
+    between the module trees. ``child`` and ``parent`` are rows of ``sim.evolution.storage.robots``.
     """
     child_brain = storage.learned_brain(
         connection, run_id, child["robot_id"], before_generation=child["generation"] + 1

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import SIM_TARGETS, Body, RobotFileError, robot_from_dict
-
-from .. import analysis, storage
-from .lineage import NO_PARENT, TreeDistances, similarity_to_parent
+from sim.evolution import storage
+from sim.report import analysis
+from sim.report.lineage import NO_PARENT, TreeDistances, similarity_to_parent
 
 DATABASE_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 
@@ -47,7 +47,7 @@ class FinalRobot:
 class Experiment:
     """One database: one system in one environment, all its runs.
 
-    ``robots`` holds one dict per robot born (the scalar columns of ``sim.storage.robots`` plus
+    ``robots`` holds one dict per robot born (the scalar columns of ``sim.evolution.storage.robots`` plus
     ``run`` (a label unique across databases), ``controller_similarity``, ``descriptor_distance``
     and ``tree_distance`` to its fitter parent; NaN distances in generation 0). ``population``
     and ``reevaluations`` are the rows of those tables with ``run`` added. ``final`` is the last
@@ -180,7 +180,7 @@ def load_experiments(paths: Sequence[Path], *, workers: int = 1, progress=None) 
             say(f"loading {path}")
             loaded.append(load_experiment(path, progress=say))
         return loaded
-    from ..parallel import process_pool
+    from sim.physics.parallel import process_pool
 
     say(f"loading {len(paths)} databases with {min(workers, len(paths))} processes")
     with process_pool(min(workers, len(paths))) as pool:

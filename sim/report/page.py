@@ -11,8 +11,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from .common import Section, csv_value, write_csv
-from .loading import Experiment
+from sim.report.common import Section, csv_value, write_csv
+from sim.report.loading import Experiment
 
 
 def _versions() -> dict[str, str]:

@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import Body, robot_from_dict
-
-from .common import Section, Setups, save_figure, write_csv
-from .loading import robot_body
+from sim.report.common import Section, Setups, save_figure, write_csv
+from sim.report.loading import robot_body
 
 RENDER_SIZE_PX = (360, 480)
 WORKER_FLAG = "--render-worker"
@@ -68,8 +67,8 @@ def render_worker(job_file: str) -> int:
     import matplotlib.image as mpimg
     import mujoco
 
-    from ..model import build_model
-    from ..terrain import Terrain
+    from sim.physics.model import build_model
+    from sim.physics.terrain import Terrain
 
     jobs = json.loads(Path(job_file).read_text(encoding="utf-8"))
     renderer = None

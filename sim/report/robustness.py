@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from shared_cpg import robot_from_dict
-
-from .common import Section, Setups, save_figure, write_csv
+from sim.report.common import Section, Setups, save_figure, write_csv
 
 #: Perturbed physics draws per best robot in the robustness section.
 ROBUSTNESS_DRAWS = 10
@@ -19,11 +18,11 @@ def figure_robustness(setups: Setups, out: Path, *, draws: int = ROBUSTNESS_DRAW
     """Each setup's best robot re-evaluated under perturbed physics: its fitness spread."""
     import matplotlib.pyplot as plt
 
-    from ..evaluator import Protocol
-    from ..evolution import recorded_physics
-    from ..parallel import Job, evaluate_jobs
-    from ..robot_physics import PhysicalParameters, Randomization, parameters_of, settings_with
-    from ..terrain import Terrain
+    from sim.evolution import recorded_physics
+    from sim.physics.evaluator import Protocol
+    from sim.physics.parallel import Job, evaluate_jobs
+    from sim.physics.robot_physics import PhysicalParameters, Randomization, parameters_of, settings_with
+    from sim.physics.terrain import Terrain
 
     rows, boxes, labels, nominal = [], [], [], []
     for env in setups.envs:

@@ -3,6 +3,7 @@
     python -m sim.studies.confirm power                 # the power analysis on the pilot's cells
     python -m sim.studies.confirm run --out data/confirmatory [--runs 20] [--workers 2]
     python -m sim.studies.confirm export DB --run K --out data/confirmatory
+    python -m sim.studies.confirm analyze --out data/confirmatory   # the declared analysis (sim.studies.confirm_analysis)
 
 ``run`` evolves the declared cells one run index at a time (run k of all six environments, both
 systems, before run k + 1), each (environment, run) pair as one ``sim.evolve`` into a scratch
@@ -50,7 +51,7 @@ SEED = 1
 PRESET = "study"
 RUNS = 20
 SYSTEMS = ("lamarckian", "darwinian")
-PILOT = Path(__file__).resolve().parents[2] / "docs" / "reproduction" / "summary.csv"
+PILOT = Path(__file__).resolve().parents[2] / "data" / "pilot" / "summary.csv"
 
 GENERATIONS_HEADER = ("generation", "terrain", "mean_fitness", "best_fitness", "mean_fitness_before",
                       "mean_learning_delta", "newborns")  # fmt: skip
@@ -81,11 +82,10 @@ def _mean(values: Sequence[float]) -> float:
 def export_cell(database: Path, run_id: int, cells_dir: Path, *, executor=None) -> Path:
     """Write the three CSV files of one cell (the run ``run_id`` of ``database``) into
     ``cells_dir/ENV-SYSTEM-RR/``, whole (a temporary folder renamed); returns the folder."""
-    from sim import storage
-    from sim.evolution import config_from_dict, recorded_physics
-    from sim.parallel import evaluate_robots
+    from sim.evolution import config_from_dict, recorded_physics, storage
+    from sim.physics.parallel import evaluate_robots
+    from sim.physics.terrain import Terrain
     from sim.report.loading import load_experiment
-    from sim.terrain import Terrain
 
     e = load_experiment(database)
     run = next(r for r in e.runs if int(r["run_id"]) == run_id)
@@ -210,7 +210,7 @@ def power_table(*, sizes: Sequence[int] = (5, 10, 20, 30, 40, 60, 80), alpha: fl
 
 
 def planned_cells(runs: int) -> list[tuple[int, str, str]]:
-    from sim.environments import ENVIRONMENTS
+    from sim.evolution.environments import ENVIRONMENTS
 
     return [(k, env, system) for k in range(runs) for env in ENVIRONMENTS for system in SYSTEMS]
 
@@ -218,7 +218,7 @@ def planned_cells(runs: int) -> list[tuple[int, str, str]]:
 def run_study(out: Path, *, runs: int, workers: int, preset: str = PRESET, say=print) -> int:
     """Evolve and export every declared cell not yet in ``out/cells``; returns 0, or
     ``sim.evolve``'s exit code where it stopped (run again to resume)."""
-    from sim.environments import ENVIRONMENTS
+    from sim.evolution.environments import ENVIRONMENTS
 
     cells_dir = out / "cells"
     cells_dir.mkdir(parents=True, exist_ok=True)
@@ -271,7 +271,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     export.add_argument("database", help="experiment database (.sqlite)")
     export.add_argument("--run", type=seed(), required=True, help="run id")
     export.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
+    analysis = sub.add_parser("analyze", help="the declared analysis of the cells so far (into OUT/analysis)")
+    analysis.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
     args = parser.parse_args(argv)
+    if args.command == "analyze":
+        from sim.studies.confirm_analysis import analyze
+
+        return analyze(args.out, runs=RUNS)
     if args.command == "power":
         print("\n".join(power_table()))
         return 0

@@ -66,7 +66,7 @@ def test_physics_file_latency_delays_what_the_simulated_servos_get():
     from dataclasses import replace
 
     from firmware_pi.plant_sim import SimPlant
-    from sim.model import PhysicsSettings, ServoModel
+    from sim.physics.model import PhysicsSettings, ServoModel
 
     robot, _ = vector_robot("plus")
     hw = hardware_from_dict(hardware_dict(hinge_ids(robot)))
@@ -96,7 +96,7 @@ from firmware_pi.plant_sim import SimPlant, CAMERA_POS_M
 from firmware_pi.camera import RedTargetDetector
 from firmware_pi.hardware import hardware_from_dict
 from shared_cpg import load_robot
-from sim.model import TARGET_SIZE_M
+from sim.physics.model import TARGET_SIZE_M
 robot = load_robot(sys.argv[1])
 hw = hardware_from_dict(json.loads(sys.argv[2]))
 out = {}

@@ -81,7 +81,7 @@ def test_a_database_at_its_size_limit_stops_cleanly_everywhere(six, tmp_path, mo
     # Where no small file system can be mounted: SQLite's own size limit gives the same
     # SQLITE_FULL error through the same code path.
     from sim import evolve as evolve_module
-    from sim import storage
+    from sim.evolution import storage
 
     args, whole = six
     connect = storage.connect

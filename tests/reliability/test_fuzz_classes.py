@@ -100,7 +100,12 @@ FOLDER_OPTIONS = list(_folder_options())
 
 def test_the_folder_options_are_found():
     found = {p.id for p in FOLDER_OPTIONS}
-    for expected in ("tracking.track --out", "sim.evolve --out", "tracking.twin.reality_bench --out", "sim.gap --out"):
+    for expected in (
+        "tracking.track --out",
+        "sim.evolve --out",
+        "tracking.twin.reality_bench --out",
+        "sim.reality.gap --out",
+    ):
         assert expected in found, sorted(found)
 
 
@@ -127,7 +132,7 @@ def test_every_out_option_is_typed(tmp_path):
                 ):
                     untyped.append(" ".join([command, *words]))
     # these write one file and decide on it themselves (exists: refused, or --overwrite), exit 2
-    assert sorted(untyped) == ["sim.calibrate", "tracking.robot_tag"], untyped
+    assert sorted(untyped) == ["sim.reality.calibrate", "tracking.robot_tag"], untyped
 
 
 def test_an_existing_file_as_the_trackers_out_is_exit_2(tmp_path):
@@ -138,7 +143,7 @@ def test_an_existing_file_as_the_trackers_out_is_exit_2(tmp_path):
 
 
 def test_a_report_on_a_folder_being_written_reports_what_is_finished(tmp_path, capsys):
-    from sim import storage
+    from sim.evolution import storage
     from sim.evolve import main as evolve
     from sim.report.cli import main as report
 

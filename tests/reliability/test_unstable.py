@@ -12,7 +12,8 @@ import json
 import mujoco
 import numpy as np
 
-from sim import evaluate, evaluator
+from sim import evaluate
+from sim.physics import evaluator
 from tests.reliability.faults import ROOT
 
 ROBOT = ROOT / "examples" / "spider.robot.json"

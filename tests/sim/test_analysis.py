@@ -1,4 +1,4 @@
-"""Every statistic of sim.analysis on hand-made inputs with answers worked out by hand."""
+"""Every statistic of sim.report.analysis on hand-made inputs with answers worked out by hand."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sim import analysis
-from sim.analysis import (
+from sim.report import analysis
+from sim.report.analysis import (
     COMPLEX_TO_EASY,
     EASY_TO_COMPLEX,
     MANN_WHITNEY,

@@ -1,13 +1,13 @@
-"""The paper-run projection that ``python -m sim.bench`` prints beside the physics table."""
+"""The paper-run projection that ``python -m sim.studies.bench`` prints beside the physics table."""
 
 from __future__ import annotations
 
 import pytest
 
-from sim.bench import paper_projection
-from sim.environments import ENVIRONMENTS
 from sim.evolution import PRESETS, planned_evaluations
-from sim.evolve_bench import planned_by_terrain
+from sim.evolution.environments import ENVIRONMENTS
+from sim.studies.bench import paper_projection
+from sim.studies.evolve_bench import planned_by_terrain
 
 
 def _cells(line: str) -> list[str]:

@@ -1,7 +1,7 @@
 """The Revolve2 comparison builds the bodies it says it builds and hands Revolve2 our terrain.
 
 Revolve2 itself is not installed in CI (it pins its own MuJoCo); its side is checked here for
-what it may import, and run for real by ``python -m sim.bench_revolve2 --setup``.
+what it may import, and run for real by ``python -m sim.studies.bench_revolve2 --setup``.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import ast
 import numpy as np
 import pytest
 
-from sim import bench_revolve2 as br
-from sim.terrain import Terrain, heights
+from sim.physics.terrain import Terrain, heights
+from sim.studies import bench_revolve2 as br
 
 
 def test_plus_has_a_hinge_and_a_brick_foot_on_every_core_face():

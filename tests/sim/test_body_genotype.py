@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 
 from shared_cpg import BRICK, FACES, HINGE, MAX_MODULES, PlacedModule, build_body
 from shared_cpg.body import child_frame, core_module
-from sim import body_genotype
-from sim.body_genotype import (
+from sim.genome import body_genotype
+from sim.genome.body_genotype import (
     ACTIVATIONS,
     DEFAULT_NEAT,
     INPUT_IDS,

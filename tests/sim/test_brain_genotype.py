@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shared_cpg import Body, ModuleSpec, build_body, cpg_matrix, load_robot, neighbour_pairs
-from sim.brain_genotype import (
+from sim.genome.brain_genotype import (
     N_CELLS,
     NO_GENE,
     OFFSETS,

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from shared_cpg import load_robot, point_navigation_fitness, robot_sha256
-from sim import calibrate
-from sim.evaluator import Protocol, evaluate
-from sim.robot_physics import DEFAULT, load_physics, settings_with
-from sim.trajectory_error import (
+from sim.physics.evaluator import Protocol, evaluate
+from sim.physics.robot_physics import DEFAULT, load_physics, settings_with
+from sim.reality import calibrate
+from sim.reality.trajectory_error import (
     aligned_position_error,
     dtw_distance,
     final_position_error,
@@ -503,7 +503,7 @@ FIT_SCRIPT = """
 import sys
 from pathlib import Path
 from shared_cpg import load_robot
-from sim import calibrate
+from sim.reality import calibrate
 groups = calibrate.run_groups([load_robot(sys.argv[1])], [Path(sys.argv[2])], None)
 names = ("sliding_friction", "servo_kp", "servo_effort_nm", "control_latency_ticks")
 c = calibrate.calibrate(groups, names=names, budget=60, latency_budget=12, refine_budget=24, bootstrap=2,

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from shared_cpg import ModuleSpec, build_body, load_robot
-from sim.collision import MERGED_GROUP, AlignedBox, merge_aligned_boxes, self_contact_pairs, union_if_box
-from sim.evaluator import Simulation
 from sim.evolution.config import recorded_physics
-from sim.model import LEGACY_PHYSICS, STAGE1_PHYSICS, PhysicsSettings, build_model, build_spec
-from sim.terrain import Terrain
+from sim.physics.collision import MERGED_GROUP, AlignedBox, merge_aligned_boxes, self_contact_pairs, union_if_box
+from sim.physics.evaluator import Simulation
+from sim.physics.model import LEGACY_PHYSICS, STAGE1_PHYSICS, PhysicsSettings, build_model, build_spec
+from sim.physics.terrain import Terrain
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DIGESTS = Path(__file__).resolve().parent / "default_mjcf_digests.json"
@@ -208,7 +208,7 @@ def test_excluding_unreachable_pairs_leaves_the_trajectory_bit_identical():
 
 def test_the_model_without_the_options_is_byte_identical_to_the_one_before_them():
     """MJCF digests of the examples' models, and of the two bodies above (bricks that merge, pairs
-    that are excluded), as main built them before sim.collision existed (commit 129bafc, MuJoCo
+    that are excluded), as main built them before sim.physics.collision existed (commit 129bafc, MuJoCo
     4.1.0; "default" was then the stage-1 default, STAGE1_PHYSICS)."""
     recorded = json.loads(DIGESTS.read_text())
     if recorded["mujoco"] != mujoco.__version__:

@@ -28,7 +28,7 @@ def _rows(path: Path) -> list[dict]:
 
 
 def test_a_cell_holds_its_curves_children_and_switches(micro):
-    from sim import storage
+    from sim.evolution import storage
 
     folder = confirm.export_cell(micro / "r" / "flat_5-lamarckian.sqlite", 0, micro / "cells")
     assert folder.name == "flat_5-lamarckian-00" and sorted(p.name for p in folder.iterdir()) == [
@@ -57,10 +57,9 @@ def test_the_unchanged_controller_in_the_old_terrain_scores_its_recorded_fitness
     # the check that fitness_transferred evaluates the controller the survivor had: in the terrain
     # it was scored in, the same evaluation gives the fitness the database carries, bit for bit
     from shared_cpg import robot_from_dict
-    from sim import storage
-    from sim.evolution import config_from_dict, recorded_physics
-    from sim.parallel import evaluate_robots
-    from sim.terrain import Terrain
+    from sim.evolution import config_from_dict, recorded_physics, storage
+    from sim.physics.parallel import evaluate_robots
+    from sim.physics.terrain import Terrain
 
     database = micro / "r" / "flat_5-darwinian.sqlite"
     connection = storage.connect(database)
@@ -81,7 +80,7 @@ def test_the_unchanged_controller_in_the_old_terrain_scores_its_recorded_fitness
 def test_an_unfinished_run_is_not_a_cell(micro, tmp_path):
     config = tmp_path / "c.json"
     config.write_text(json.dumps({"generations": 2}))
-    from sim import storage
+    from sim.evolution import storage
 
     args = ["--preset", "micro", "--env", "flat_0", "--system", "lamarckian", "--no-export", "--no-plot"]
     assert evolve([*args, "--workers", "1", "--config", str(config), "--out", str(tmp_path / "r")]) == 0

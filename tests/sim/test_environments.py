@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sim.environments import (
+from sim.evolution import stream
+from sim.evolution.environments import (
     ENVIRONMENTS,
     Environment,
     block_length,
@@ -13,7 +14,6 @@ from sim.environments import (
     stream_key,
     terrain_schedule,
 )
-from sim.evolution import stream
 
 
 def test_flat_2_is_flat_rugged_flat_in_blocks_of_ten():

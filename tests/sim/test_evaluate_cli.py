@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from shared_cpg import load_robot
-from sim.evaluator import Protocol, evaluate
-from sim.terrain import Terrain
+from sim.physics.evaluator import Protocol, evaluate
+from sim.physics.terrain import Terrain
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = sorted((ROOT / "examples").glob("*.robot.json"))
@@ -103,7 +103,7 @@ def test_bad_options_give_one_line_and_exit_2(args, words):
 
 
 def _gl_backend() -> str | None:
-    from sim.render import choose_gl_backend
+    from sim.physics.render import choose_gl_backend
 
     saved = os.environ.get("MUJOCO_GL")
     try:

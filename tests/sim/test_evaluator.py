@@ -23,7 +23,7 @@ from shared_cpg import (
     load_robot,
     point_navigation_fitness,
 )
-from sim.evaluator import (
+from sim.physics.evaluator import (
     FAILED_FITNESS,
     PHYSICAL_PROTOCOL,
     SIM_PROTOCOL,
@@ -34,8 +34,8 @@ from sim.evaluator import (
     evaluate,
     protocol_by_name,
 )
-from sim.model import PhysicsSettings
-from sim.terrain import Terrain
+from sim.physics.model import PhysicsSettings
+from sim.physics.terrain import Terrain
 
 VECTORS = Path(__file__).resolve().parents[1] / "vectors"
 NAMES = ("snake", "plus", "spider", "stacked")
@@ -284,7 +284,7 @@ def test_simulation_spec_hook_clipping_and_failure_report():
 @pytest.mark.parametrize("name", NAMES)
 def test_numpy_cpg_transition_equals_shared_cpgs(name):
     from shared_cpg import CpgNetwork
-    from sim.evaluator import cpg_transition
+    from sim.physics.evaluator import cpg_transition
 
     robot, _ = vector(name)
     network = CpgNetwork(robot.brain, dt_s=0.05)

@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 
 from shared_cpg import robot_from_dict
-from sim import brain_genotype as bg
-from sim import storage
-from sim.body_genotype import develop, genotype_from_dict
-from sim.environments import change_generations, terrain_schedule
-from sim.evolution import PRESETS, ConfigError, Run, child_streams, config_from_dict, config_to_dict
+from sim.evolution import PRESETS, ConfigError, Run, child_streams, config_from_dict, config_to_dict, storage
+from sim.evolution.environments import change_generations, terrain_schedule
+from sim.genome import brain_genotype as bg
+from sim.genome.body_genotype import develop, genotype_from_dict
 
 ENV = "flat_2"  # micro: 4 generations -> flat, flat, rugged, rugged
 CONFIG = PRESETS["micro"]
@@ -169,9 +168,9 @@ def test_the_paper_preset_has_the_spec_numbers():
 
 
 def test_a_body_without_hinges_is_evaluated_once_for_its_whole_budget():
-    from sim.body_genotype import random_body_genotype
     from sim.evolution import LearningJob, learn_all
-    from sim.terrain import Terrain
+    from sim.genome.body_genotype import random_body_genotype
+    from sim.physics.terrain import Terrain
     from tests.sim.test_body_genotype import BIAS, BRICK_OUT, hand_made
 
     bricks_only = hand_made({(BIAS, BRICK_OUT): 1.0})

@@ -20,12 +20,6 @@ import numpy as np
 import pytest
 
 from shared_cpg import robot_from_dict, robot_to_dict
-from sim import brain_genotype as bg
-from sim import learners, storage
-from sim.body_genotype import NeatParameters, crossover, develop, genotype_from_dict, random_body_genotype
-from sim.body_genotype import mutate as mutate_body
-from sim.environments import change_generations, terrain_schedule
-from sim.evaluator import BodyEvaluator, EvaluationResult
 from sim.evolution import (
     PRESETS,
     Individual,
@@ -36,14 +30,21 @@ from sim.evolution import (
     make_child_genotypes,
     select_parents,
     select_survivors,
+    storage,
     stream,
 )
+from sim.evolution.environments import change_generations, terrain_schedule
 from sim.evolution.streams import INIT, PHYSICS, RELEARN, RELEARN_PHYSICS, SELECT
-from sim.model import PhysicsSettings
-from sim.morphology import descriptors
-from sim.revde import RevDEParameters
-from sim.robot_physics import Randomization, parameters_of, settings_with
-from sim.terrain import Terrain
+from sim.genome import brain_genotype as bg
+from sim.genome.body_genotype import NeatParameters, crossover, develop, genotype_from_dict, random_body_genotype
+from sim.genome.body_genotype import mutate as mutate_body
+from sim.genome.morphology import descriptors
+from sim.learning import learners
+from sim.learning.revde import RevDEParameters
+from sim.physics.evaluator import BodyEvaluator, EvaluationResult
+from sim.physics.model import PhysicsSettings
+from sim.physics.robot_physics import Randomization, parameters_of, settings_with
+from sim.physics.terrain import Terrain
 from tests.sim.test_body_genotype import BIAS, BRICK_OUT, HINGE_OUT, hand_made
 from tests.sim.test_body_genotype import X as X_IN
 

@@ -15,10 +15,9 @@ from pathlib import Path
 import pytest
 
 from shared_cpg import load_robot
-from sim import storage
-from sim.evolution import PRESETS, ConfigError
+from sim.evolution import PRESETS, ConfigError, storage
 from sim.evolve import load_config, main
-from sim.model import LEGACY_PHYSICS
+from sim.physics.model import LEGACY_PHYSICS
 
 ROOT = Path(__file__).resolve().parents[2]
 MICRO = ["--preset", "micro", "--env", "flat_2", "--seed", "5"]

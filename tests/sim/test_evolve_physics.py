@@ -8,10 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import storage
-from sim.evolution import recorded_physics
+from sim.evolution import recorded_physics, storage
 from sim.evolve import main
-from sim.robot_physics import PhysicalParameters, save_physics, settings_with
+from sim.physics.robot_physics import PhysicalParameters, save_physics, settings_with
 
 from .test_evolve_cli import content
 

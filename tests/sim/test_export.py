@@ -5,11 +5,10 @@ from __future__ import annotations
 import pytest
 
 from shared_cpg import load_robot
-from sim import storage
-from sim.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL, evaluate
-from sim.evolution import PRESETS, Run
+from sim.evolution import PRESETS, Run, storage
 from sim.export import best_of_run, export_best, main
-from sim.terrain import Terrain
+from sim.physics.evaluator import PHYSICAL_PROTOCOL, SIM_PROTOCOL, evaluate
+from sim.physics.terrain import Terrain
 
 
 @pytest.fixture(scope="module")

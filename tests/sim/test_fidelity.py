@@ -1,4 +1,4 @@
-"""The fidelity study (``python -m sim.bench --fidelity``): criterion, resumable cache, report."""
+"""The fidelity study (``python -m sim.studies.bench --fidelity``): criterion, resumable cache, report."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from sim import revde
-from sim.bench import main as bench_main
-from sim.fidelity import Candidate, Row, measure, passes, study
-from sim.model import LEGACY_PHYSICS
+from sim.learning import revde
+from sim.physics.model import LEGACY_PHYSICS
+from sim.studies.bench import main as bench_main
+from sim.studies.fidelity import Candidate, Row, measure, passes, study
 
 
 def _row(**changes) -> Row:
@@ -85,9 +85,9 @@ def test_a_small_study_runs_resumes_from_its_cache_and_reports(tmp_path):
 
 @pytest.mark.replay
 def test_the_full_study_resumes_from_the_committed_cache():
-    from sim.fidelity import CACHE_PATH, candidates
+    from sim.studies.fidelity import CACHE_PATH, candidates
 
-    assert CACHE_PATH.relative_to(Path(__file__).resolve().parents[2]).as_posix() == "docs/physics/fidelity.jsonl"
+    assert CACHE_PATH.relative_to(Path(__file__).resolve().parents[2]).as_posix() == "data/physics/fidelity.jsonl"
     labels = [c.label for c in candidates()]
     assert len(set(labels)) == len(labels)  # a label is part of each result's key
     assert labels[24:] == ["default, merged collision boxes", "default, unreachable pairs excluded",
@@ -96,7 +96,7 @@ def test_the_full_study_resumes_from_the_committed_cache():
 
 
 def test_the_cache_is_written_whole_sorted_and_through_a_rename(tmp_path):
-    from sim.fidelity import Cache
+    from sim.studies.fidelity import Cache
 
     path = tmp_path / "fidelity.jsonl"
     cache = Cache(path, write_interval_s=3600.0)
@@ -126,9 +126,9 @@ def test_a_cached_result_keeps_its_stamp_when_physics_fields_are_added():
     """The stamp of a result computed before the servo, latency, convex-collision and
     collision-geometry fields existed (this digest is in the study's cache) is unchanged while they keep the values that
     result ran with; a field set otherwise changes it."""
-    from sim.evaluator import SIM_PROTOCOL, Protocol
-    from sim.fidelity import _random_robots, _stamp
-    from sim.terrain import Terrain
+    from sim.physics.evaluator import SIM_PROTOCOL, Protocol
+    from sim.physics.terrain import Terrain
+    from sim.studies.fidelity import _random_robots, _stamp
 
     robot, _ = _random_robots(1, 0)[0]
     protocol = Protocol(60.0, SIM_PROTOCOL.targets)

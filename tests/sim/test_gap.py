@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from shared_cpg import PHYSICAL_TARGETS, load_robot, point_navigation_fitness, robot_sha256
-from sim import gap
-from sim.evaluator import PHYSICAL_PROTOCOL, evaluate
-from sim.terrain import Terrain
+from sim.physics.evaluator import PHYSICAL_PROTOCOL, evaluate
+from sim.physics.terrain import Terrain
+from sim.reality import gap
 
 ROOT = Path(__file__).resolve().parents[2]
 SNAKE = ROOT / "examples" / "snake.robot.json"
@@ -155,7 +155,7 @@ def test_runs_are_tied_to_robots_by_what_they_record_and_a_mismatch_is_one_line(
 
 
 def test_physics_option_shows_the_gap_before_and_after_side_by_side(tmp_path, capsys):
-    from sim.robot_physics import PhysicalParameters, save_physics, settings_with
+    from sim.physics.robot_physics import PhysicalParameters, save_physics, settings_with
 
     robot = load_robot(SNAKE)
     weak = PhysicalParameters(0.6, 5.0, 0.05, 0.6, 4.0, 2)

@@ -1,10 +1,10 @@
-"""``python -m sim.learner_compare``: same bodies, starts and seeds for every learner; resumable."""
+"""``python -m sim.studies.learner_compare``: same bodies, starts and seeds for every learner; resumable."""
 
 from __future__ import annotations
 
 import json
 
-from sim.learner_compare import main
+from sim.studies.learner_compare import main
 
 
 def test_learners_share_bodies_and_starts_and_a_rerun_skips_what_is_done(tmp_path, capsys):

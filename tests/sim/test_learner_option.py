@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import sqlite3
 
-from sim import storage
+from sim.evolution import storage
 from sim.evolve import main
 
 MICRO = ["--preset", "micro", "--seed", "3", "--no-export", "--no-plot", "--workers", "1"]

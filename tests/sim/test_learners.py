@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim import learners, revde
+from sim.learning import learners, revde
 
 
 def sphere(x: np.ndarray) -> np.ndarray:

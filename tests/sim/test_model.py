@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from shared_cpg import ModuleSpec, build_body, load_robot
-from sim.evaluator import Simulation
-from sim.model import (
+from sim.physics.evaluator import Simulation
+from sim.physics.model import (
     LEGACY_PHYSICS,
     SERVO_EFFORT_NM,
     SERVO_SPEED_RAD_S,
@@ -21,7 +21,7 @@ from sim.model import (
     build_model,
     build_spec,
 )
-from sim.terrain import Terrain
+from sim.physics.terrain import Terrain
 from tests.strategies import bodies
 
 VECTORS = Path(__file__).resolve().parents[1] / "vectors"
@@ -308,7 +308,7 @@ def test_a_coarser_height_field_keeps_every_other_sample():
 def test_torsional_and_rolling_friction_act_only_with_condim_4_or_6():
     """With condim 3 (the default) MuJoCo's contacts have sliding friction only: the torsional
     and rolling coefficients change nothing, bit for bit; with condim 6 they do."""
-    from sim.evaluator import Protocol, evaluate
+    from sim.physics.evaluator import Protocol, evaluate
 
     robot = vector_robot("spider")
     protocol = Protocol(3.0, ())

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 
 from shared_cpg import FACES, MAX_MODULES, BodyError, ModuleSpec, build_body, load_robot
-from sim.morphology import (
+from sim.genome.morphology import (
     DESCRIPTOR_NAMES,
     descriptor_distance,
     descriptor_vector,

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from shared_cpg import BrainParameters, Connection, RobotFileError, load_robot, robot_json, robot_to_dict
-from sim import parallel
-from sim.evaluator import BodyEvaluator, Protocol, evaluate
-from sim.parallel import Job, evaluate_brains, evaluate_jobs, evaluate_payload, evaluate_robots
-from sim.terrain import Terrain
+from sim.physics import parallel
+from sim.physics.evaluator import BodyEvaluator, Protocol, evaluate
+from sim.physics.parallel import Job, evaluate_brains, evaluate_jobs, evaluate_payload, evaluate_robots
+from sim.physics.terrain import Terrain
 
 VECTORS = Path(__file__).resolve().parents[1] / "vectors"
 SHORT = Protocol(2.0, ((1.0, -1.0), (0.0, -2.0)))

@@ -4,7 +4,7 @@ on any other with the pinned libraries (docs/reliability.md).
 
 The robot's controller used to go through BLAS (``@``) and NumPy's SIMD ``tanh``, whose results
 differ in the last bits by CPU; on rugged ground a simulation makes that a different run. It is
-now computed in a fixed order (:mod:`sim.exact`). Marked ``replay``: ``python3 dev.py replay``
+now computed in a fixed order (:mod:`sim.physics.exact`). Marked ``replay``: ``python3 dev.py replay``
 runs it again under OpenBLAS's generic kernels and NumPy's baseline dispatch.
 """
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from sim import storage
+from sim.evolution import storage
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -255,7 +255,7 @@ def test_a_corrupt_database_beside_good_ones_fails_the_report(micro_results, tmp
 
 
 def test_database_without_runs(tmp_path, capsys):
-    from sim import storage
+    from sim.evolution import storage
 
     storage.connect(tmp_path / "flat_0-darwinian.sqlite", create=True).close()
     assert report.main([str(tmp_path), "--quiet"]) == 2  # as sim.evolve leaves it before a run starts

@@ -13,11 +13,10 @@ import numpy as np
 import pytest
 
 from shared_cpg import SIM_TARGETS
-from sim import reproduction
-from sim.environments import ENVIRONMENTS, change_generations, terrain_schedule
 from sim.evolution import PRESETS
+from sim.evolution.environments import ENVIRONMENTS, change_generations, terrain_schedule
 from sim.evolve import main as evolve
-from sim.report import find_databases, load_experiments
+from sim.report import find_databases, load_experiments, reproduction
 
 STUDY, PAPER = PRESETS["study"], PRESETS["paper"]
 
@@ -164,7 +163,7 @@ def test_the_command_leaves_out_databases_without_a_generation_and_refuses_an_em
         "1",
     ]
     assert evolve([*args, "--out", str(tmp_path / "r")]) == 0
-    from sim import storage
+    from sim.evolution import storage
 
     storage.connect(tmp_path / "r" / "rugged_5-darwinian.sqlite", create=True).close()  # created, never started
     capsys.readouterr()
@@ -322,7 +321,7 @@ def test_bad_cells_are_refused_with_one_line_naming_the_file_and_field(tmp_path,
     capsys.readouterr()
     assert reproduction.main(["--cells", str(tmp_path / "cells"), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("python -m sim.reproduction: error: ")
+    assert len(err) == 1 and err[0].startswith("python -m sim.report.reproduction: error: ")
     assert str(tmp_path / "cells" / name) + ":" in err[0] and message in err[0]
     assert not (tmp_path / "out").exists()  # nothing written
 

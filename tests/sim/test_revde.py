@@ -7,7 +7,7 @@ import copy
 import numpy as np
 import pytest
 
-from sim import revde
+from sim.learning import revde
 
 
 def sphere(x: np.ndarray) -> np.ndarray:

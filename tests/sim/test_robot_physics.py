@@ -12,9 +12,9 @@ import pytest
 
 from shared_cpg import load_robot
 from sim import evaluate as evaluate_cli
-from sim.evaluator import PHYSICAL_PROTOCOL, BodyEvaluator, Protocol, evaluate
-from sim.model import PhysicsSettings, build_model
-from sim.robot_physics import (
+from sim.physics.evaluator import PHYSICAL_PROTOCOL, BodyEvaluator, Protocol, evaluate
+from sim.physics.model import PhysicsSettings, build_model
+from sim.physics.robot_physics import (
     DEFAULT,
     RANGES,
     PhysicalParameters,
@@ -28,7 +28,7 @@ from sim.robot_physics import (
     save_physics,
     settings_with,
 )
-from sim.terrain import FLAT
+from sim.physics.terrain import FLAT
 
 ROOT = Path(__file__).resolve().parents[2]
 SNAKE = ROOT / "examples" / "snake.robot.json"

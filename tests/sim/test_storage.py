@@ -7,7 +7,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from sim import storage
+from sim.evolution import storage
 
 
 def test_arrays_round_trip_exactly():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from shared_cpg import ModuleSpec, build_body
-from sim import terrain as terrain_module
-from sim.model import build_model
-from sim.terrain import FIELD_SAMPLES, FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, perlin, terrain_from_name
+from sim.physics import terrain as terrain_module
+from sim.physics.model import build_model
+from sim.physics.terrain import FIELD_SAMPLES, FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, perlin, terrain_from_name
 
 CORE_ONLY = build_body([ModuleSpec(0, "core")])
 

@@ -9,7 +9,7 @@ reached, so the fitness has no threshold to jump at and the gap measures the phy
 What this small version holds (the criterion in docs/physics.md, "Validation without hardware"):
 friction, torque, speed and latency recovered within ``TOLERANCES``, each verdict reported with its
 reason and every parameter reported identified with a 95 % interval that covers the hidden value, the
-objective (displacements in 1 s windows, ``sim.calibrate.WINDOW_S``) cut to under 30 % and the
+objective (displacements in 1 s windows, ``sim.reality.calibrate.WINDOW_S``) cut to under 30 % and the
 fitness gap by at least 70 %, or by as much as the hidden physics itself does where that is less
 (on these runs it is: the gecko's real runs, each a little different, score 0.080 where its run
 with the hidden physics scores 0.098, so the true physics removes only about 60 % of the gap). Fitted on the whole runs instead (``window_s=None``), the same
@@ -79,7 +79,7 @@ def test_fit_recovers_the_hidden_physics_and_closes_the_gap(reality):
 
 
 def test_runs_without_video_are_the_hidden_physics_exactly(tmp_path):
-    from sim.calibrate import Objective, run_groups
+    from sim.reality.calibrate import Objective, run_groups
     from tracking.twin.reality_bench import simulate_runs
 
     robot = load_robot(robot_file("spider"))
@@ -142,16 +142,19 @@ def test_another_seed_is_another_reality_and_a_resume_keeps_its_seed(tmp_path, c
 
 @pytest.mark.replay
 def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
-    """The seed-0 camera benchmark (docs/calibration/reality-video30), replayed from its stored
+    """The seed-0 camera benchmark (data/calibration/reality-video30), replayed from its stored
     evaluations: kd is outside 25 %, reported identified, with an interval that covers the hidden
     value and is wider than 25 %, so the amended criterion is met; each way it could fail makes it
     fail. The benchmark predates the refinement (--refine-budget 0 replays it as it was made)."""
+    import gzip
     import shutil
 
     from tracking.twin.reality_bench import criterion
 
     bench = tmp_path / "bench"
-    shutil.copytree(Path(__file__).resolve().parents[2] / "docs" / "calibration" / "reality-video30", bench)
+    shutil.copytree(Path(__file__).resolve().parents[2] / "data" / "calibration" / "reality-video30", bench)
+    store = bench / "evaluations-synchronized-window1.jsonl"
+    store.write_bytes(gzip.decompress(store.with_suffix(".jsonl.gz").read_bytes()))  # committed compressed
     robots = [load_robot(robot_file(name)) for name in ("spider", "gecko", "snake")]
     v = validate(robots, bench / "synchronized", budget=360, bootstrap=6, bootstrap_budget=40, align="none",
                  refine_budget=0, quiet=True, store=bench / "evaluations-synchronized-window1.jsonl")  # fmt: skip

@@ -234,7 +234,7 @@ def test_bad_option_values_are_one_line_exit_2(twin_run, tmp_path, capsys):
 
 def test_reality_gap_of_the_twin_is_close_to_zero(twin_run, tmp_path):
     """The twin's video is the simulation itself: tracked and simulated fitness must agree."""
-    from sim import gap
+    from sim.reality import gap
 
     from .conftest import ROBOT
 

@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     arena = default_arena(image_size=(w, h))
     if args.robot:
         from shared_cpg import RobotFileError, load_robot
-        from sim.terrain import Terrain
+        from sim.physics.terrain import Terrain
 
         try:
             robot = load_robot(args.robot)

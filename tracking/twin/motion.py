@@ -10,7 +10,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from shared_cpg import Robot
-    from sim.terrain import Terrain
+    from sim.physics.terrain import Terrain
 
 from shared_cpg.tracked_run import SAMPLE_HZ  # the scorer samples here: targets count at these instants
 
@@ -78,14 +78,14 @@ def simulated_poses(
 
     The brain runs closed loop as on the real robot: at every control tick theta is the heading
     error to the current target (SPEC 4), targets are taken in order once reached (SPEC 5) and
-    after the last one the robot keeps steering to it, as in ``sim.evaluator``. ``physics`` (a
-    :class:`sim.model.PhysicsSettings`; None = defaults) is the world simulated, including its
+    after the last one the robot keeps steering to it, as in ``sim.physics.evaluator``. ``physics`` (a
+    :class:`sim.physics.model.PhysicsSettings`; None = defaults) is the world simulated, including its
     control latency (the servos get each tick's targets ``latency_ticks`` ticks later).
     """
     from shared_cpg import PHYSICAL_TARGETS, Controller, heading_error
     from shared_cpg.fitness import REACH_RADIUS_M
-    from sim.evaluator import Simulation
-    from sim.terrain import Terrain
+    from sim.physics.evaluator import Simulation
+    from sim.physics.terrain import Terrain
 
     targets = list(PHYSICAL_TARGETS if targets is None else targets)
     sim = Simulation(robot, terrain=terrain or Terrain("flat"), physics=physics)

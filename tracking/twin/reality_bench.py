@@ -8,7 +8,7 @@ rendered as the overhead camera's video by the digital twin (:mod:`tracking.twin
 distortion, noise, blur, uneven light, the robot started at a random place and heading), its
 floor calibrated from the video (:mod:`tracking.floor_calibration`) and tracked by
 :func:`tracking.track.track_source` into ``tracking.track``'s files. Then
-:func:`sim.calibrate.calibrate` fits the parameters from those files alone, and
+:func:`sim.reality.calibrate.calibrate` fits the parameters from those files alone, and
 :mod:`sim.gap` compares the fitness gap before and after.
 
 It prints the hidden against the recovered parameters with the tolerances of
@@ -39,7 +39,9 @@ import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, output_folder, seed, workers
-from sim.calibrate import (
+from shared_cpg.protocol import PHYSICAL_PROTOCOL
+from sim.physics.robot_physics import NAMES, PhysicalParameters, settings_with
+from sim.reality.calibrate import (
     CONFIDENCE,
     LATENCY,
     WINDOW_S,
@@ -49,7 +51,6 @@ from sim.calibrate import (
     search_lines,
     uncertainty_text,
 )
-from sim.robot_physics import NAMES, PhysicalParameters, settings_with
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The reality: what the simulator does not know (defaults: friction 1.0, kp 5, kd 0.05,
@@ -206,7 +207,7 @@ def record_runs(
     *,
     hidden: PhysicalParameters = HIDDEN,
     runs: int = 10,
-    duration_s: float = 24.0,
+    duration_s: float = PHYSICAL_PROTOCOL.duration_s,
     targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
     fps: float = 30.0,
     image_size: tuple[int, int] = (1280, 720),
@@ -292,7 +293,7 @@ def simulate_runs(
     *,
     hidden: PhysicalParameters = HIDDEN,
     runs: int = 10,
-    duration_s: float = 24.0,
+    duration_s: float = PHYSICAL_PROTOCOL.duration_s,
     targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
     variation: float = RUN_VARIATION,
     seed: int = 0,
@@ -307,7 +308,7 @@ def simulate_runs(
 
     from shared_cpg import point_navigation_fitness, robot_sha256
     from shared_cpg.files import write_text_atomic
-    from sim.evaluator import Protocol, evaluate
+    from sim.physics.evaluator import Protocol, evaluate
 
     rng = np.random.default_rng(seed)
     physics = []
@@ -345,13 +346,13 @@ def simulate_runs(
 class Validation:
     """What the benchmark measured."""
 
-    calibration: object  # sim.calibrate.Calibration
+    calibration: object  # sim.reality.calibrate.Calibration
     within: dict[str, bool | None]  # None: not held to a tolerance (not identified)
-    before: list  # sim.gap.GapEntry per robot, default physics
+    before: list  # sim.reality.gap.GapEntry per robot, default physics
     after: list  # the same with the fitted physics
     gap_cut: float | None
     hidden_error_m: float = float("nan")  # the objective at the hidden physics
-    hidden: list = ()  # sim.gap.GapEntry per robot with the hidden physics (no run variation)
+    hidden: list = ()  # sim.reality.gap.GapEntry per robot with the hidden physics (no run variation)
     hidden_gap_cut: float | None = None  # what the hidden physics itself would remove
     covered: dict = None  # per identified parameter: the hidden value inside its 95 % interval
     resolved: dict = None  # per identified parameter: its 95 % interval within the tolerance
@@ -375,10 +376,10 @@ def validate(
     store: Path | None = None,
 ) -> Validation:
     """Calibrate from the tracked runs in ``runs_dir`` and compare with the hidden physics.
-    ``store``: the fit's evaluation store (:class:`sim.calibrate.Objective`): a fit interrupted
+    ``store``: the fit's evaluation store (:class:`sim.reality.calibrate.Objective`): a fit interrupted
     and started again replays what it had simulated."""
-    from sim.calibrate import ALIGNMENTS, Objective, calibrate, run_groups
-    from sim.gap import compare, gap_cut
+    from sim.reality.calibrate import ALIGNMENTS, Objective, calibrate, run_groups
+    from sim.reality.gap import compare, gap_cut
 
     groups = run_groups(robots, [runs_dir], ("flat",))
     c = calibrate(
@@ -422,7 +423,7 @@ def validate(
 
 
 def coverage(c, hidden: PhysicalParameters = HIDDEN) -> tuple[dict[str, bool | None], dict[str, bool | None]]:
-    """Per fitted parameter the fit reports identified: whether its :data:`sim.calibrate.CONFIDENCE`
+    """Per fitted parameter the fit reports identified: whether its :data:`sim.reality.calibrate.CONFIDENCE`
     interval covers the hidden value (the latency: whether the single tick it pins is the hidden
     one), and whether that interval lies within :data:`TOLERANCES` of the fitted value; None
     where not identified."""
@@ -533,7 +534,7 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
 
 def parse_slice(text: str) -> tuple[str, tuple[float, ...]] | str:
     """``NAME=V1,V2,...`` as (name, values), or a one-line problem."""
-    from sim.robot_physics import RANGES
+    from sim.physics.robot_physics import RANGES
 
     name, sep, values = text.partition("=")
     if not sep or name not in NAMES:
@@ -562,11 +563,11 @@ def slice_objective(
     executor=None,
     out: Path | None = None,
 ) -> list[str]:
-    """The fit's objective (:class:`sim.calibrate.Objective`) on the runs in ``runs_dir`` at each
+    """The fit's objective (:class:`sim.reality.calibrate.Objective`) on the runs in ``runs_dir`` at each
     of ``values`` of ``name``, the other parameters at the hidden ones: how sharply, and where, the
     runs hold that parameter. With ``out``: ``out.txt`` (the table), ``out.png`` (the curve, the
     hidden value marked) and ``out.jsonl`` (the evaluations, replayed when run again)."""
-    from sim.calibrate import ALIGNMENTS, Objective, run_groups
+    from sim.reality.calibrate import ALIGNMENTS, Objective, run_groups
 
     groups = run_groups(robots, [runs_dir], ("flat",))
     store = None if out is None else out.with_suffix(".jsonl")
@@ -599,7 +600,7 @@ def _slice_plot(path: Path, name, values, errors, per_group, groups, hidden_valu
     import matplotlib.pyplot as plt
 
     from shared_cpg.files import write_bytes_atomic
-    from sim.gap import figure_png
+    from sim.reality.gap import figure_png
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for k, g in enumerate(groups):
@@ -632,7 +633,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), help="example robots (default: %(default)s)")
     parser.add_argument("--runs", type=integer(1, 1000), default=10, help="tracked runs per robot (default 10)")
     parser.add_argument(
-        "--duration", type=number(1.0, 600.0), default=24.0, help="seconds per run (default 24, SPEC 9)"
+        "--duration",
+        type=number(1.0, 600.0),
+        default=PHYSICAL_PROTOCOL.duration_s,
+        help=f"seconds per run (default {PHYSICAL_PROTOCOL.duration_s:g}, SPEC 9)",
     )
     parser.add_argument("--fps", type=number(1.0, 120.0), default=15.0, help="video frame rate (default 15)")
     parser.add_argument(
@@ -715,8 +719,8 @@ def main(argv: list[str] | None = None) -> int:
     import json
 
     from shared_cpg.files import write_json_atomic, write_text_atomic
-    from sim.parallel import process_pool
-    from sim.robot_physics import PhysicsFile, save_physics
+    from sim.physics.parallel import process_pool
+    from sim.physics.robot_physics import PhysicsFile, save_physics
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

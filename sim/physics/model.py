@@ -1,0 +1,607 @@
+"""The MuJoCo model of a robot on a terrain, built directly with :class:`mujoco.MjSpec`.
+
+No XML text and no URDF: each module of a :class:`shared_cpg.Body` becomes MuJoCo bodies and
+box geoms with the sizes and masses of SPEC 1, placed along the body tree (docs/physics.md has
+the metric layout). What the compiled model guarantees, and the tests check:
+
+* total mass = 0.250 kg (core) + 0.030 kg per brick + 0.089 kg per hinge (frame 0.011 on the
+  parent side; servo 0.058 and plate 0.020 on the moving side), inertias from the boxes;
+* every hinge is a joint limited to +-1.047 rad with armature 0.002, driven by a position
+  servo modelled as MuJoCo's ``dcmotor`` actuator: PD gains kp = 5.0 N m/rad, kd = 0.05 N m s/rad,
+  a stall torque of 0.948 N m (the force range) and a no-load speed of 6.34 rad/s (the
+  torque-speed line of a DC motor: the motor cannot drive its joint faster than that);
+* every geom carries the friction of :class:`PhysicsSettings`;
+* the core, body ``"core"``, has a free joint; the robot spawns upright, facing world +x, with
+  its lowest point exactly on the ground (no penetration, no drop).
+
+The joint targets go into ``data.ctrl`` in the hinge order of :attr:`shared_cpg.Body.hinges`:
+actuator ``k`` drives hinge ``k``. Joints are numbered in MuJoCo's body-tree order (depth
+first), which is not always the hinge order (it differs for ``examples/gecko``, ``gecko3d`` and
+``stilts``): read a hinge's joint by its name, ``model.joint("hinge_<module id>")``, or through
+its actuator (``data.actuator_length[k]``, ``data.actuator_velocity[k]``), never by index.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from shared_cpg import BRICK, CORE, HINGE, JOINT_RANGE_RAD, Body, PlacedModule
+from sim.physics.collision import merge_collision_boxes, self_contact_pairs
+from sim.physics.terrain import FIELD_SIZE_M, MAX_HEIGHT_M, Terrain, heights, max_height_under
+
+# --- SPEC 1 module geometry (m) and masses (kg) ---
+CORE_SIZE_M = (0.089, 0.089, 0.0603)
+CORE_MASS_KG = 0.250
+BRICK_SIZE_M = (0.0629, 0.0629, 0.0603)
+BRICK_MASS_KG = 0.030
+HINGE_FRAME_SIZE_M = (0.018, 0.053, 0.0166)
+HINGE_FRAME_MASS_KG = 0.011
+HINGE_SERVO_SIZE_M = (0.0583, 0.0512, 0.020)
+HINGE_SERVO_MASS_KG = 0.058
+HINGE_PLATE_SIZE_M = (0.002, 0.053, 0.053)
+HINGE_PLATE_MASS_KG = 0.020
+MODULE_MASS_KG = {
+    CORE: CORE_MASS_KG,
+    BRICK: BRICK_MASS_KG,
+    HINGE: HINGE_FRAME_MASS_KG + HINGE_SERVO_MASS_KG + HINGE_PLATE_MASS_KG,
+}
+
+# --- SPEC 1 servo ---
+SERVO_KP = 5.0
+SERVO_KV = 0.05
+SERVO_ARMATURE = 0.002
+SERVO_EFFORT_NM = 0.948
+SERVO_SPEED_RAD_S = 6.34
+#: Nominal supply voltage of the servo's motor model. Only the ratios matter: with the stall
+#: torque and no-load speed fixed, any voltage gives the same torque-speed line.
+SERVO_VOLTAGE_V = 6.0
+
+#: Visual-only target cubes (SPEC 9: a red cube the robot's camera looks for).
+TARGET_SIZE_M = 0.1
+TARGET_RGBA = (0.9, 0.05, 0.05, 1.0)
+ARENA_SIZE_M = 10.0
+#: Depth of the plane below a height field's zero level (rugged terrain).
+PLANE_BELOW_FIELD_M = 0.005
+
+_INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
+
+
+_SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG, "pgs": mujoco.mjtSolver.mjSOL_PGS}
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_CONDIMS = (1, 3, 4, 6)
+
+
+@dataclass(frozen=True)
+class ServoModel:
+    """The position servo's numbers (SPEC 1 by default; ``sim.calibrate`` fits them to a robot).
+
+    Attributes:
+        kp, kd: PD gains of the on-board controller (N m / rad, N m s / rad).
+        effort_nm: stall torque (the force range).
+        speed_rad_s: no-load speed (the end of the DC motor's torque-speed line).
+    """
+
+    kp: float = SERVO_KP
+    kd: float = SERVO_KV
+    effort_nm: float = SERVO_EFFORT_NM
+    speed_rad_s: float = SERVO_SPEED_RAD_S
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """How MuJoCo integrates the world. The defaults come from the fidelity study
+    (``python -m sim.studies.bench --fidelity``, docs/physics.md): the fastest settings that rank robots,
+    and the candidates of a RevDE iteration, as the pre-issue-13 default (:data:`LEGACY_PHYSICS`,
+    implicitfast 1 ms, itself chosen by ``--convergence``) does: 2 ms on rugged ground, 2.5 ms on
+    flat ground, constraint islands off, hinge frames without contacts. (Stage 1 of the study chose
+    1 ms on rugged ground, :data:`STAGE1_PHYSICS`; its stage 5, every row rerun on an idle machine
+    under the pinned MuJoCo 4.1.0, found 2 ms passing there.)
+
+    Attributes:
+        timestep_s: physics step.
+        integrator: one of ``euler``, ``rk4``, ``implicit``, ``implicitfast``.
+        friction: (sliding, torsional, rolling) coefficients on every geom.
+        iterations: constraint solver iterations.
+        ls_iterations: line-search iterations of the solver.
+        solver: ``newton``, ``cg`` or ``pgs``.
+        tolerance: the solver's convergence tolerance.
+        cone: friction cones, ``pyramidal`` or ``elliptic``.
+        condim: contact dimensionality: 3 (sliding friction), 4 (+ torsional), 6 (+ rolling);
+            1 is frictionless.
+        islands: MuJoCo's constraint island discovery (off: one island per step).
+        hinge_frame_contacts: the hinge frames (the small boxes on the parent side of each
+            hinge) collide; off, they are only mass.
+        self_contacts: robot parts collide with each other; off, they collide with the ground only.
+        terrain_stride: the rugged height field keeps every ``terrain_stride``-th sample (1 =
+            SPEC 6's 80 x 80; 2 = 40 x 40, a coarser terrain, not SPEC 6's).
+        ccd_tolerance: the convex-collision solver's tolerance (m; MuJoCo's ``ccd_tolerance``,
+            default 1e-6). It is what the height field's narrow phase runs: each box against
+            the terrain's triangular prisms.
+        ccd_iterations: the convex-collision solver's iteration limit (MuJoCo's
+            ``ccd_iterations``, default 35).
+        nativeccd: MuJoCo's native GJK/EPA convex collision (its default); off, the legacy
+            libccd (MPR) pipeline.
+        flat_timestep_s: the physics step on flat ground, where the fidelity study found a
+            longer step ranks robots as the short one does; None = ``timestep_s``. Every
+            consumer resolves it through :meth:`for_terrain`.
+        servo: the servo model of every hinge.
+        latency_ticks: control ticks between reading the pose and the servos receiving the
+            targets computed from it (``sim.physics.evaluator``; 0 = the same tick).
+        merged_collision_boxes: the colliding boxes of one rigid group collide as fewer boxes
+            where their union is a box (bricks welded side by side); masses, inertias and the
+            collision shape are unchanged (:mod:`sim.physics.collision`).
+        exclude_unreachable_pairs: robot body pairs proven never to touch (for every joint
+            angle in range) are excluded from collision detection (:mod:`sim.physics.collision`).
+    """
+
+    timestep_s: float = 0.002
+    integrator: str = "implicitfast"
+    friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
+    iterations: int = 50
+    ls_iterations: int = 20
+    solver: str = "newton"
+    tolerance: float = 1e-8
+    cone: str = "pyramidal"
+    condim: int = 3
+    islands: bool = False
+    hinge_frame_contacts: bool = False
+    self_contacts: bool = True
+    terrain_stride: int = 1
+    ccd_tolerance: float = 1e-6
+    ccd_iterations: int = 35
+    nativeccd: bool = True
+    flat_timestep_s: float | None = 0.0025
+    servo: ServoModel = ServoModel()
+    latency_ticks: int = 0
+    merged_collision_boxes: bool = False
+    exclude_unreachable_pairs: bool = False
+
+    def for_terrain(self, kind: str) -> PhysicsSettings:
+        """The settings one evaluation on terrain ``kind`` runs with (``flat_timestep_s``
+        resolved: the result's ``timestep_s`` is the step used, its ``flat_timestep_s`` None)."""
+        if self.flat_timestep_s is None:
+            return self
+        if kind == "flat":
+            return dataclasses.replace(self, timestep_s=self.flat_timestep_s, flat_timestep_s=None)
+        return dataclasses.replace(self, flat_timestep_s=None)
+
+    def __post_init__(self) -> None:
+        if self.integrator not in _INTEGRATORS:
+            raise ValueError(f"integrator: expected one of {', '.join(_INTEGRATORS)}, got {self.integrator!r}")
+        if not self.timestep_s > 0:
+            raise ValueError(f"timestep_s: expected a positive number, got {self.timestep_s!r}")
+        if self.solver not in _SOLVERS:
+            raise ValueError(f"solver: expected one of {', '.join(_SOLVERS)}, got {self.solver!r}")
+        if self.cone not in _CONES:
+            raise ValueError(f"cone: expected one of {', '.join(_CONES)}, got {self.cone!r}")
+        if self.condim not in _CONDIMS:
+            raise ValueError(f"condim: expected one of {', '.join(map(str, _CONDIMS))}, got {self.condim!r}")
+        if not self.tolerance >= 0:
+            raise ValueError(f"tolerance: expected a number >= 0, got {self.tolerance!r}")
+        if self.flat_timestep_s is not None and not self.flat_timestep_s > 0:
+            raise ValueError(f"flat_timestep_s: expected a positive number or None, got {self.flat_timestep_s!r}")
+        if not self.ccd_tolerance > 0:
+            raise ValueError(f"ccd_tolerance: expected a positive number, got {self.ccd_tolerance!r}")
+        if isinstance(self.ccd_iterations, bool) or not isinstance(self.ccd_iterations, int) or self.ccd_iterations < 1:
+            raise ValueError(f"ccd_iterations: expected a whole number >= 1, got {self.ccd_iterations!r}")
+        if not (isinstance(self.terrain_stride, int) and 1 <= self.terrain_stride <= 8):
+            raise ValueError(f"terrain_stride: expected a whole number 1..8, got {self.terrain_stride!r}")
+        for name in ("merged_collision_boxes", "exclude_unreachable_pairs"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
+        if isinstance(self.latency_ticks, bool) or not isinstance(self.latency_ticks, int) or self.latency_ticks < 0:
+            raise ValueError(f"latency_ticks: expected a whole number of ticks >= 0, got {self.latency_ticks!r}")
+
+
+#: The settings of every evaluation before issue 13 (and of every database that does not record
+#: its physics): implicitfast 1 ms, Newton 50 / 20, pyramidal cones, condim 3, all parts collide.
+LEGACY_PHYSICS = PhysicsSettings(
+    timestep_s=0.001,
+    integrator="implicitfast",
+    friction=(1.0, 0.005, 0.0001),
+    iterations=50,
+    ls_iterations=20,
+    solver="newton",
+    tolerance=1e-8,
+    cone="pyramidal",
+    condim=3,
+    islands=True,
+    hinge_frame_contacts=True,
+    self_contacts=True,
+    terrain_stride=1,
+    ccd_tolerance=1e-6,
+    ccd_iterations=35,
+    nativeccd=True,
+    flat_timestep_s=None,
+    merged_collision_boxes=False,
+    exclude_unreachable_pairs=False,
+)
+
+#: The default of the fidelity study's stage-1 decision (14-23 December 2026), with which the
+#: reproduction study (docs/reproduction) and the figures before stage 5 were made: rugged 1 ms,
+#: flat 2.5 ms, islands off, hinge frames without contacts.
+STAGE1_PHYSICS = dataclasses.replace(LEGACY_PHYSICS, islands=False, hinge_frame_contacts=False, flat_timestep_s=0.0025)
+
+
+@dataclass(frozen=True)
+class _Box:
+    name: str
+    centre: tuple[float, float, float]  # in the MuJoCo body's frame
+    size: tuple[float, float, float]  # full edge lengths
+    mass_kg: float
+    rgba: tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class ModuleLayout:
+    """Where a module's parts sit, in the module's own frame (x away from the parent, origin
+    at the attachment point on the parent's face; for the core, its centre).
+
+    Attributes:
+        fixed: boxes rigidly attached on the parent side.
+        moving: boxes behind the hinge joint (hinges only), in the frame of the moving body,
+            whose origin is ``joint_at`` in the module frame.
+        faces: attachment point of each child face, in the frame of the body that carries it
+            (the moving body for a hinge).
+    """
+
+    fixed: tuple[_Box, ...]
+    moving: tuple[_Box, ...] = ()
+    joint_at: tuple[float, float, float] | None = None
+    faces: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+
+
+_CORE_RGBA = (0.95, 0.85, 0.2, 1.0)
+_BRICK_RGBA = (0.2, 0.45, 0.9, 1.0)
+_FRAME_RGBA = (0.6, 0.6, 0.6, 1.0)
+_SERVO_RGBA = (0.15, 0.15, 0.15, 1.0)
+_PLATE_RGBA = (0.9, 0.5, 0.1, 1.0)
+
+
+def module_layout(module_type: str) -> ModuleLayout:
+    """The metric layout of one module type (docs/physics.md draws it)."""
+    if module_type == CORE:
+        hx, hy, _ = (s / 2 for s in CORE_SIZE_M)
+        return ModuleLayout(
+            fixed=(_Box("core", (0.0, 0.0, 0.0), CORE_SIZE_M, CORE_MASS_KG, _CORE_RGBA),),
+            faces={"front": (hx, 0.0, 0.0), "back": (-hx, 0.0, 0.0), "left": (0.0, hy, 0.0), "right": (0.0, -hy, 0.0)},
+        )
+    if module_type == BRICK:
+        lx, ly, _ = BRICK_SIZE_M
+        return ModuleLayout(
+            fixed=(_Box("brick", (lx / 2, 0.0, 0.0), BRICK_SIZE_M, BRICK_MASS_KG, _BRICK_RGBA),),
+            faces={"front": (lx, 0.0, 0.0), "left": (lx / 2, ly / 2, 0.0), "right": (lx / 2, -ly / 2, 0.0)},
+        )
+    if module_type == HINGE:
+        frame_x = HINGE_FRAME_SIZE_M[0]
+        servo_x = HINGE_SERVO_SIZE_M[0]
+        plate_x = HINGE_PLATE_SIZE_M[0]
+        return ModuleLayout(
+            fixed=(_Box("frame", (frame_x / 2, 0.0, 0.0), HINGE_FRAME_SIZE_M, HINGE_FRAME_MASS_KG, _FRAME_RGBA),),
+            moving=(
+                _Box("servo", (servo_x / 2, 0.0, 0.0), HINGE_SERVO_SIZE_M, HINGE_SERVO_MASS_KG, _SERVO_RGBA),
+                _Box("plate", (servo_x + plate_x / 2, 0.0, 0.0), HINGE_PLATE_SIZE_M, HINGE_PLATE_MASS_KG, _PLATE_RGBA),
+            ),
+            joint_at=(frame_x, 0.0, 0.0),
+            faces={"front": (servo_x + plate_x, 0.0, 0.0)},
+        )
+    raise ValueError(f"module type: expected core, brick or hinge, got {module_type!r}")
+
+
+def body_mass_kg(body: Body) -> float:
+    """Sum of the SPEC 1 module masses of a body."""
+    return float(sum(MODULE_MASS_KG[m.type] for m in body.modules))
+
+
+def _quat(rotation: np.ndarray) -> list[float]:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
+    return quat.tolist()
+
+
+def _relative_rotation(parent: PlacedModule, child: PlacedModule) -> np.ndarray:
+    return np.asarray(parent.orientation, dtype=np.float64).T @ np.asarray(child.orientation, dtype=np.float64)
+
+
+@dataclass
+class _Placed:
+    """A MuJoCo body being built, with its world pose in the spawn configuration."""
+
+    spec_body: mujoco.MjsBody
+    rotation: np.ndarray
+    position: np.ndarray
+
+
+def build_spec(
+    body: Body,
+    *,
+    terrain: Terrain,
+    physics: PhysicsSettings = PhysicsSettings(),
+    targets: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (),
+) -> mujoco.MjSpec:
+    """The robot on its terrain, as an editable spec (add cameras or textures, then compile).
+
+    Args:
+        body: the placed body tree.
+        terrain: flat or rugged ground.
+        physics: timestep, integrator, friction.
+        targets: (x, y) of red visual-only cubes (no collisions, no mass).
+
+    Returns:
+        A spec whose core body is named ``"core"``; hinge ``k`` (hinge order) has joint and
+        actuator ``"hinge_<module id>"``, the actuator at index ``k`` (the joint's index follows
+        the body tree, not the hinge order).
+    """
+    physics = physics.for_terrain(terrain.kind)
+    spec = mujoco.MjSpec()
+    spec.modelname = "robot"
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    spec.option.timestep = physics.timestep_s
+    spec.option.integrator = _INTEGRATORS[physics.integrator]
+    spec.option.iterations = physics.iterations
+    spec.option.ls_iterations = physics.ls_iterations
+    spec.option.solver = _SOLVERS[physics.solver]
+    spec.option.tolerance = physics.tolerance
+    spec.option.cone = _CONES[physics.cone]
+    spec.option.ccd_tolerance = physics.ccd_tolerance
+    spec.option.ccd_iterations = physics.ccd_iterations
+    if not physics.nativeccd:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_NATIVECCD)
+    if not physics.islands:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    # The midphase (bounding-volume tree) only prunes collision pairs; for a 10-module robot it
+    # costs more than it saves (3-8 % of an evaluation) and results are identical without it.
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    friction = list(physics.friction)
+
+    _add_ground(spec, terrain, friction, physics.terrain_stride)
+    for i, target in enumerate(targets):
+        spec.worldbody.add_geom(
+            name=f"target_{i + 1}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[TARGET_SIZE_M / 2] * 3,
+            pos=[float(target[0]), float(target[1]), max_height_under_point(terrain, target) + TARGET_SIZE_M / 2],
+            rgba=list(TARGET_RGBA),
+            contype=0,
+            conaffinity=0,
+            mass=0.0,
+            group=1,
+        )
+    spec.worldbody.add_light(
+        name="sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7], castshadow=False
+    )  # software GL renders shadows ~5x slower
+
+    boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world centre and world half-extents at spawn
+    core = body.core
+    core_body = spec.worldbody.add_body(name="core")
+    core_body.add_freejoint(name="root")
+    placed: dict[int, _Placed] = {core.id: _Placed(core_body, np.eye(3), np.zeros(3))}
+    _add_boxes(core_body, module_layout(CORE).fixed, f"m{core.id}", friction, placed[core.id], boxes)
+
+    for module in body.modules[1:]:
+        parent = body.module(module.parent)
+        carrier = placed[parent.id]
+        layout = module_layout(module.type)
+        face_at = np.asarray(module_layout(parent.type).faces[module.face])
+        relative = _relative_rotation(parent, module)
+        name = f"m{module.id}"
+        frame = _Placed(
+            carrier.spec_body.add_body(
+                name=name if module.type != HINGE else f"{name}_frame", pos=face_at.tolist(), quat=_quat(relative)
+            ),
+            carrier.rotation @ relative,
+            carrier.position + carrier.rotation @ face_at,
+        )
+        _add_boxes(frame.spec_body, layout.fixed, name, friction, frame, boxes)
+        if module.type != HINGE:
+            placed[module.id] = frame
+            continue
+        joint_at = np.asarray(layout.joint_at)
+        moving = _Placed(
+            frame.spec_body.add_body(name=f"hinge_{module.id}", pos=joint_at.tolist()),
+            frame.rotation,
+            frame.position + frame.rotation @ joint_at,
+        )
+        moving.spec_body.add_joint(
+            name=f"hinge_{module.id}",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0.0, 1.0, 0.0],
+            range=[-JOINT_RANGE_RAD, JOINT_RANGE_RAD],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            armature=SERVO_ARMATURE,
+        )
+        _add_boxes(moving.spec_body, layout.moving, name, friction, moving, boxes)
+        # Frame and servo touch at the joint. MuJoCo filters parent-child contacts anyway, except
+        # under a body welded to the world (a caller may weld the core), so exclude them outright.
+        spec.add_exclude(bodyname1=f"{name}_frame", bodyname2=f"hinge_{module.id}")
+        placed[module.id] = moving
+
+    for module in body.hinges:
+        _add_servo(spec, f"hinge_{module.id}", physics.servo)
+    _set_contacts(spec, physics)
+    if physics.merged_collision_boxes:
+        merge_collision_boxes(spec)
+    if physics.exclude_unreachable_pairs:
+        for body1, body2 in _unreachable_pairs(
+            body, physics.hinge_frame_contacts, physics.self_contacts, physics.merged_collision_boxes
+        ):
+            spec.add_exclude(bodyname1=body1, bodyname2=body2)
+
+    core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
+    if terrain.kind != "flat":
+        core_body.pos = [0.0, 0.0, core_body.pos[2] - _terrain_clearance(spec)]
+    return spec
+
+
+@functools.lru_cache(maxsize=256)
+def _unreachable_pairs(
+    body: Body, hinge_frame_contacts: bool, self_contacts: bool, merged_collision_boxes: bool
+) -> tuple[tuple[str, str], ...]:
+    """The body pairs :func:`sim.physics.collision.self_contact_pairs` proves never touch (the robot's
+    geometry alone decides it, so it is computed once per body on flat ground)."""
+    robot_only = dataclasses.replace(
+        PhysicsSettings(),
+        hinge_frame_contacts=hinge_frame_contacts,
+        self_contacts=self_contacts,
+        merged_collision_boxes=merged_collision_boxes,
+    )
+    model = build_spec(body, terrain=Terrain("flat"), physics=robot_only).compile()
+    return tuple((v.body1, v.body2) for v in self_contact_pairs(model) if v.verdict == "unreachable")
+
+
+def max_height_under_point(terrain: Terrain, point: tuple[float, float]) -> float:
+    half = TARGET_SIZE_M / 2
+    x, y = float(point[0]), float(point[1])
+    return max_height_under(terrain, (x - half, x + half), (y - half, y + half))
+
+
+def _set_contacts(spec: mujoco.MjSpec, physics: PhysicsSettings) -> None:
+    """Contact dimensionality and which robot parts collide (:class:`PhysicsSettings`)."""
+    for geom in spec.geoms:
+        if geom.contype == 0 and geom.conaffinity == 0:
+            continue  # visual only (target cubes)
+        geom.condim = physics.condim
+        if not geom.name.startswith("m"):
+            continue  # the ground
+        if not physics.hinge_frame_contacts and geom.name.endswith("_frame"):
+            geom.contype, geom.conaffinity = 0, 0
+        elif not physics.self_contacts:
+            geom.contype = 0  # still collides with the ground (contype 1, conaffinity 1)
+
+
+def _add_ground(spec: mujoco.MjSpec, terrain: Terrain, friction: list[float], stride: int = 1) -> None:
+    texture = spec.add_texture(
+        name="floor",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.82, 0.82, 0.8],
+        rgb2=[0.62, 0.64, 0.66],
+        width=64,
+        height=64,
+    )
+    material = spec.add_material(name="floor", texrepeat=[ARENA_SIZE_M * 2, ARENA_SIZE_M * 2], texuniform=False)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture.name
+    field = heights(terrain)
+    if field is not None and stride > 1:
+        field = field[::stride, ::stride]
+    # Under a height field the plane sits a little lower, so the two never touch the robot at
+    # once in the grooves (height 0) and do not z-fight in pictures.
+    spec.worldbody.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[ARENA_SIZE_M / 2, ARENA_SIZE_M / 2, 0.05],
+        pos=[0.0, 0.0, 0.0 if field is None else -PLANE_BELOW_FIELD_M],
+        friction=friction,
+        material="floor",
+    )
+    if field is None:
+        return
+    half = FIELD_SIZE_M / 2
+    spec.add_hfield(
+        name="terrain",
+        size=[half, half, MAX_HEIGHT_M, 0.05],
+        nrow=field.shape[0],
+        ncol=field.shape[1],
+        userdata=(field / MAX_HEIGHT_M).ravel().tolist(),
+    )
+    spec.add_material(name="terrain", rgba=[0.55, 0.5, 0.42, 1.0], specular=0.0, shininess=0.0, reflectance=0.0)
+    spec.worldbody.add_geom(
+        name="terrain",
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname="terrain",
+        friction=friction,
+        material="terrain",
+    )
+
+
+def _add_boxes(
+    spec_body: mujoco.MjsBody,
+    parts: tuple[_Box, ...],
+    prefix: str,
+    friction: list[float],
+    placed: _Placed,
+    boxes: list[tuple[np.ndarray, np.ndarray]],
+) -> None:
+    for part in parts:
+        spec_body.add_geom(
+            name=f"{prefix}_{part.name}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[s / 2 for s in part.size],
+            pos=list(part.centre),
+            mass=part.mass_kg,
+            friction=friction,
+            rgba=list(part.rgba),
+        )
+        centre = placed.position + placed.rotation @ np.asarray(part.centre)
+        half = np.abs(placed.rotation) @ (np.asarray(part.size) / 2)
+        boxes.append((centre, half))
+
+
+def _add_servo(spec: mujoco.MjSpec, joint: str, servo: ServoModel) -> None:
+    actuator = spec.add_actuator(name=joint, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    # A position-commanded DC motor: tau = kp (target - q) - kd qdot, delivered until the drive
+    # voltage saturates, which bounds the torque by stall * (1 - qdot / no_load_speed).
+    actuator.set_to_dcmotor(
+        motorconst=[0.0, 0.0],
+        resistance=0.0,
+        nominal=[SERVO_VOLTAGE_V, servo.effort_nm, servo.speed_rad_s],
+        saturation=[servo.effort_nm, 0.0, 0.0],
+        controller=[servo.kp, 0.0, servo.kd, 0.0, 0.0, SERVO_VOLTAGE_V],
+        ctrlspec=int(mujoco.mjtCtrlInput.mjINPUT_POS),
+    )
+    actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    actuator.ctrlrange = [-JOINT_RANGE_RAD, JOINT_RANGE_RAD]
+
+
+def _spawn_lift(boxes: list[tuple[np.ndarray, np.ndarray]], terrain: Terrain) -> float:
+    """Height of the core centre that puts the robot's lowest point on the ground.
+
+    On the rugged terrain each box is held above the highest ground under its footprint, so
+    the robot rests on the tallest bumps beneath it without penetrating any.
+    """
+    lift = -np.inf
+    for centre, half in boxes:
+        lo, hi = centre - half, centre + half
+        ground = max_height_under(terrain, (lo[0], hi[0]), (lo[1], hi[1]))
+        lift = max(lift, ground - lo[2])
+    return float(lift)
+
+
+def _terrain_clearance(spec: mujoco.MjSpec) -> float:
+    """Smallest gap (m) between the robot and the height field, measured by MuJoCo itself.
+
+    :func:`_spawn_lift` bounds the height field by its samples, which can leave the robot a few
+    millimetres above the triangulated surface; a probe compile with a wide contact margin on the
+    terrain reports the true distances, and lowering the robot by the smallest one makes it rest
+    on the surface.
+    """
+    probe = spec.copy()
+    probe.geom("terrain").margin = 2 * MAX_HEIGHT_M
+    model = probe.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    terrain_id = model.geom("terrain").id
+    gaps = [c.dist for c in data.contact[: data.ncon] if terrain_id in (c.geom1, c.geom2)]
+    return min(gaps) if gaps else 0.0
+
+
+def build_model(
+    body: Body,
+    *,
+    terrain: Terrain,
+    physics: PhysicsSettings = PhysicsSettings(),
+    targets: tuple[tuple[float, float], ...] | list[tuple[float, float]] = (),
+) -> mujoco.MjModel:
+    """Compile :func:`build_spec`."""
+    return build_spec(body, terrain=terrain, physics=physics, targets=targets).compile()
