@@ -35,9 +35,14 @@ its rewards. A body without hinges has nothing to learn: it is evaluated once an
 stands for every assessment of its budget.
 
 The package, one job per module: :mod:`~sim.evolution.config` (the configuration and presets),
+:mod:`~sim.evolution.environments` (the six environments and their schedules),
 :mod:`~sim.evolution.streams` (the random streams), :mod:`~sim.evolution.learning` (lock-step
-RevDE), :mod:`~sim.evolution.variation` (selection and variation) and :mod:`~sim.evolution.loop`
-(:class:`Run`); every SQL statement is in :mod:`sim.evolution.storage`.
+RevDE), :mod:`~sim.evolution.variation` (selection and variation),
+:mod:`~sim.evolution.inheritance` (Lamarckian and Darwinian as one strategy object each),
+:mod:`~sim.evolution.step` (one generation as ``ask`` and ``tell`` on plain state, returning a
+record), :mod:`~sim.evolution.records` (a record as database rows) and
+:mod:`~sim.evolution.loop` (:class:`Run`: ask, learn, tell, store, resume); every SQL statement
+is in :mod:`~sim.evolution.storage`.
 """
 
 from sim.evolution.config import (

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sqlite3
 import time
@@ -10,26 +9,19 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
 
 import numpy as np
 
-from shared_cpg import BrainParameters, Robot, robot_to_dict
-from sim.evolution import storage
+from sim.evolution import records, step, storage
 from sim.evolution.config import SYSTEMS, EvolutionConfig, config_to_dict, normalised_config
 from sim.evolution.environments import environment, terrain_schedule
-from sim.evolution.learning import LearningJob, LearningOutcome, learn_all
-from sim.evolution.streams import INIT, PHYSICS, RELEARN, RELEARN_PHYSICS, SELECT, child_streams, stream
-from sim.evolution.variation import Individual, make_child_genotypes, select_parents, select_survivors
+from sim.evolution.inheritance import inheritance
+from sim.evolution.learning import learn_all
+from sim.evolution.variation import Individual
 from sim.genome import brain_genotype as bg
 from sim.genome.body_genotype import (
-    develop,
     genotype_from_dict,
-    genotype_to_dict,
-    random_body_genotype,
 )
-from sim.genome.morphology import descriptors
-from sim.physics.evaluator import EvaluationResult
 from sim.physics.robot_physics import Randomization
 from sim.physics.terrain import Terrain
 
@@ -48,19 +40,6 @@ class GenerationReport:
     elapsed_s: float
     best_fitness: float
     mean_fitness: float
-
-
-def _robot_json(outcome: LearningOutcome, *, name: str, control_hz: float, meta: dict[str, Any]) -> str:
-    body = develop(outcome.job.body_genotype)
-    slots = bg.gene_slots(body)
-    brain = bg.brain_parameters(slots, outcome.best_vector) if slots.size else BrainParameters((), ())
-    robot = Robot(id=name, body=body, brain=brain, control_hz=control_hz, meta=meta)
-    return json.dumps(robot_to_dict(robot), sort_keys=False)
-
-
-def _learned_genotype(outcome: LearningOutcome) -> np.ndarray:
-    slots = bg.gene_slots(develop(outcome.job.body_genotype))
-    return bg.inverse(outcome.job.start_genotype, slots, outcome.best_vector)
 
 
 def check_resumable(
@@ -109,6 +88,9 @@ class Run:
         self.randomization = randomization
         self.schedule = terrain_schedule(env, config.generations)
         self.terrains = {kind: Terrain(kind, seed=config.terrain_seed) for kind in set(self.schedule)}
+        self.context = step.RunContext(
+            seed, env, run_id, config, tuple(self.schedule), inheritance(system), randomization is not None
+        )
 
     # -- state ------------------------------------------------------------------------------
 
@@ -151,10 +133,8 @@ class Run:
         for p in storage.population(self.db, self.run_id, generation):
             r = storage.robot_genotypes(self.db, self.run_id, p["robot_id"])
             inherited = storage.decode_array(r["brain_inherited"], bg.SHAPE)
-            if self.system == "lamarckian":
-                heritable = storage.learned_brain(self.db, self.run_id, p["robot_id"], before_generation=generation + 1)
-            else:
-                heritable = inherited
+            learned = storage.learned_brain(self.db, self.run_id, p["robot_id"], before_generation=generation + 1)
+            heritable = self.context.inheritance.heritable(inherited, learned)
             members.append(
                 Individual(
                     robot_id=p["robot_id"],
@@ -192,150 +172,15 @@ class Run:
         return population
 
     def _generation(self, g: int, population: list[Individual], next_id: int) -> tuple[list[Individual], int, int]:
-        c = self.config
-        kind = self.schedule[g]
-        terrain = self.terrains[kind]
-        births: list[tuple[int, LearningJob, tuple[Individual, Individual] | None, Individual | None]] = []
-        if g == 0:
-            for slot in range(c.population_size):
-                rng = stream(self.seed, self.env, self.run_id, 0, slot, INIT)
-                body = random_body_genotype(rng, neat=c.neat)
-                brain = bg.random_brain_genotype(rng, scale=c.initial_brain_scale)
-                learn_rng = child_streams(self.seed, self.env, self.run_id, 0, slot)["learn"]
-                births.append(
-                    (
-                        next_id + slot,
-                        LearningJob(
-                            ("birth", next_id + slot), body, brain, learn_rng, self._physics_rng(0, slot, PHYSICS)
-                        ),
-                        None,
-                        None,
-                    )
-                )
-            survivors: list[Individual] = []
-        else:
-            pairs = select_parents(
-                population, stream(self.seed, self.env, self.run_id, g, 0, SELECT),
-                count=c.offspring_size, tournament_size=c.tournament_size,
-            )  # fmt: skip
-            for slot, pair in enumerate(pairs):
-                streams = child_streams(self.seed, self.env, self.run_id, g, slot)
-                body, brain, fitter = make_child_genotypes(pair, streams, c)
-                births.append(
-                    (
-                        next_id + slot,
-                        LearningJob(
-                            ("birth", next_id + slot),
-                            body,
-                            brain,
-                            streams["learn"],
-                            self._physics_rng(g, slot, PHYSICS),
-                        ),
-                        pair,
-                        fitter,
-                    )
-                )
-            survivors = select_survivors(population, c.survivors)
-        changed = g > 0 and self.schedule[g] != self.schedule[g - 1]
-        relearn = []
-        if changed:
-            for m in survivors:
-                rng = stream(self.seed, self.env, self.run_id, g, m.robot_id, RELEARN)
-                physics_rng = self._physics_rng(g, m.robot_id, RELEARN_PHYSICS)
-                relearn.append(
-                    LearningJob(("reevaluation", m.robot_id), m.body_genotype, m.heritable, rng, physics_rng)
-                )
-        jobs = [job for _, job, _, _ in births] + relearn
+        """Ask, learn, tell, store: one generation, committed whole."""
+        plan = step.ask(step.GenerationState(g, tuple(population), next_id), self.context)
         outcomes = learn_all(
-            jobs, terrain=terrain, config=c, executor=self.executor, on_evaluations=self.on_evaluations,
-            randomization=self.randomization,
+            plan.jobs, terrain=self.terrains[self.schedule[g]], config=self.config, executor=self.executor,
+            on_evaluations=self.on_evaluations, randomization=self.randomization,
         )  # fmt: skip
-        by_key = {o.job.key: o for o in outcomes}
-
-        robots_rows, curves, reevaluation_rows, population_rows = [], [], [], []
-        new_population: list[Individual] = []
-        for m in survivors:
-            if changed:
-                o = by_key[("reevaluation", m.robot_id)]
-                learned = _learned_genotype(o)
-                reevaluation_rows.append(
-                    {
-                        "run_id": self.run_id, "generation": g, "robot_id": m.robot_id,
-                        "terrain_old": self.schedule[g - 1], "terrain_new": kind, "fitness_old": m.fitness_after,
-                        "fitness_before": o.fitness_before, "fitness_after": o.fitness_after,
-                        "brain_start": storage.encode_array(m.heritable), "brain_learned": storage.encode_array(learned),
-                        "robot_json": _robot_json(o, name=self._name(m.robot_id), control_hz=c.control_hz,
-                                                  meta=self._meta(m.robot_id, g)),
-                        "evaluations": o.evaluations, "targets_reached": o.best.targets_reached,
-                        "path_length": o.best.path_length, "trajectory": _encode_trajectory(o.best),
-                    }
-                )  # fmt: skip
-                curves.append(self._curve_row(m.robot_id, g, "reevaluation", o))
-                heritable = learned if self.system == "lamarckian" else m.heritable
-                m = dataclasses.replace(
-                    m, heritable=heritable, fitness_before=o.fitness_before, fitness_after=o.fitness_after
-                )
-            new_population.append(m)
-            population_rows.append(self._population_row(g, m, "survivor", kind))
-        spent = sum(o.evaluations for o in outcomes)
-        for robot_id, job, pair, fitter in births:
-            o = by_key[job.key]
-            body = develop(job.body_genotype)
-            learned = _learned_genotype(o)
-            traits = descriptors(body)
-            robots_rows.append(
-                {
-                    "run_id": self.run_id, "robot_id": robot_id, "generation": g,
-                    "parent1_id": pair[0].robot_id if pair else None, "parent2_id": pair[1].robot_id if pair else None,
-                    "fitter_parent_id": fitter.robot_id if fitter else None, "terrain": kind,
-                    "body_genotype": json.dumps(genotype_to_dict(job.body_genotype)),
-                    "brain_inherited": storage.encode_array(job.start_genotype), "brain_learned": storage.encode_array(learned),
-                    "robot_json": _robot_json(o, name=self._name(robot_id), control_hz=c.control_hz, meta=self._meta(robot_id, g)),
-                    "n_modules": len(body.modules), "n_hinges": len(body.hinges), "brain_size": int(o.best_vector.size),
-                    "evaluations": o.evaluations, "fitness_before": o.fitness_before, "fitness_after": o.fitness_after,
-                    "targets_reached": o.best.targets_reached, "path_length": o.best.path_length,
-                    "trajectory": _encode_trajectory(o.best),
-                    **{name: float(traits[name]) for name in storage.DESCRIPTOR_COLUMNS},
-                }
-            )  # fmt: skip
-            curves.append(self._curve_row(robot_id, g, "birth", o))
-            heritable = learned if self.system == "lamarckian" else job.start_genotype
-            child = Individual(
-                robot_id, g, job.body_genotype, job.start_genotype, heritable, o.fitness_before, o.fitness_after
-            )
-            new_population.append(child)
-            population_rows.append(self._population_row(g, child, "offspring", kind))
-        new_population.sort(key=lambda m: m.robot_id)  # canonical order: tournaments index into it
-        with storage.transaction(self.db):
-            storage.insert_rows(self.db, "robots", robots_rows)
-            storage.insert_rows(self.db, "learning_curves", curves)
-            storage.insert_rows(self.db, "reevaluations", reevaluation_rows)
-            storage.insert_rows(self.db, "population", population_rows)
-            storage.set_last_generation(self.db, self.run_id, g)
-        return new_population, next_id + len(births), spent
-
-    def _physics_rng(self, g: int, slot: int, purpose: int) -> np.random.Generator | None:
-        """A learner's own stream of physics draws (domain randomization only)."""
-        return stream(self.seed, self.env, self.run_id, g, slot, purpose) if self.randomization else None
-
-    def _name(self, robot_id: int) -> str:
-        return f"{self.env}-{self.system}-run{self.run_id}-robot{robot_id}"
-
-    def _meta(self, robot_id: int, generation: int) -> dict[str, Any]:
-        return {"provenance": {"env": self.env, "system": self.system, "run": self.run_id, "robot_id": robot_id,
-                               "generation": generation, "seed": self.seed}}  # fmt: skip
-
-    def _curve_row(self, robot_id: int, g: int, kind: str, o: LearningOutcome) -> dict[str, Any]:
-        return {"run_id": self.run_id, "robot_id": robot_id, "generation": g, "kind": kind,
-                "rewards": storage.encode_array(np.asarray(o.rewards))}  # fmt: skip
-
-    def _population_row(self, g: int, m: Individual, role: str, kind: str) -> dict[str, Any]:
-        return {"run_id": self.run_id, "generation": g, "robot_id": m.robot_id, "role": role, "terrain": kind,
-                "fitness_before": m.fitness_before, "fitness_after": m.fitness_after}  # fmt: skip
-
-
-def _encode_trajectory(result: EvaluationResult) -> bytes:
-    return storage.encode_array(np.asarray(result.trajectory, dtype=float).reshape(-1, 3))
+        state, record = step.tell(plan, outcomes, self.context)
+        records.write_generation(self.db, record, self.context)
+        return list(state.population), state.next_id, record.evaluations
 
 
 def _now() -> str:
