@@ -11,7 +11,9 @@
                                     # verdicts are kept in tests/mutation_results/ (committed)
 
 Needs only Python 3.11+. The virtual environment is made once and reused; it is refreshed when
-``pyproject.toml`` changes.
+``pyproject.toml`` changes. One file on purpose (over 600 lines: the environment and the mutation
+runner): it runs on a bare Python before any environment exists, so it imports nothing of ours
+at its top; ``replay`` lives in ``tests/numerics.py``.
 """
 
 from __future__ import annotations
@@ -580,40 +582,6 @@ def report(modules: dict[str, list[str]], tests: dict[str, list[str]], chosen: l
     return 0
 
 
-#: A few BLAS/LAPACK/NumPy results, printed as exact hex: they differ when the kernels do.
-FINGERPRINT = """
-import numpy as np
-r = np.random.default_rng(0); a, b = r.standard_normal((2, 37, 37))
-print((a @ b).sum().hex(), np.abs(np.linalg.eigh(a + a.T)[1]).sum().hex(), np.log(np.abs(a)).sum().hex())
-"""
-
-
-def other_numerics(python: Path) -> dict[str, str]:
-    """An environment that sends BLAS, LAPACK and NumPy down other code paths than this
-    machine's: OpenBLAS's generic x86-64 kernels (``OPENBLAS_CORETYPE=Prescott``; ignored
-    elsewhere) and NumPy's SIMD dispatch narrowed to its baseline (every dispatched target off)."""
-    probe = "from numpy._core._multiarray_umath import __cpu_dispatch__ as d; print(' '.join(d))"
-    targets = subprocess.run([str(python), "-c", probe], capture_output=True, text=True, check=True).stdout.strip()
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": targets}
-    env["OPENBLAS_CORETYPE"] = "Sandybridge" if os.environ.get("OPENBLAS_CORETYPE") == "Prescott" else "Prescott"
-    return env
-
-
-def replay(python: Path, argv: list[str]) -> int:
-    """The replay tests under :func:`other_numerics`, after showing that it changes the bits."""
-    env = other_numerics(python)
-    prints = [
-        subprocess.run([str(python), "-c", FINGERPRINT], capture_output=True, text=True, env=e, check=True).stdout
-        for e in (os.environ, env)
-    ]
-    shown = " ".join(f"{k}={env[k]!r}" for k in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES"))
-    print(f"dev.py replay: {shown}")
-    print(f"  fingerprint here:  {prints[0].strip()}\n  fingerprint there: {prints[1].strip()}")
-    if prints[0] == prints[1]:
-        print("dev.py replay: the other configuration gives the same bits on this machine: it tests nothing new here")
-    return subprocess.run([str(python), "-m", "pytest", "-m", "replay", *argv], cwd=ROOT, env=env).returncode
-
-
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in EXTRAS:
         print(__doc__.strip())
@@ -623,6 +591,8 @@ def main(argv: list[str]) -> int:
     if command == "mutate":
         return mutate(python, rest)
     if command == "replay":
+        from tests.numerics import replay
+
         return replay(python, rest)
     if command == "run":
         args = [str(python), "-m", "sim.evolve", *rest]

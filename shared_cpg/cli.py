@@ -45,11 +45,30 @@ class OneLineParser(argparse.ArgumentParser):
     list of examples stays readable.
     """
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(
+        self, *args, hints: dict[str, str] | None = None, removed: dict[str, str] | None = None, **kwargs
+    ) -> None:
+        """``hints``: per required option, what it expects, said when it is missing (a command that
+        makes its file, say) instead of argparse's bare list. ``removed``: options of an earlier
+        release, each with what replaced it, said when one is given."""
         kwargs.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
         super().__init__(*args, **kwargs)
+        self.hints, self.removed = dict(hints or {}), dict(removed or {})
 
     def error(self, message: str) -> NoReturn:
+        missing = message.removeprefix("the following arguments are required: ")
+        if missing != message:
+            for option in missing.split(", "):
+                if option in self.hints:
+                    message = f"{option}: expected {self.hints[option]}"
+                    break
+        unknown = message.removeprefix("unrecognized arguments: ")
+        if unknown != message:
+            for word in unknown.split():
+                option = word.split("=", 1)[0]
+                if option in self.removed:
+                    message = f"{option} was removed: {self.removed[option]}"
+                    break
         self.exit(USAGE_ERROR, f"{self.prog}: error: {message} (see --help)\n")
 
 
@@ -196,6 +215,14 @@ def output_path(text: str) -> Path:
     if not os.access(probe, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{text}: {probe} is not writable")
     return path
+
+
+def frame_size(text: str) -> tuple[int, int]:
+    """An argparse type for an image size ``WxH`` (16 to 16384 pixels a side)."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() and 16 <= int(p) <= 16384 for p in parts):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels (16-16384) such as 1280x720, got {text!r}")
+    return int(parts[0]), int(parts[1])
 
 
 def output_folder(text: str) -> Path:

@@ -18,9 +18,13 @@ class DataFileError(ValueError):
     #: A message quoting a 10 kB string from the file is cut to this many characters.
     MAX_MESSAGE = 240
 
-    def __init__(self, source: str, field: str, message: str):
+    def __init__(self, source: str, field: str, message: str, *, hint: str | None = None):
+        """``hint``: what to do about it (a command to run), appended whole: only the message,
+        which may quote the file, is cut short."""
         field = field if len(field) <= 80 else field[:77] + "..."
         message = message if len(message) <= self.MAX_MESSAGE else message[: self.MAX_MESSAGE - 3] + "..."
+        if hint:
+            message = f"{message}; {hint}"
         super().__init__(f"{source}: {field}: {message}")
         self.source = source
         self.field = field

@@ -51,12 +51,12 @@ from sim.evolution import (
     config_to_dict,
     database_path,
     planned_evaluations,
-    recorded_physics,
     storage,
 )
 from sim.evolution.environments import ENVIRONMENTS
+from sim.evolution.resume import resumed_config, resumed_learner, resumed_randomization  # noqa: F401
 from sim.export import export_best
-from sim.learning.learners import DEFAULT_LEARNER, LEARNERS
+from sim.learning.learners import LEARNERS
 from sim.physics.parallel import process_pool
 from sim.physics.robot_physics import PhysicsFileError, Randomization, load_physics, settings_with
 
@@ -273,55 +273,6 @@ def _config_document(path: Path) -> dict[str, Any]:
     except (RecursionError, ValueError) as error:  # nesting too deep; an integer of 5000 digits
         what = "nesting too deep to read" if isinstance(error, RecursionError) else str(error)[:80]
         raise ConfigError(f"{path}: expected a configuration, got {what}") from None
-
-
-def resumed_randomization(
-    given: Randomization | None, meta: dict[str, Any], *, explicit: bool, path: Path
-) -> Randomization | None:
-    """The domain randomization to continue a database with: the one it recorded. A --randomize
-    other than the recorded one is refused."""
-    record = meta.get("randomization")
-    recorded = Randomization(**record) if record else None
-    if explicit and given != recorded:
-        raise ConfigError(
-            f"{path}: randomization: the database was made with {recorded}; expected the same --randomize to "
-            "resume (or drop --randomize: a resume uses the recorded one)"
-        )
-    return recorded
-
-
-def resumed_config(
-    config: EvolutionConfig, recorded: dict[str, Any], *, explicit_physics: bool, path: Path
-) -> EvolutionConfig:
-    """The config to continue a database with: its recorded physics (a database without any was
-    made with ``LEGACY_PHYSICS``), so a changed default never changes a resumed run. A --config
-    that sets other physics than the database's is refused."""
-    physics = recorded_physics(recorded)
-    if physics == config.physics:
-        return config
-    if explicit_physics:
-        raise ConfigError(
-            f"{path}: physics: the database was made with {physics}; expected the same physics to resume "
-            "(or use another --out)"
-        )
-    print(f"sim.evolve: {path.name}: resuming with the physics it recorded: {physics}", file=sys.stderr)
-    return dataclasses.replace(config, physics=physics)
-
-
-def resumed_learner(
-    config: EvolutionConfig, recorded: dict[str, Any], *, explicit: bool, path: Path
-) -> EvolutionConfig:
-    """The learner to continue a database with: the recorded one (RevDE for a database made
-    before the learner was a choice); an explicit --learner that differs is refused."""
-    learner = str(recorded.get("learner", DEFAULT_LEARNER))
-    if learner == config.learner:
-        return config
-    if explicit:
-        raise ConfigError(
-            f"{path}: learner: the database was made with learner {learner}; expected --learner {learner} "
-            "to resume (or use another --out)"
-        )
-    return dataclasses.replace(config, learner=learner)
 
 
 class SchedulerError(RuntimeError):
@@ -551,6 +502,7 @@ def _evolve(
                 for path in databases:
                     for exported in export_best(path, args.out / "best", executor=executor):
                         print(exported)
+            print(_where_results_are(args, databases), file=sys.stderr)
     except KeyboardInterrupt:
         print("\nsim.evolve: interrupted; continue with the same command and --resume", file=sys.stderr)
         return 130
@@ -567,6 +519,19 @@ def _evolve(
     except (storage.StorageError, SchedulerError, OutputError) as error:
         return _fail(str(error))
     return 0
+
+
+def _where_results_are(args: argparse.Namespace, databases: list[Path]) -> str:
+    """The run's last line: where its results are and the commands that show them."""
+    parts = [f"{len(databases)} database(s)"]
+    if not args.no_plot:
+        parts.append(PROGRESS_PNG)
+    if not args.no_export:
+        parts.append("best/*.robot.json")
+    return (
+        f"sim.evolve: done; results in {args.out}/ ({', '.join(parts)}). See them with: "
+        f"python -m sim.report {args.out}  (report.html); a best robot: python -m sim.evaluate {args.out}/best/<name>.robot.json"
+    )
 
 
 def _reason(error: BaseException) -> str:

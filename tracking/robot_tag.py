@@ -98,7 +98,7 @@ def load_robot_tag(path: str | Path) -> RobotTag:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise RobotTagError(
-            source, "file", f"expected the robot's tag mounting (yaw and height), made once with: {COMMAND}"
+            source, "file", "expected the robot's tag mounting (yaw and height)", hint=f"made once with: {COMMAND}"
         ) from None
     except (OSError, UnicodeDecodeError) as error:
         raise RobotTagError(

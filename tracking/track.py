@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
-from shared_cpg.cli import OneLineParser, number, output_folder
+from shared_cpg.cli import OneLineParser, frame_size, number, output_folder
 from shared_cpg.outputs import OutputError, OutputFolder, describe_os_error
 from shared_cpg.protocol import PHYSICAL_PROTOCOL
 from shared_cpg.terrains import TERRAIN_KINDS
@@ -67,13 +67,16 @@ from .live import LiveView, TrackingScenes, TrackMoment, ViewError, add_view_opt
 from .robot_tag import COMMAND as ROBOT_TAG_COMMAND
 from .robot_tag import RobotTagError, load_robot_tag
 from .run_files import write_outputs
-from .source import FrameSource, SourceError
-from .trajectory import (
+from .source import FrameSource, SourceError, is_camera
+from .trajectory import (  # noqa: F401
+    HEADING_CONSISTENCY,
+    HEADING_WARNING_RAD,
     Gap,
     Observation,
     Sample,
     find_gaps,
     heading_travel_offset,
+    heading_warnings,
     interpolate_pose,
     motion_start,
     reject_outliers,
@@ -399,14 +402,18 @@ def track_source(
     *,
     view: LiveView | None = None,
     warn: Callable[[str], None] | None = None,
+    camera_size: tuple[int, int] | None = None,
+    camera_fps: float | None = None,
 ) -> TrackedRun:
     """Open ``source``, track it and score the run (no files written); ``warn`` is told of
-    settings that look wrong as soon as they are known.
+    settings that look wrong as soon as they are known. A camera is asked for ``camera_size``
+    (default: the camera calibration's image size) and ``camera_fps``.
 
     With a ``view``, a video file plays at its recorded frame rate (as a camera would deliver
     it), so a person watching the page sees the run as it happened.
     """
-    with FrameSource(source, realtime=view is not None) as frames:
+    size = camera_size if camera_size is not None else (camera.image_size if is_camera(source) else None)
+    with FrameSource(source, realtime=view is not None, size=size, fps=camera_fps) as frames:
         event: threading.Event | None = None
         key_time: list[float] = []
         if settings.start == "key":
@@ -444,43 +451,49 @@ def track_source(
     return run
 
 
-#: A heading this far from the direction of travel, consistently over the run, looks like a
-#: wrong mounting yaw (robots that walk sideways exist: it is a warning, not a refusal).
-HEADING_WARNING_RAD = math.radians(45)
-HEADING_CONSISTENCY = 0.7
-
-
-def heading_warnings(run: TrackedRun) -> list[str]:
-    """A warning when the tracked heading disagrees with the direction of travel for the whole run."""
-    during = [o for o in run.smoothed if run.t0_s <= o.t_s <= run.t0_s + run.settings.duration_s]
-    offset, consistency, count = heading_travel_offset(during)
-    if count < 10 or consistency < HEADING_CONSISTENCY or abs(offset) < HEADING_WARNING_RAD:
-        return []
-    return [
-        f"the robot moved {math.degrees(offset):+.0f} degrees off its tracked heading for the whole run "
-        f"({count} steps, consistency {consistency:.2f}); unless it walks that way, the robot tag's mounting yaw "
-        f"({math.degrees(run.settings.tag_yaw_rad):+.1f} degrees) is wrong: measure it again with "
-        "python -m calibration.robot_tag"
-    ]
-
-
 def main(argv: list[str] | None = None) -> int:
+    replaced = "replaced by --robot-tag FILE (tag id, mounting yaw and height, measured once with: python -m calibration.robot_tag)"
     parser = OneLineParser(
         prog="python -m tracking.track",
         description="Track the robot's AprilTag from the overhead camera, score the run and write its files.",
+        hints={
+            "--robot": "the robot.json of the robot on the floor",
+            "--terrain": f"the floor the run is on ({' or '.join(TERRAIN_KINDS)})",
+            "--robot-tag": "the robot's tag mounting (tag id, yaw on the robot, height above the floor), "
+            f"measured once with: {ROBOT_TAG_COMMAND}",
+        },
+        removed={option: replaced for option in ("--tag-id", "--tag-yaw", "--tag-height", "--robot-id")},
     )
-    parser.add_argument("--source", required=True, help="camera index (0), or a video file")
+    parser.add_argument(
+        "--source",
+        required=True,
+        help="a camera: its index (0), its device (/dev/video0) or an OpenCV capture string; or a video file",
+    )
+    parser.add_argument(
+        "--camera-size",
+        type=frame_size,
+        metavar="WxH",
+        help="frame size asked of a camera (default: the camera calibration's); must be the calibration's",
+    )
+    parser.add_argument(
+        "--camera-fps", type=number(1.0, 240.0), metavar="FPS", help="frame rate asked of a camera (default: its own)"
+    )
     parser.add_argument("--camera", required=True, help="camera calibration JSON (python -m calibration.camera)")
     parser.add_argument("--floor", required=True, help="floor calibration JSON (python -m calibration.floor)")
     parser.add_argument(
         "--out", type=output_folder, required=True, help="folder for trajectory.csv, fitness.json, track.mcap, path.png"
     )
-    parser.add_argument("--robot", help="robot.json of the robot on the floor (its id and hash go into fitness.json)")
+    parser.add_argument(
+        "--robot", required=True, help="robot.json of the robot on the floor (its id and hash go into fitness.json)"
+    )
     parser.add_argument(
         "--robot-tag",
+        required=True,
         help="the robot's robot-tag file: tag id, mounting yaw and height, measured once (python -m calibration.robot_tag)",
     )
-    parser.add_argument("--terrain", choices=TERRAIN_KINDS, help="the floor the run is on (recorded for sim.gap)")
+    parser.add_argument(
+        "--terrain", required=True, choices=TERRAIN_KINDS, help="the floor the run is on (recorded for sim.gap)"
+    )
     parser.add_argument(
         "--duration",
         type=number(0.0, 3600.0, low_open=True),
@@ -506,18 +519,6 @@ def main(argv: list[str] | None = None) -> int:
         parser, "camera image, tags, targets, trajectory, status; a video file then plays at its frame rate"
     )
     args = parser.parse_args(argv)
-    for option, value, what in (
-        ("--robot", args.robot, "the robot.json of the robot on the floor"),
-        ("--terrain", args.terrain, f"the floor the run is on ({' or '.join(TERRAIN_KINDS)})"),
-        (
-            "--robot-tag",
-            args.robot_tag,
-            f"the robot's tag mounting (tag id, yaw on the robot, height above the floor), measured once with: {ROBOT_TAG_COMMAND}",
-        ),
-    ):
-        if value is None:
-            print(f"{option}: expected {what}", file=sys.stderr)
-            return 2
     try:
         targets = parse_targets(args.targets)
     except ValueError:
@@ -571,7 +572,13 @@ def main(argv: list[str] | None = None) -> int:
             if args.view:
                 view = stack.enter_context(LiveView("tracking.track", port=args.view_port))
                 print(f"tracking.track: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
-            run = track_source(args.source, camera, floor, settings, view=view, warn=warn)
+            if args.camera_size is not None and tuple(args.camera_size) != tuple(camera.image_size):
+                raise SourceError(
+                    f"--camera-size: expected the size the camera calibration {args.camera} was made at "
+                    f"({camera.image_size[0]}x{camera.image_size[1]}), got {args.camera_size[0]}x{args.camera_size[1]}"
+                )
+            run = track_source(args.source, camera, floor, settings, view=view, warn=warn,
+                               camera_size=args.camera_size, camera_fps=args.camera_fps)  # fmt: skip
     except (CalibrationFileError, SourceError, ViewError, RobotFileError, RobotTagError) as error:
         print(error, file=sys.stderr)
         return 2
@@ -603,7 +610,8 @@ def main(argv: list[str] | None = None) -> int:
     detected = sum(r.observation is not None for r in run.frames)
     warn = "" if run.complete else " (the source ended before the run did: missing samples are marked as gaps)"
     print(
-        f"tracking.track: fitness {run.fitness:.4f}, {run.targets_reached} targets reached, path {run.path_length_m:.3f} m; "
+        f"tracking.track: run from {run.t0_s:.3f} s of the source (fitness.json's source_t_s); "
+        f"fitness {run.fitness:.4f}, {run.targets_reached} targets reached, path {run.path_length_m:.3f} m; "
         f"{detected}/{len(run.frames)} frames with the tag, {len(run.rejected)} outliers, {len(run.gaps)} gaps; "
         f"tracker {run.tracker_fps:.0f} frames/s; wrote {args.out}{warn}"
     )

@@ -260,3 +260,25 @@ def heading_travel_offset(
         return 0.0, 0.0, 0
     mean = np.mean(np.exp(1j * np.array(offsets)))
     return float(np.angle(mean)), float(abs(mean)), len(offsets)
+
+
+#: The tracker warns when the robot moved this far off its tracked heading for a whole run
+#: (with at least :data:`HEADING_CONSISTENCY` of its steps agreeing): the robot tag's mounting
+#: yaw is then likely wrong.
+HEADING_WARNING_RAD = math.radians(45)
+HEADING_CONSISTENCY = 0.7
+
+
+def heading_warnings(run) -> list[str]:
+    """One warning line when the run's travel and its tracked heading disagree throughout
+    (:func:`heading_travel_offset`), else none. ``run``: a :class:`tracking.track.TrackedRun`."""
+    during = [o for o in run.smoothed if run.t0_s <= o.t_s <= run.t0_s + run.settings.duration_s]
+    offset, consistency, count = heading_travel_offset(during)
+    if count < 10 or consistency < HEADING_CONSISTENCY or abs(offset) < HEADING_WARNING_RAD:
+        return []
+    return [
+        f"the robot moved {math.degrees(offset):+.0f} degrees off its tracked heading for the whole run "
+        f"({count} steps, consistency {consistency:.2f}); unless it walks that way, the robot tag's mounting yaw "
+        f"({math.degrees(run.settings.tag_yaw_rad):+.1f} degrees) is wrong: measure it again with "
+        "python -m calibration.robot_tag"
+    ]

@@ -523,7 +523,7 @@ def test_a_fit_simulates_the_same_sets_whatever_the_blas_and_numpy_kernels(runs,
     import subprocess
     import sys
 
-    from dev import other_numerics
+    from tests.numerics import other_numerics
 
     def fit(env, store):
         done = subprocess.run(

@@ -251,3 +251,13 @@ def test_the_flat_timestep_takes_a_number_or_null(tmp_path):
     path.write_text(json.dumps({"physics": {"flat_timestep_s": "fast"}}))
     with pytest.raises(ConfigError, match="flat_timestep_s: expected a number or null"):
         load_config("micro", path)
+
+
+def test_the_run_ends_by_saying_where_its_results_are_and_how_to_see_them(tmp_path, capsys):
+    from sim.evolve import main as evolve_main
+
+    out = tmp_path / "r"
+    args = ["--preset", "micro", "--env", "flat_0", "--system", "lamarckian", "--no-plot", "--workers", "1"]
+    assert evolve_main([*args, "--out", str(out)]) == 0
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"results in {out}/" in last and f"python -m sim.report {out}" in last and "best/*.robot.json" in last

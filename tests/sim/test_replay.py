@@ -52,7 +52,7 @@ def _evolve(out: Path, env: dict) -> str:
 @pytest.mark.replay
 @pytest.mark.slow
 def test_a_rugged_evolution_is_the_same_under_other_kernels_and_matches_the_committed_digest(tmp_path):
-    from dev import other_numerics
+    from tests.numerics import other_numerics
 
     here = _evolve(tmp_path / "here", dict(os.environ))
     there = _evolve(tmp_path / "there", other_numerics(Path(sys.executable)))

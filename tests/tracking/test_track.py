@@ -277,16 +277,37 @@ def test_a_run_without_the_robots_setup_is_refused_with_the_command_that_makes_i
     out = tmp_path / "out"
     base = ["--source", str(twin_run.video), "--camera", str(twin_run.camera_path), "--floor", str(twin_run.floor_path)]
     base += ["--out", str(out)]
-    assert track.main([*base, "--robot", str(ROBOT), "--terrain", "flat"]) == 2
+    assert _exit_code(track.main, [*base, "--robot", str(ROBOT), "--terrain", "flat"]) == 2
     _assert_one_line_and_nothing_written(
         capsys, out, "--robot-tag: expected the robot's tag mounting", "python -m calibration.robot_tag --robot"
     )
     assert _run_cli(twin_run, out, robot_tag=tmp_path / "missing.tag.json") == 2
-    _assert_one_line_and_nothing_written(capsys, out, "missing.tag.json: file:", "python -m calibration.robot_tag")
+    # the command in the hint is whole, however long the message before it
+    _assert_one_line_and_nothing_written(capsys, out, "missing.tag.json: file:", "--out ROBOT.tag.json")
     assert _run_cli(twin_run, out, robot_tag=_robot_tag(tmp_path, robot_id="gecko")) == 2
     _assert_one_line_and_nothing_written(capsys, out, "robot_id: expected the mounting of robot 'snake'", "'gecko'")
-    assert track.main([*base, "--robot", str(ROBOT), "--robot-tag", str(twin_run.robot_tag_path)]) == 2
+    assert _exit_code(track.main, [*base, "--robot", str(ROBOT), "--robot-tag", str(twin_run.robot_tag_path)]) == 2
     _assert_one_line_and_nothing_written(capsys, out, "--terrain: expected the floor the run is on (flat or rugged)")
+
+
+def _exit_code(main, argv) -> int:
+    try:
+        return main(argv)
+    except SystemExit as stop:
+        return stop.code
+
+
+def test_the_help_shows_what_is_required_and_a_removed_option_names_its_replacement(capsys):
+    with pytest.raises(SystemExit):
+        track.main(["--help"])
+    usage = " ".join(capsys.readouterr().out.split("\n\n")[0].split())
+    for option in ("--robot ROBOT", "--robot-tag ROBOT_TAG", "--terrain {flat,rugged}", "--source SOURCE"):
+        assert option in usage and f"[{option}" not in usage, usage
+    for removed in ("--tag-id", "--tag-yaw", "--tag-height", "--robot-id"):
+        args = ["--source", "0", "--camera", "c", "--floor", "f", "--out", "o", "--robot", "r", "--terrain", "flat"]
+        assert _exit_code(track.main, [*args, "--robot-tag", "t", removed, "3"]) == 2
+        err = capsys.readouterr().err
+        assert f"{removed} was removed: replaced by --robot-tag FILE" in err and len(err.strip().splitlines()) == 1
 
 
 def _track_telling(twin_run, duration_s):
@@ -340,3 +361,19 @@ def test_a_heading_that_disagrees_with_the_travel_for_the_whole_run_is_warned():
     assert "moved -90 degrees off its tracked heading for the whole run" in line
     assert "mounting yaw" in line and "python -m calibration.robot_tag" in line
     assert heading_warnings(run(math.radians(10))) == []
+
+
+def test_a_camera_size_other_than_the_calibrations_is_refused_before_the_camera_opens(twin_run, tmp_path, capsys):
+    out = tmp_path / "out"
+    args = ["--source", "/dev/video97", "--camera", str(twin_run.camera_path), "--floor", str(twin_run.floor_path),
+            "--out", str(out), "--robot", str(ROBOT), "--robot-tag", str(twin_run.robot_tag_path), "--terrain", "flat"]  # fmt: skip
+    w, h = twin_run.camera.image_size
+    assert track.main([*args, "--camera-size", "640x480"]) == 2
+    err = capsys.readouterr().err
+    assert (
+        f"--camera-size: expected the size the camera calibration {twin_run.camera_path} was made at ({w}x{h})" in err
+    )
+    assert track.main([*args, "--camera-size", f"{w}x{h}"]) == 2  # the size is right: now the device is missing
+    assert "/dev/video97: source: expected a camera device, there is no such device" in capsys.readouterr().err
+    assert _exit_code(track.main, [*args, "--camera-size", "big"]) == 2
+    assert "expected WIDTHxHEIGHT" in capsys.readouterr().err

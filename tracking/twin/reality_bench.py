@@ -31,19 +31,16 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from shared_cpg import PHYSICAL_TARGETS, Robot, load_robot
+from shared_cpg import Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, output_folder, seed, workers
 from shared_cpg.protocol import PHYSICAL_PROTOCOL
 from sim.physics.robot_physics import NAMES, PhysicalParameters, settings_with
 from sim.reality.calibrate import (
     CONFIDENCE,
-    LATENCY,
     WINDOW_S,
     curvature_text,
     interval_text,
@@ -51,295 +48,20 @@ from sim.reality.calibrate import (
     search_lines,
     uncertainty_text,
 )
-
-ROOT = Path(__file__).resolve().parents[2]
-#: The reality: what the simulator does not know (defaults: friction 1.0, kp 5, kd 0.05,
-#: 0.948 N m, 6.34 rad/s, no latency).
-HIDDEN = PhysicalParameters(
-    sliding_friction=0.6,
-    servo_kp=5.0,
-    servo_kd=0.05,
-    servo_effort_nm=0.65,
-    servo_speed_rad_s=4.5,
-    control_latency_ticks=2,
+from tracking.twin.reality_runs import (  # noqa: F401  (re-exported: the benchmark's public names)
+    HIDDEN,
+    LEAD_IN_S,
+    MIN_GAP_CUT,
+    ROBOTS,
+    ROOT,
+    RUN_VARIATION,
+    STAGES,
+    TOLERANCES,
+    record_runs,
+    robot_file,
+    simulate_runs,
 )
-#: Each run's friction, torque and speed are the hidden ones times 1 + U(-v, v).
-RUN_VARIATION = 0.03
-#: How close a recovered parameter must be to the hidden one (relative; latency: ticks). The
-#: servo gains are held to theirs only where the fit says it identified them. Besides, every
-#: identified parameter's 95 % interval must cover the hidden value (:attr:`Validation.covered`:
-#: an interval that misses it would have the fit trusted wrongly), and the report says which
-#: intervals are narrower than the tolerance (:attr:`Validation.resolved`: the runs can meet it).
-TOLERANCES = {
-    "sliding_friction": 0.15,
-    "servo_kp": 0.25,
-    "servo_kd": 0.25,
-    "servo_effort_nm": 0.15,
-    "servo_speed_rad_s": 0.20,
-    "control_latency_ticks": 0,
-}
-#: The issue's target for the share of the fitness gap calibration removes.
-MIN_GAP_CUT = 0.70
-ROBOTS = ("spider", "gecko", "snake")
-
-
-def robot_file(name: str) -> Path:
-    return ROOT / "examples" / f"{name}.robot.json"
-
-
-@dataclass(frozen=True)
-class _RunTask:
-    robot_document: dict
-    index: int
-    physics: PhysicalParameters
-    start: tuple[float, float, float]
-    folder: str | None  # tracked from the first motion (None: not wanted)
-    duration_s: float
-    targets: tuple[tuple[float, float], ...]
-    fps: float
-    image_size: tuple[int, int]
-    seed: int
-    floor_path: str
-    synchronized_folder: str | None = None  # tracked from the controller's first tick
-
-
-_RENDERERS: dict = {}
-
-
-def _renderer(image_size: tuple[int, int], seed: int):
-    """One renderer per process and arena (drawing the floor takes seconds)."""
-    from tracking.twin import Imaging, TwinRenderer, default_arena
-
-    key = (image_size, seed)
-    if key not in _RENDERERS:
-        _RENDERERS[key] = TwinRenderer(default_arena(image_size=image_size), Imaging(seed=seed))
-    return _RENDERERS[key]
-
-
-def _finished(folder: str | None) -> bool:
-    """A tracked run folder is finished once its ``fitness.json`` (written last) exists."""
-    return folder is None or (Path(folder) / "fitness.json").exists()
-
-
-#: The stages of recording a run, as :func:`_record_one` times them (CPU seconds of its process).
-STAGES = ("simulate", "render", "encode", "track", "write")
-
-
-def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
-    """Simulate, film and track one run of the reality; returns its tracked fitness (the first
-    wanted folder's) and the CPU seconds of each of :data:`STAGES`."""
-    from shared_cpg import robot_from_dict, robot_sha256
-    from tracking.calibration_files import load_floor
-    from tracking.track import TrackSettings, track_source, write_outputs
-    from tracking.twin import Pose, place_on_floor, simulated_poses, video_writer
-
-    cpu = dict.fromkeys(STAGES, 0.0)
-    clock = time.process_time()
-
-    def lap(stage: str) -> None:
-        nonlocal clock
-        now = time.process_time()
-        cpu[stage] += now - clock
-        clock = now
-
-    robot = robot_from_dict(task.robot_document)
-    renderer = _renderer(task.image_size, task.seed)
-    renderer.rng = np.random.default_rng([task.seed, task.index])  # fresh sensor noise per run
-    local = simulated_poses(
-        robot, duration_s=task.duration_s + 1.0, fps=task.fps, targets=task.targets, physics=settings_with(task.physics)
-    )
-    poses = place_on_floor(local, start=Pose(0.0, *task.start))
-    lead_in = round(LEAD_IN_S * task.fps)
-    floor = load_floor(task.floor_path)
-    settings = TrackSettings(duration_s=task.duration_s, targets=task.targets)
-    provenance = {
-        "robot_id": robot.id,
-        "robot_sha256": robot_sha256(robot),
-        "terrain": "flat",
-        "source": "tracking.twin.reality_bench reality (tracking.twin video)",
-        "camera": "twin",
-        "floor": Path(task.floor_path).name,
-    }
-    lap("simulate")
-    wanted = [(k, f) for k, f in (("motion", task.folder), ("synchronized", task.synchronized_folder)) if f]
-    fitness = math.nan
-    with tempfile.TemporaryDirectory(prefix="reality-") as tmp:
-        # One rendering, up to two videos: with a still lead-in (tracked from the first motion, as
-        # a lab does by default) and from the controller's first tick (a synchronised start).
-        size = renderer.arena.camera.image_size
-        paths = {kind: Path(tmp) / f"{kind}.avi" for kind, _ in wanted}
-        writers = {kind: video_writer(path, task.fps, size) for kind, path in paths.items()}
-        try:
-            first = renderer.render(poses[0])  # rendered (and its noise drawn) with or without the lead-in
-            lap("render")
-            if "motion" in writers:
-                for _ in range(lead_in):
-                    writers["motion"].write(first)
-            lap("encode")
-            for pose in poses:
-                frame = renderer.render(pose)
-                lap("render")
-                for w in writers.values():
-                    w.write(frame)
-                lap("encode")
-        finally:
-            for w in writers.values():
-                w.release()
-        lap("encode")
-        for kind, folder in wanted:
-            start = "motion" if kind == "motion" else "now"
-            run = track_source(str(paths[kind]), renderer.arena.camera, floor, replace(settings, start=start))
-            lap("track")
-            extra = {} if kind == "motion" else {"start_signal": "controller start (synchronised)"}
-            write_outputs(run, folder, provenance={**provenance, **extra}, media=False)
-            lap("write")
-            fitness = run.fitness if math.isnan(fitness) else fitness
-    return fitness, cpu
-
-
-#: Seconds the robot stands still in view before its controller starts.
-LEAD_IN_S = 0.6
-
-
-def record_runs(
-    robots: Sequence[Robot],
-    out: Path,
-    *,
-    hidden: PhysicalParameters = HIDDEN,
-    runs: int = 10,
-    duration_s: float = PHYSICAL_PROTOCOL.duration_s,
-    targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
-    fps: float = 30.0,
-    image_size: tuple[int, int] = (1280, 720),
-    variation: float = RUN_VARIATION,
-    seed: int = 0,
-    executor=None,
-    synchronized: Path | None = None,
-    motion: bool = True,
-    progress: Callable[[str], None] | None = None,
-) -> list[PhysicalParameters]:
-    """Film and track ``runs`` runs of every robot in the hidden reality; writes ``out/floor.json``
-    (the floor calibrated from the twin's video) and, unless ``motion=False``,
-    ``out/<robot id>/flat/runNN/`` (``tracking.track``'s files without the media: tracked from the
-    first motion). With ``synchronized``, the same runs tracked from the controller's first tick
-    (``--start now`` on a video without the still lead-in) go there.
-
-    Resumable: a run whose folders are finished (their ``fitness.json`` exists) is not recorded
-    again, and an existing ``floor.json`` is kept; every run's physics, start and sensor noise
-    come from ``seed`` and its index alone, so the runs recorded in pieces are those recorded in
-    one go. Returns each run's physics."""
-    from shared_cpg import robot_to_dict
-    from tracking.calibration_files import save_floor, save_layout
-    from tracking.floor_calibration import calibrate_floor_from_source
-    from tracking.twin import Pose, render_video
-
-    say = progress or (lambda line: None)
-    rng = np.random.default_rng(seed)
-    out.mkdir(parents=True, exist_ok=True)
-    if not (out / "floor.json").exists():
-        renderer = _renderer(tuple(image_size), seed)
-        with tempfile.TemporaryDirectory(prefix="reality-floor-") as tmp:
-            still = render_video(Path(tmp) / "floor.avi", renderer, [Pose(0.0, 0.0, 0.0, 0.0)] * 12, fps=fps)
-            save_layout(renderer.arena.layout, Path(tmp) / "floor_layout.json")
-            from tracking.calibration_files import load_layout
-
-            floor = calibrate_floor_from_source(
-                str(still.path), renderer.arena.camera, load_layout(Path(tmp) / "floor_layout.json")
-            )
-        save_floor(floor, out / "floor.json")
-    tasks = []
-    for robot in robots:
-        for k in range(runs):
-            f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
-            physics = replace(
-                hidden,
-                sliding_friction=hidden.sliding_friction * f,
-                servo_effort_nm=hidden.servo_effort_nm * e,
-                servo_speed_rad_s=hidden.servo_speed_rad_s * s,
-            )
-            start = (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
-            name = f"{robot.id}/flat/run{k + 1:02d}"
-            tasks.append(
-                _RunTask(
-                    robot_to_dict(robot), len(tasks), physics, start, str(out / name) if motion else None,
-                    duration_s, tuple(tuple(t) for t in targets), fps, tuple(image_size), seed, str(out / "floor.json"),
-                    None if synchronized is None else str(synchronized / name),
-                )
-            )  # fmt: skip
-    todo = [t for t in tasks if not (_finished(t.folder) and _finished(t.synchronized_folder))]
-    if len(todo) < len(tasks):
-        say(f"reality: {len(tasks) - len(todo)} of {len(tasks)} runs already recorded, {len(todo)} to go")
-    started = time.perf_counter()
-    results = map(_record_one, todo) if executor is None else executor.map(_record_one, todo)
-    total = dict.fromkeys(STAGES, 0.0)
-    for k, (task, (fitness, cpu)) in enumerate(zip(todo, results, strict=True)):
-        rate = (k + 1) / (time.perf_counter() - started)
-        total = {stage: total[stage] + cpu[stage] for stage in STAGES}
-        where = Path(task.folder or task.synchronized_folder)
-        say(
-            f"reality: {where.parts[-3]} {where.name}: tracked fitness {fitness:.3f} "
-            f"({k + 1}/{len(todo)} runs, {rate * 60:.1f} runs/min, ETA {(len(todo) - k - 1) / rate:.0f} s; CPU s "
-            + ", ".join(f"{stage} {cpu[stage]:.1f}" for stage in STAGES)
-            + ")"
-        )
-    if todo:
-        say("reality: CPU s over the runs recorded: " + ", ".join(f"{st} {total[st]:.0f}" for st in STAGES))
-    return [t.physics for t in tasks]
-
-
-def simulate_runs(
-    robots: Sequence[Robot],
-    out: Path,
-    *,
-    hidden: PhysicalParameters = HIDDEN,
-    runs: int = 10,
-    duration_s: float = PHYSICAL_PROTOCOL.duration_s,
-    targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
-    variation: float = RUN_VARIATION,
-    seed: int = 0,
-) -> list[PhysicalParameters]:
-    """The runs of :func:`record_runs` (the same physics per run, drawn from the same seed)
-    written straight from the simulation, without video or tracker: ``out/<robot id>/flat/runNN/``
-    in ``tracking.track``'s format, t = 0 at the controller's first tick (fit with ``--align
-    none``). A diagnostic of the fit alone (``--no-video``): the tracker's own error, 0.1-0.3 mm
-    on the twin's runs (docs/physics.md), is left out. Resumable as :func:`record_runs` (a run
-    whose ``fitness.json`` exists is kept). Returns each run's physics."""
-    import json
-
-    from shared_cpg import point_navigation_fitness, robot_sha256
-    from shared_cpg.files import write_text_atomic
-    from sim.physics.evaluator import Protocol, evaluate
-
-    rng = np.random.default_rng(seed)
-    physics = []
-    targets = tuple(tuple(t) for t in targets)
-    for robot in robots:
-        for k in range(runs):
-            f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
-            (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))  # record_runs' start
-            p = replace(
-                hidden,
-                sliding_friction=hidden.sliding_friction * f,
-                servo_effort_nm=hidden.servo_effort_nm * e,
-                servo_speed_rad_s=hidden.servo_speed_rad_s * s,
-            )
-            physics.append(p)
-            folder = out / robot.id / "flat" / f"run{k + 1:02d}"
-            if _finished(str(folder)):
-                continue
-            path = np.asarray(
-                evaluate(robot, protocol=Protocol(duration_s, targets), physics=settings_with(p)).trajectory
-            )
-            lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
-            lines += [f"{t:.1f},{x},{y},0,{x},{y},0,0" for t, x, y in path[:, :3]]
-            write_text_atomic(folder / "trajectory.csv", "\n".join(lines) + "\n")
-            score = point_navigation_fitness([(x, y) for x, y in path[:, 1:3]], targets)
-            doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness,
-                   "targets_reached": score.targets_reached, "targets": [list(t) for t in targets],
-                   "duration_s": duration_s, "robot_id": robot.id, "terrain": "flat",
-                   "robot_sha256": robot_sha256(robot), "source": "tracking.twin.reality_bench --no-video"}  # fmt: skip
-            write_text_atomic(folder / "fitness.json", json.dumps(doc, indent=2) + "\n")
-    return physics
+from tracking.twin.reality_slice import parse_slice, slice_objective  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -532,90 +254,6 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     return lines
 
 
-def parse_slice(text: str) -> tuple[str, tuple[float, ...]] | str:
-    """``NAME=V1,V2,...`` as (name, values), or a one-line problem."""
-    from sim.physics.robot_physics import RANGES
-
-    name, sep, values = text.partition("=")
-    if not sep or name not in NAMES:
-        return f"expected NAME=V1,V2,... with NAME one of {', '.join(NAMES)}, got {text!r}"
-    try:
-        numbers = tuple(float(v) for v in values.split(","))
-    except ValueError:
-        return f"expected comma-separated numbers after {name}=, got {values!r}"
-    lo, hi = RANGES[name]
-    bad = [v for v in numbers if not lo <= v <= hi or (name == LATENCY and v != int(v))]
-    if bad:
-        whole = " whole" if name == LATENCY else ""
-        return f"{name}: expected{whole} values in [{lo:g}, {hi:g}], got {bad[0]:g}"
-    return name, tuple(int(v) if name == LATENCY else v for v in numbers)
-
-
-def slice_objective(
-    robots: Sequence[Robot],
-    runs_dir: Path,
-    name: str,
-    values: Sequence[float],
-    *,
-    hidden: PhysicalParameters = HIDDEN,
-    align: str = "none",
-    window_s: float | None = WINDOW_S,
-    executor=None,
-    out: Path | None = None,
-) -> list[str]:
-    """The fit's objective (:class:`sim.reality.calibrate.Objective`) on the runs in ``runs_dir`` at each
-    of ``values`` of ``name``, the other parameters at the hidden ones: how sharply, and where, the
-    runs hold that parameter. With ``out``: ``out.txt`` (the table), ``out.png`` (the curve, the
-    hidden value marked) and ``out.jsonl`` (the evaluations, replayed when run again)."""
-    from sim.reality.calibrate import ALIGNMENTS, Objective, run_groups
-
-    groups = run_groups(robots, [runs_dir], ("flat",))
-    store = None if out is None else out.with_suffix(".jsonl")
-    objective = Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor, store=store)
-    sets = [replace(hidden, **{name: v}) for v in values]
-    errors = objective(sets)
-    per_group = objective.run_errors(sets)
-    best = int(np.argmin(errors))
-    runs = ", ".join(f"{g.robot.id} {len(g.runs)}" for g in groups)
-    lines = [
-        f"the objective along {name} on the runs in {runs_dir} ({runs} runs), the others at the hidden values; "
-        f"hidden {name} {getattr(hidden, name):g}",
-        f"{name:>24}{'objective (mm)':>16}" + "".join(f"{g.robot.id:>10}" for g in groups),
-    ]
-    for v, e, pg in zip(values, errors, per_group, strict=True):
-        mark = "  <- lowest" if v == values[best] else ""
-        lines.append(f"{v:>24g}{1000 * e:>16.4f}" + "".join(f"{1000 * float(np.mean(x)):>10.4f}" for x in pg) + mark)
-    if out is not None:
-        from shared_cpg.files import write_text_atomic
-
-        write_text_atomic(out.with_suffix(".txt"), "\n".join(lines) + "\n")
-        _slice_plot(out.with_suffix(".png"), name, values, errors, per_group, groups, getattr(hidden, name))
-    return lines
-
-
-def _slice_plot(path: Path, name, values, errors, per_group, groups, hidden_value) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from shared_cpg.files import write_bytes_atomic
-    from sim.reality.gap import figure_png
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for k, g in enumerate(groups):
-        ax.plot(values, [1000 * float(np.mean(pg[k])) for pg in per_group], "o-", lw=1, ms=3, alpha=0.6,
-                label=g.robot.id)  # fmt: skip
-    ax.plot(values, [1000 * e for e in errors], "ko-", lw=2, ms=4, label="objective (mean of the robots)")
-    ax.axvline(hidden_value, color="tab:red", ls="--", label=f"hidden {hidden_value:g}")
-    ax.set_xlabel(name)
-    ax.set_ylabel("trajectory error (mm)")
-    ax.set_title(f"the fit's objective along {name}, the others at the hidden values", fontsize=9)
-    ax.legend(fontsize=8)
-    write_bytes_atomic(path, figure_png(fig))
-
-
-#: The settings that decide which runs are recorded: a resumed ``--out`` must have been started with them.
 RECORDING = ("robots", "runs", "duration", "fps", "size", "no_video", "align", "seed")
 MANIFEST = "reality.json"
 
