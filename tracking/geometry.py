@@ -13,10 +13,16 @@ so mapping many points costs one 3 x 3 product each.
 
 from __future__ import annotations
 
+import math
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
 
 from .calibration_files import CameraCalibration, FloorCalibration
+
+if TYPE_CHECKING:
+    from .detect import TagDetection
 
 #: Undistortion iterates until the correction changes by less than this (normalised units).
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 40, 1e-12)
@@ -65,3 +71,19 @@ def floor_to_pixels(camera: CameraCalibration, floor: FloorCalibration, points_m
     pts = np.asarray(points_m, dtype=np.float64).reshape(-1, 1, 3)
     px, _ = cv2.projectPoints(pts, np.array(floor.rvec), np.array(floor.tvec), camera.K, camera.dist)
     return px.reshape(-1, 2)
+
+
+class TagLocator:
+    """Maps a tag detection to the robot's floor pose at the tag's height."""
+
+    def __init__(self, camera: CameraCalibration, floor: FloorCalibration, *, height_m: float, yaw_rad: float = 0.0):
+        self.camera = camera
+        self.homography = plane_homography(np.array(floor.rvec), np.array(floor.tvec), height_m=height_m)
+        self.yaw_rad = yaw_rad
+
+    def locate(self, detection: TagDetection) -> tuple[float, float, float]:
+        corners = rays_to_plane(undistort_normalized(self.camera, detection.corners_px), self.homography)
+        centre = corners.mean(axis=0)
+        forward = (corners[1] + corners[2] - corners[0] - corners[3]) / 2
+        heading = math.atan2(forward[1], forward[0]) + self.yaw_rad
+        return float(centre[0]), float(centre[1]), math.remainder(heading, 2 * math.pi)

@@ -40,6 +40,13 @@ from shared_cpg.strict_json import DataFileError, FieldReader, describe, parse
 
 FORMAT = "robot-tag"
 VERSION = 1
+#: A tag is stuck square on the robot's square core, so its mounting yaw is a quarter turn
+#: (0, 90, 180 or 270 degrees) up to how straight it was stuck and how well the robot was aimed
+#: (a 4 cm aiming error at 0.5 m is 4.6 degrees). A yaw further than this from every quarter turn
+#: means the robot did not face the named floor tag: refused (``--skewed-tag`` accepts it, for a
+#: tag mounted at an angle on purpose).
+QUARTER_TURN_TOLERANCE_DEG = 10.0
+
 #: The command that makes a robot-tag file (named by every refusal that needs one).
 COMMAND = (
     "python -m calibration.robot_tag --robot ROBOT.json --source 0 --camera camera.json --floor floor.json "
@@ -165,8 +172,11 @@ def measure_mounting(
     tag_id: int | None = None,
     tag_height_m: float | None = None,
     tag_size_m: float | None = None,
+    skewed: bool = False,
 ) -> RobotTag:
-    """The robot tag's mounting from frames of the robot facing floor tag ``facing``.
+    """The robot tag's mounting from frames of the robot facing floor tag ``facing``; a yaw
+    more than :data:`QUARTER_TURN_TOLERANCE_DEG` from a quarter turn is refused unless
+    ``skewed`` (a tag mounted at an angle on purpose).
 
     Args:
         detections: per frame, the tags found (``tracking.detect.TagDetection``).
@@ -232,6 +242,15 @@ def measure_mounting(
     tag_heading = float(np.angle(unit.mean()))
     spread = float(np.degrees(np.sqrt(max(0.0, -2 * math.log(min(1.0, abs(unit.mean())))))))
     yaw = math.remainder(robot_heading - tag_heading, 2 * math.pi)
+    quarter = round(math.degrees(yaw) / 90.0) * 90.0
+    off_square = math.degrees(yaw) - quarter
+    if not skewed and abs(off_square) > QUARTER_TURN_TOLERANCE_DEG:
+        raise RobotTagMeasurementError(
+            f"--facing: the robot does not face floor tag {facing}: its tag sits at {math.degrees(yaw):+.1f} degrees "
+            f"on the robot, {off_square:+.1f} from the nearest quarter turn ({quarter:+.0f}), where a tag stuck square "
+            f"on the core is within {QUARTER_TURN_TOLERANCE_DEG:g}; aim the robot's front at the tag's centre and run "
+            "this again (--skewed-tag if the tag is mounted at an angle)"
+        )
     return RobotTag(
         robot_id=robot_id,
         tag_id=int(tag_id),
@@ -245,6 +264,7 @@ def measure_mounting(
             "robot_heading_rad": round(robot_heading, 6),
             "tag_heading_rad": round(tag_heading, 6),
             "height_from": height_from,
+            "off_quarter_turn_deg": round(off_square, 3),
         },
     )
 
@@ -284,6 +304,12 @@ def main(argv: list[str] | None = None) -> int:
         "--tag-id", type=integer(0, 586), help="the robot's tag id (default: the one non-floor tag in view)"
     )
     parser.add_argument("--frames", type=integer(1, 10_000), default=10, help="frames to read (default 10)")
+    parser.add_argument(
+        "--skewed-tag",
+        action="store_true",
+        help=f"accept a mounting yaw more than {QUARTER_TURN_TOLERANCE_DEG:g} degrees from a quarter turn "
+        "(a tag mounted at an angle on purpose); without it such a yaw means the robot was not aimed at the tag",
+    )
     parser.add_argument("--out", required=True, help="robot-tag file to write, e.g. best.tag.json")
     args = parser.parse_args(argv)
     for option, value in (("--tag-height", args.tag_height), ("--tag-size", args.tag_size)):
@@ -314,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
             tag_id=args.tag_id,
             tag_height_m=args.tag_height,
             tag_size_m=args.tag_size,
+            skewed=args.skewed_tag,
         )
     except (RobotFileError, CalibrationFileError, SourceError) as error:
         print(error, file=sys.stderr)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from shared_cpg import tracked_run
@@ -34,6 +35,22 @@ def frames_csv(run: TrackedRun) -> str:
             f"{raw},{smooth_txt},{r.detect_ms:.2f}"
         )
     return "\n".join(lines) + "\n"
+
+
+def _heading_travel(run: TrackedRun) -> dict:
+    """How the tracked heading sat against the direction of travel (a wrong mounting yaw shows
+    as a large offset with a consistency near 1; tracking.trajectory.HEADING_WARNING_RAD)."""
+    import math
+
+    from .trajectory import HEADING_CONSISTENCY, HEADING_WARNING_RAD, run_heading_offset
+
+    offset, consistency, count = run_heading_offset(run)
+    return {
+        "offset_deg": round(math.degrees(offset), 3),
+        "consistency": round(consistency, 4),
+        "steps": count,
+        "warned": bool(count >= 10 and consistency >= HEADING_CONSISTENCY and abs(offset) >= HEADING_WARNING_RAD),
+    }
 
 
 def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
@@ -64,6 +81,7 @@ def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
         "tag_id": s.tag_id,
         "tag_height_m": s.tag_height_m,
         "tracker_fps": run.tracker_fps,
+        "heading_travel": _heading_travel(run),
         **provenance,
     }
 
@@ -160,3 +178,14 @@ def write_outputs(run: TrackedRun, out_dir: str | Path, *, provenance: dict, med
     write_tracked_run(out, trajectory=trajectory_csv(run.samples), frames=frames_csv(run), path_png=png, fitness=doc)
     names = ("trajectory.csv", "frames.csv", "track.mcap", "path.png", "fitness.json")
     return [out / n for n in names if media or n not in ("track.mcap", "path.png")]
+
+
+def frame_jpeg(frame: np.ndarray, detection) -> bytes:
+    """A camera frame as the run's log keeps it: half size, the tag outlined, JPEG quality 70
+    (``detection``: a :class:`tracking.detect.TagDetection` or None)."""
+    small = cv2.resize(frame, (frame.shape[1] // 2, frame.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
+    if detection is not None:
+        cv2.polylines(small, [np.round(detection.corners_px / 2).astype(np.int32)], True, (0, 200, 255), 1)
+    ok, data = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 70])
+    return data.tobytes() if ok else b""

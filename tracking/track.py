@@ -44,7 +44,6 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from shared_cpg import PHYSICAL_TARGETS, RobotFileError, load_robot, point_navigation_fitness, robot_sha256
@@ -60,13 +59,13 @@ from tracking.calibration_files import (
     load_camera,
     load_floor,
 )
-from tracking.geometry import plane_homography, rays_to_plane, undistort_normalized
 
 from .detect import RegionTracker, TagDetection
+from .geometry import TagLocator  # noqa: F401  (re-exported)
 from .live import LiveView, TrackingScenes, TrackMoment, ViewError, add_view_options
 from .robot_tag import COMMAND as ROBOT_TAG_COMMAND
 from .robot_tag import RobotTagError, load_robot_tag
-from .run_files import write_outputs
+from .run_files import frame_jpeg, write_outputs
 from .source import FrameSource, SourceError, is_camera
 from .trajectory import (  # noqa: F401
     HEADING_CONSISTENCY,
@@ -140,36 +139,11 @@ class TrackedRun:
     tracker_fps: float = 0.0
 
 
-class TagLocator:
-    """Maps a tag detection to the robot's floor pose at the tag's height."""
-
-    def __init__(self, camera: CameraCalibration, floor: FloorCalibration, *, height_m: float, yaw_rad: float = 0.0):
-        self.camera = camera
-        self.homography = plane_homography(np.array(floor.rvec), np.array(floor.tvec), height_m=height_m)
-        self.yaw_rad = yaw_rad
-
-    def locate(self, detection: TagDetection) -> tuple[float, float, float]:
-        corners = rays_to_plane(undistort_normalized(self.camera, detection.corners_px), self.homography)
-        centre = corners.mean(axis=0)
-        forward = (corners[1] + corners[2] - corners[0] - corners[3]) / 2
-        heading = math.atan2(forward[1], forward[0]) + self.yaw_rad
-        return float(centre[0]), float(centre[1]), math.remainder(heading, 2 * math.pi)
-
-
 def _check_sizes(camera: CameraCalibration, floor: FloorCalibration, frame: np.ndarray) -> None:
     h, w = frame.shape[:2]
     for what, size in (("camera calibration", camera.image_size), ("floor calibration", floor.image_size)):
         if (w, h) != tuple(size):
             raise TrackingError(f"frames: expected {size[0]}x{size[1]} frames (the {what}'s size), got {w}x{h}")
-
-
-def _jpeg(frame: np.ndarray, detection: TagDetection | None) -> bytes:
-    small = cv2.resize(frame, (frame.shape[1] // 2, frame.shape[0] // 2), interpolation=cv2.INTER_AREA)
-    small = cv2.cvtColor(small, cv2.COLOR_GRAY2BGR)
-    if detection is not None:
-        cv2.polylines(small, [np.round(detection.corners_px / 2).astype(np.int32)], True, (0, 200, 255), 1)
-    ok, data = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 70])
-    return data.tobytes() if ok else b""
 
 
 def track_frames(
@@ -235,7 +209,7 @@ def track_frames(
         busy_s += elapsed
         records.append(FrameRecord(k, t, detection, observation, 1000 * elapsed))
         if t >= next_image:
-            images.append((t, _jpeg(frame, detection)))
+            images.append((t, frame_jpeg(frame, detection)))
             next_image = t + settings.image_every_s
         # When is the run over? Known once the start is: it ends duration_s after it.
         if stop_at == math.inf:

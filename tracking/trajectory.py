@@ -262,18 +262,26 @@ def heading_travel_offset(
     return float(np.angle(mean)), float(abs(mean)), len(offsets)
 
 
-#: The tracker warns when the robot moved this far off its tracked heading for a whole run
-#: (with at least :data:`HEADING_CONSISTENCY` of its steps agreeing): the robot tag's mounting
-#: yaw is then likely wrong.
-HEADING_WARNING_RAD = math.radians(45)
+#: The tracker warns when the robot moved this far off its tracked heading for a whole run,
+#: with a consistency of at least :data:`HEADING_CONSISTENCY` (a robot that wriggles or turns has
+#: a low one): the robot tag's mounting yaw is then likely wrong. 15 degrees: on the 30 twin runs
+#: of data/calibration/reality-video30 (correct mountings) the runs that reach that consistency
+#: (the spider's ten, 0.93-0.95) sit 3.1-3.7 degrees off; a mounting measured 23 degrees wrong
+#: gave 23 with consistency 1.00. Four times the largest honest offset, below the first error seen.
+HEADING_WARNING_RAD = math.radians(15)
 HEADING_CONSISTENCY = 0.7
+
+
+def run_heading_offset(run) -> tuple[float, float, int]:
+    """:func:`heading_travel_offset` over the run's own span (``run``: a tracked run)."""
+    during = [o for o in run.smoothed if run.t0_s <= o.t_s <= run.t0_s + run.settings.duration_s]
+    return heading_travel_offset(during)
 
 
 def heading_warnings(run) -> list[str]:
     """One warning line when the run's travel and its tracked heading disagree throughout
     (:func:`heading_travel_offset`), else none. ``run``: a :class:`tracking.track.TrackedRun`."""
-    during = [o for o in run.smoothed if run.t0_s <= o.t_s <= run.t0_s + run.settings.duration_s]
-    offset, consistency, count = heading_travel_offset(during)
+    offset, consistency, count = run_heading_offset(run)
     if count < 10 or consistency < HEADING_CONSISTENCY or abs(offset) < HEADING_WARNING_RAD:
         return []
     return [

@@ -14,21 +14,20 @@ from tracking import robot_tag as robot_tag_cli
 from tracking.calibration_files import save_camera, save_floor, save_layout
 from tracking.detect import detect_tags, make_detector
 from tracking.floor_calibration import fit_floor, observe_floor_tags
-from tracking.robot_tag import RobotTagError, load_robot_tag, measure_mounting
+from tracking.robot_tag import RobotTagError, RobotTagMeasurementError, load_robot_tag, measure_mounting
 from tracking.twin import Pose, TwinRenderer, default_arena
 
 from .conftest import ROBOT
 
-YAW = math.radians(-70.0)  # the tag stuck on turned: robot heading minus tag heading
+YAW = math.radians(-90.0)  # the tag stuck on square, a quarter turn: robot heading minus tag heading
+SKEWED = math.radians(-70.0)  # a tag stuck on at an angle
 HEIGHT = 0.08
 
 
-@pytest.fixture(scope="module")
-def facing(tmp_path_factory):
-    """Five frames of the robot at (-0.5, 0.3), facing floor tag 4 at (1.35, 0), its tag turned by YAW
-    and 8 cm up; plus the floor calibration made from them."""
-    folder = tmp_path_factory.mktemp("facing")
-    arena = dataclasses.replace(default_arena(), robot_tag_yaw_rad=YAW, robot_tag_height_m=HEIGHT)
+def _scene(folder, yaw):
+    """Five frames of the robot at (-0.5, 0.3), facing floor tag 4 at (1.35, 0), its tag turned by
+    ``yaw`` and 8 cm up; plus the floor calibration made from them."""
+    arena = dataclasses.replace(default_arena(), robot_tag_yaw_rad=yaw, robot_tag_height_m=HEIGHT)
     renderer = TwinRenderer(arena)
     heading = math.atan2(0.0 - 0.3, 1.35 - (-0.5))
     frames = [renderer.render(Pose(0.0, -0.5, 0.3, heading)) for _ in range(5)]
@@ -42,30 +41,77 @@ def facing(tmp_path_factory):
     return folder, arena, floor, [detect_tags(f, detector) for f in frames]
 
 
-def test_mounting_yaw_and_height_are_measured_from_the_robot_facing_a_floor_tag(facing):
-    folder, arena, floor, detections = facing
+@pytest.fixture(scope="module")
+def facing(tmp_path_factory):
+    return _scene(tmp_path_factory.mktemp("facing"), YAW)
+
+
+@pytest.fixture(scope="module")
+def skewed(tmp_path_factory):
+    return _scene(tmp_path_factory.mktemp("skewed"), SKEWED)
+
+
+def test_mounting_yaw_and_height_are_measured_from_the_robot_facing_a_floor_tag(skewed):
+    # a tag at -70 degrees (measured with skewed=True): the yaw within 0.5 degree, the height within 4 mm
+    folder, arena, floor, detections = skewed
     by_size = measure_mounting(
-        arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_size_m=arena.robot_tag_size_m
-    )
+        arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_size_m=arena.robot_tag_size_m,
+        skewed=True,
+    )  # fmt: skip
     assert by_size.tag_id == 0 and by_size.robot_id == "snake"
-    assert math.degrees(by_size.yaw_rad) == pytest.approx(math.degrees(YAW), abs=0.5)
+    assert math.degrees(by_size.yaw_rad) == pytest.approx(math.degrees(SKEWED), abs=0.5)
     assert by_size.height_m == pytest.approx(HEIGHT, abs=0.004)
     given = measure_mounting(
+        arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_height_m=HEIGHT, skewed=True
+    )
+    assert given.height_m == HEIGHT and math.degrees(given.yaw_rad) == pytest.approx(math.degrees(SKEWED), abs=0.5)
+
+
+def test_a_square_tag_is_accepted_without_skewed_tag(facing):
+    folder, arena, floor, detections = facing
+    tag = measure_mounting(
         arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_height_m=HEIGHT
     )
-    assert given.height_m == HEIGHT and math.degrees(given.yaw_rad) == pytest.approx(math.degrees(YAW), abs=0.5)
-    # facing another tag than the one it faces gives another yaw: the measurement uses --facing
+    assert math.degrees(tag.yaw_rad) == pytest.approx(-90.0, abs=1.0)  # 0.56 measured
+    assert abs(tag.measured["off_quarter_turn_deg"]) < 1.0
+
+
+def test_a_robot_not_facing_the_named_tag_is_refused_with_what_was_seen(facing):
+    # the robot faces tag 4; naming tag 2 puts its tag 20-odd degrees off every quarter turn
+    folder, arena, floor, detections = facing
+    with pytest.raises(RobotTagMeasurementError) as refused:
+        measure_mounting(arena.camera, floor, arena.layout, detections, facing=2, robot_id="snake", tag_height_m=HEIGHT)
+    message = str(refused.value)
+    assert message.startswith("--facing: the robot does not face floor tag 2: its tag sits at")
+    assert "from the nearest quarter turn" in message and "\n" not in message
+    # a tag mounted at an angle on purpose is measured with skewed=True (--skewed-tag)
     wrong = measure_mounting(
-        arena.camera, floor, arena.layout, detections, facing=2, robot_id="snake", tag_height_m=HEIGHT
+        arena.camera, floor, arena.layout, detections, facing=2, robot_id="snake", tag_height_m=HEIGHT, skewed=True
     )
     assert abs(math.degrees(math.remainder(wrong.yaw_rad - YAW, 2 * math.pi))) > 20
 
 
-def test_cli_writes_the_robot_tag_file_and_refuses_bad_input(facing, tmp_path, capsys):
-    folder, arena, _, _ = facing
+def test_a_tag_stuck_at_an_angle_needs_skewed_tag(skewed, tmp_path, capsys):
+    folder, arena, floor, detections = skewed
+    with pytest.raises(RobotTagMeasurementError, match=r"\+20\.\d from the nearest quarter turn \(-90\)"):
+        measure_mounting(arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_height_m=HEIGHT)
+    tag = measure_mounting(
+        arena.camera, floor, arena.layout, detections, facing=4, robot_id="snake", tag_height_m=HEIGHT, skewed=True
+    )
+    assert math.degrees(tag.yaw_rad) == pytest.approx(-70.0, abs=0.5)
+    args = ["--robot", str(ROBOT), "--source", str(folder), "--camera", str(folder / "camera.json"), "--floor",
+            str(folder / "floor.json"), "--layout", str(folder / "floor_layout.json"), "--facing", "4", "--tag-size", "0.072"]  # fmt: skip
+    assert robot_tag_cli.main([*args, "--out", str(tmp_path / "a.json")]) == 2
+    assert "does not face floor tag 4" in capsys.readouterr().err and not (tmp_path / "a.json").exists()
+    assert robot_tag_cli.main([*args, "--skewed-tag", "--out", str(tmp_path / "b.json")]) == 0
+
+
+def test_cli_writes_the_robot_tag_file_and_refuses_bad_input(skewed, tmp_path, capsys):
+    folder, arena, _, _ = skewed
     out = tmp_path / "snake.tag.json"
     args = ["--robot", str(ROBOT), "--source", str(folder), "--camera", str(folder / "camera.json")]
     args += ["--floor", str(folder / "floor.json"), "--layout", str(folder / "floor_layout.json"), "--facing", "4"]
+    args += ["--skewed-tag"]
     assert robot_tag_cli.main([*args, "--tag-size", "0.072", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert re.search(r"mounting yaw -(69\.[5-9]|70\.[0-5]) deg", printed), printed

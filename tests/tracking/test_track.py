@@ -360,7 +360,15 @@ def test_a_heading_that_disagrees_with_the_travel_for_the_whole_run_is_warned():
     (line,) = heading_warnings(run(math.radians(90)))
     assert "moved -90 degrees off its tracked heading for the whole run" in line
     assert "mounting yaw" in line and "python -m calibration.robot_tag" in line
-    assert heading_warnings(run(math.radians(10))) == []
+    # the outside campaign's mis-aimed mounting: 23 degrees off, consistency 1.00: warned
+    assert len(heading_warnings(run(math.radians(23.2)))) == 1
+    assert heading_warnings(run(math.radians(10))) == []  # under the 15 degree threshold
+    # fitness.json keeps the offset whether or not it warned
+    from tracking.run_files import fitness_document
+
+    doc = fitness_document(run(math.radians(23.2)), provenance={})["heading_travel"]
+    assert doc["offset_deg"] == pytest.approx(-23.2, abs=0.1) and doc["consistency"] > 0.99 and doc["warned"]
+    assert not fitness_document(run(math.radians(10)), provenance={})["heading_travel"]["warned"]
 
 
 def test_a_camera_size_other_than_the_calibrations_is_refused_before_the_camera_opens(twin_run, tmp_path, capsys):
