@@ -137,6 +137,7 @@ from sim.reality.search import (  # noqa: F401
     STALL_GENERATIONS,
     STALL_IMPROVEMENT,
     Progress,
+    WholeFit,
     _best_latency,
     _fmt,
     cma_fit,
@@ -225,6 +226,14 @@ def calibrate(
             f"sim.calibrate: {len(groups)} robot(s) x terrain, {runs} runs; fitting {', '.join(names)}; "
             f"error with the starting physics {error_before * 1000:.1f} mm\n"
         )
+    if latency_budget is None:
+        latency_budget = int(LATENCY_PROFILE_SHARE * budget)
+    refine_budget = resolved_refine_budget(budget, refine_budget)
+    profiled = latency_budget * max_latency if LATENCY in names and len(names) > 1 else 0
+    n = len(names)  # the polish, probes and profiles: about this many sets besides the stages' budgets
+    extras = 2 * n * (polish_rounds // 3 + 1 + PROFILE_ROUNDS) + n * (n + 1) // 2
+    planned = budget + profiled + refine_budget + bootstrap * bootstrap_budget + extras
+    whole = WholeFit(planned, lambda: objective.evaluations)
     fitted, error_after = cma_fit(
         objective,
         space,
@@ -233,10 +242,8 @@ def calibrate(
         sigma=2.5,
         seed=seed,
         restarts=restarts,
-        progress=Progress("fit", budget, stream=stream, quiet=quiet),
+        progress=Progress("fit", budget, stream=stream, quiet=quiet, whole=whole),
     )
-    if latency_budget is None:
-        latency_budget = int(LATENCY_PROFILE_SHARE * budget)
     fitted, error_after, latency_errors = latency_profile(
         objective,
         names,
@@ -246,9 +253,8 @@ def calibrate(
         budget=latency_budget,
         max_latency=max_latency,
         seed=seed,
-        progress=lambda tick: Progress(f"latency {tick}", latency_budget, stream=stream, quiet=quiet),
+        progress=lambda tick: Progress(f"latency {tick}", latency_budget, stream=stream, quiet=quiet, whole=whole),
     )
-    refine_budget = resolved_refine_budget(budget, refine_budget)
     profiled_error = error_after
     fitted, error_after, refined = refine(
         objective,
@@ -258,7 +264,9 @@ def calibrate(
         budget=refine_budget,
         max_latency=max_latency,
         seed=seed,
-        progress=lambda k: Progress(f"refine {k}", min(REFINE_ROUND, refine_budget), stream=stream, quiet=quiet),
+        progress=lambda k: Progress(
+            f"refine {k}", min(REFINE_ROUND, refine_budget), stream=stream, quiet=quiet, whole=whole
+        ),
     )
     fitted, error_after = polish(objective, fitted, names, max_latency=max_latency, rounds=polish_rounds)
     rng = np.random.default_rng(seed)
@@ -273,7 +281,9 @@ def calibrate(
                 budget=bootstrap_budget,
                 seed=seed + 1 + b,
                 weights=[w.astype(float) for w in weights],
-                progress=Progress(f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet),
+                progress=Progress(
+                    f"bootstrap {b + 1}/{bootstrap}", bootstrap_budget, stream=stream, quiet=quiet, whole=whole
+                ),
             )
         )
     probes = probe(objective, fitted, names, max_latency=max_latency)

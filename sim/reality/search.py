@@ -30,12 +30,30 @@ REFINE_ROUND = 200
 REFINE_SHARE = 2.0
 
 
-class Progress:
-    """One line per CMA-ES iteration on stderr: what, evaluations, rate, ETA, best so far."""
+class WholeFit:
+    """The whole fit's clock: the parameter sets planned over every stage, the ones simulated so
+    far (``simulated()``), and the ETA of what is left at the rate so far."""
 
-    def __init__(self, what: str, budget: int, *, stream=None, quiet: bool = False):
+    def __init__(self, planned: int, simulated: Callable[[], int]):
+        self.planned, self.simulated, self.started = planned, simulated, time.monotonic()
+
+    def text(self) -> str:
+        done = self.simulated()
+        planned = max(self.planned, done)  # an estimate: the probes' and polish's share varies
+        elapsed = time.monotonic() - self.started
+        rate = done / elapsed if elapsed > 0 and done else 0.0
+        eta = (planned - done) / rate if rate > 0 else float("nan")
+        return f"; whole fit {done}/~{planned} sets, ETA {_duration(eta)}"
+
+
+class Progress:
+    """One line per CMA-ES iteration on stderr: what, evaluations, rate, ETA, best so far (and
+    the whole fit's ETA, given a :class:`WholeFit`)."""
+
+    def __init__(self, what: str, budget: int, *, stream=None, quiet: bool = False, whole: WholeFit | None = None):
         self.what, self.budget, self.stream, self.quiet = what, budget, stream or sys.stderr, quiet
         self.started = time.monotonic()
+        self.whole = whole
 
     def __call__(self, done: int, best_error: float, best: PhysicalParameters, names: Sequence[str]) -> None:
         if self.quiet:
@@ -46,7 +64,8 @@ class Progress:
         values = ", ".join(f"{n} {_fmt(getattr(best, n))}" for n in names)
         self.stream.write(
             f"sim.calibrate: {self.what}: {done}/{self.budget} parameter sets, {rate:.2f}/s, "
-            f"ETA {_duration(eta)}, best error {best_error * 1000:.1f} mm ({values})\n"
+            f"ETA {_duration(eta)}, best error {best_error * 1000:.1f} mm ({values})"
+            f"{self.whole.text() if self.whole is not None else ''}\n"
         )
         self.stream.flush()
 

@@ -542,3 +542,21 @@ def test_a_fit_simulates_the_same_sets_whatever_the_blas_and_numpy_kernels(runs,
     assert all(
         calibrate.snapped(calibrate.PhysicalParameters(**p)) == calibrate.PhysicalParameters(**p) for p in stored
     )
+
+
+def test_every_progress_line_gives_the_whole_fits_eta(runs):
+    import io
+
+    groups = calibrate.run_groups([load_robot(SPIDER)], [runs], None)
+    stream = io.StringIO()
+    c = calibrate.calibrate(
+        groups, names=("sliding_friction", "servo_effort_nm"), budget=12, refine_budget=6, bootstrap=1,
+        bootstrap_budget=4, stream=stream,
+    )  # fmt: skip
+    lines = [line for line in stream.getvalue().splitlines() if "parameter sets" in line]
+    import re
+
+    whole = [re.search(r"; whole fit (\d+)/~(\d+) sets, ETA \d+m\d\ds$", line) for line in lines]
+    assert lines and all(whole), lines
+    assert [int(m.group(1)) for m in whole] == sorted(int(m.group(1)) for m in whole)  # sets simulated so far
+    assert c.evaluations > 0
