@@ -162,6 +162,46 @@ def throughput(frames: list[np.ndarray], tag_id: int) -> dict[str, float]:
     return results
 
 
+def occlusion(frames: list[np.ndarray], tag_id: int, *, start: int, length: int) -> dict[str, dict[str, float]]:
+    """The search while the tag is hidden: the frames ``start`` to ``start + length`` with the
+    tag blacked out (a hand over it, where a first pass found it), tracked with the whole frame
+    searched on every lost frame (the search before 2026-12-24, ``full_every=1``) and with
+    today's (a growing window around where it was last seen, the whole frame every 4th lost
+    frame). Per policy: mean and worst milliseconds per hidden frame, whole-frame detector runs
+    during the hidden frames, and frames until the tag was found again after it came back."""
+    from tracking.detect import RegionTracker
+
+    first = RegionTracker(tag_id)
+    places = [first.update(f) for f in frames]
+    hidden = []
+    for k, f in enumerate(frames):
+        d = places[k]
+        if start <= k < start + length and d is not None:
+            f = f.copy()
+            lo, hi = d.corners_px.min(axis=0) - d.size_px, d.corners_px.max(axis=0) + d.size_px
+            f[max(int(lo[1]), 0) : int(hi[1]), max(int(lo[0]), 0) : int(hi[0])] = 0
+        hidden.append(f)
+    out = {}
+    for name, options in (("whole frame every lost frame (before)", {"full_every": 1}),
+                          ("window first, then the whole frame (today)", {})):  # fmt: skip
+        tracker = RegionTracker(tag_id, **options)
+        costs, back, searches = [], None, 0
+        for k, f in enumerate(hidden):
+            t = time.perf_counter()
+            done = tracker.full_searches
+            hit = tracker.update(f)
+            spent = time.perf_counter() - t
+            if start <= k < start + length:
+                costs.append(spent)
+                searches += tracker.full_searches - done
+            elif k >= start + length and back is None and hit is not None:
+                back = k - (start + length)
+        out[name] = {"mean_ms": 1000 * float(np.mean(costs)), "max_ms": 1000 * float(np.max(costs)),
+                     "frames_to_find_again": float("nan") if back is None else float(back),
+                     "whole_frame_searches": float(searches)}  # fmt: skip
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m tracking.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -250,6 +290,16 @@ def main(argv: list[str] | None = None) -> int:
         )
     both = 1.0 / (1.0 / decode_fps + 1.0 / window)
     print(f"  {'decode + window tracking':36s} {both:7.1f} frames/s  {both / FEED_FPS:5.1f} x real time")
+    length = min(60, len(frames) // 3)
+    costs = occlusion(frames, settings.tag_id, start=len(frames) // 3, length=length)
+    before, now = costs.values()
+    print(f"the tag hidden for {length} frames (a {1000 / FEED_FPS:.0f} ms budget a frame at {FEED_FPS:g} fps):")
+    for name, c in costs.items():
+        print(
+            f"  {name:38s} mean {c['mean_ms']:6.1f} ms, worst {c['max_ms']:6.1f} ms a hidden frame; "
+            f"found again {c['frames_to_find_again']:.0f} frame(s) after it came back"
+        )
+    print(f"  mean cost of a hidden frame, today's against before: {now['mean_ms'] / before['mean_ms']:.2f}x")
     print(f"outputs: {folder}")
     good = (
         acc.median_error_mm <= MAX_MEDIAN_ERROR_MM

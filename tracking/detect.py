@@ -103,27 +103,61 @@ def detect_tags(
 class RegionTracker:
     """Follows one tag from frame to frame, searching near its last place first.
 
+    While the tag is lost (hidden by an arm, a hand, the robot itself) it is searched in a window
+    around where it was last seen that grows with every frame it stays lost, and in the whole
+    frame only every ``full_every``-th lost frame: a hidden tag usually comes back near where it
+    went, and a whole-frame search costs 4-10 times a window's (docs/tracking.md), so a 30 fps
+    run does not fall behind while the tag is hidden; a tag that comes back elsewhere is found
+    within ``full_every`` frames.
+
     Args:
         tag_id: the tag to follow.
         window_tag_sizes: half-size of the search window in multiples of the tag's size in pixels.
         full_decimate: decimation for whole-frame searches (2 is about twice as fast as 1 on
             720p and still finds a 20 px tag most of the time; 1 is tried next if it fails).
         threads: detector threads.
+        full_every: while lost, the whole frame is searched on every this many frames (1: on
+            every frame, the behaviour before 2026-12-24).
     """
 
-    def __init__(self, tag_id: int, *, window_tag_sizes: float = 2.5, full_decimate: float = 2.0, threads: int = 2):
+    def __init__(
+        self,
+        tag_id: int,
+        *,
+        window_tag_sizes: float = 2.5,
+        full_decimate: float = 2.0,
+        threads: int = 2,
+        full_every: int = 4,
+    ):
         self.tag_id = tag_id
         self.window_tag_sizes = window_tag_sizes
+        self.full_every = full_every
         self.near = make_detector(decimate=1.0, threads=1)
+        self.wide = make_detector(decimate=full_decimate, threads=threads)
         self.full = [make_detector(decimate=full_decimate, threads=threads)]
         if full_decimate != 1.0:
             self.full.append(make_detector(decimate=1.0, threads=threads))
         self.last: TagDetection | None = None
+        self.seen: TagDetection | None = None  # the last detection, kept while the tag is lost
+        self.lost = 0  # frames since it was last seen
         self.full_searches = 0
         self.region_searches = 0
 
     def reset(self) -> None:
-        self.last = None
+        self.last = self.seen = None
+        self.lost = 0
+
+    def _lost_region(self, shape: tuple[int, ...]) -> tuple[int, int, int, int] | None:
+        """The window around where the lost tag was last seen, a quarter wider for every frame
+        lost, up to a quarter of the frame's area (None: nothing seen yet)."""
+        if self.seen is None:
+            return None
+        cx, cy = self.seen.centre_px
+        h, w = shape[:2]
+        half = max(self.window_tag_sizes * self.seen.size_px, MIN_WINDOW_PX / 2) * (1 + 0.25 * self.lost)
+        half = min(half, 0.25 * (w * h) ** 0.5)
+        x0, y0 = max(int(cx - half), 0), max(int(cy - half), 0)
+        return x0, y0, min(int(cx + half) + 1, w), min(int(cy + half) + 1, h)
 
     def _pick(self, found: list[TagDetection]) -> TagDetection | None:
         mine = [d for d in found if d.tag_id == self.tag_id]
@@ -167,11 +201,22 @@ class RegionTracker:
                 self.last = hit
                 self.region_searches += 1
                 hit = self._pick(detect_tags(gray, self.near, region=self.region(gray.shape)))
-        if hit is None and search_full:
+        if hit is None and self.last is None and search_full:  # lost before this frame
+            wide = self._lost_region(gray.shape)
+            if wide is not None:
+                self.region_searches += 1
+                small = (wide[2] - wide[0]) * (wide[3] - wide[1]) <= 4 * MIN_WINDOW_PX**2
+                hit = self._pick(detect_tags(gray, self.near if small else self.wide, region=wide))
+        full_now = self.seen is None or self.lost % self.full_every == self.full_every - 1
+        if hit is None and search_full and (full_now or self.last is not None):
             for detector in self.full:
                 self.full_searches += 1
                 hit = self._pick(detect_tags(gray, detector))
                 if hit is not None:
                     break
         self.last = hit
+        if hit is not None:
+            self.seen, self.lost = hit, 0
+        elif self.seen is not None:
+            self.lost += 1
         return hit

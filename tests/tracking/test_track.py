@@ -385,3 +385,17 @@ def test_a_camera_size_other_than_the_calibrations_is_refused_before_the_camera_
     assert "/dev/video97: source: expected a camera device, there is no such device" in capsys.readouterr().err
     assert _exit_code(track.main, [*args, "--camera-size", "big"]) == 2
     assert "expected WIDTHxHEIGHT" in capsys.readouterr().err
+
+
+def test_a_hidden_tag_is_searched_near_where_it_went_and_found_again_when_it_comes_back(twin_run):
+    from tracking.bench import occlusion
+    from tracking.source import FrameSource
+
+    with FrameSource(str(twin_run.video)) as source:
+        frames = [f for _, f in source][:120]
+    before, now = occlusion(frames, TrackSettings().tag_id, start=40, length=24).values()
+    assert before["frames_to_find_again"] == now["frames_to_find_again"] == 0
+    # before: the whole frame on every hidden frame (and again at decimation 1 when that fails)
+    assert before["whole_frame_searches"] >= 2 * 24
+    # now: a window first; the whole frame on the first lost frame, then every 4th
+    assert now["whole_frame_searches"] <= 2 * (1 + 24 // 4)
