@@ -1,6 +1,6 @@
 """``python -m sim.calibrate``: fit the simulator's physical parameters to tracked runs.
 
-The command's code is :mod:`sim.reality.calibrate` (docs/physics.md).
+The command's code is :mod:`sim.reality.calibrate` (docs/calibration.md).
 """
 
 import sys
