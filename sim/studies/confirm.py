@@ -282,7 +282,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\n".join(power_table()))
         return 0
     if args.command == "export":
-        print(export_cell(Path(args.database), args.run, args.out / "cells"))
+        from sim.evolution.storage import StorageError
+        from sim.report.loading import ReportInputError
+
+        try:
+            print(export_cell(Path(args.database), args.run, args.out / "cells"))
+        except StopIteration:
+            print(f"python -m sim.studies.confirm: error: {args.database}: expected run {args.run}, the database has none",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        except (ReportInputError, StorageError, ValueError) as error:
+            print(f"python -m sim.studies.confirm: error: {error}", file=sys.stderr)
+            return 2
         return 0
     return run_study(args.out, runs=args.runs, workers=args.workers, preset=args.preset)
 

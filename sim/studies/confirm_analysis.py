@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -427,12 +428,15 @@ def analyze(study: Path, *, runs: int, say=print) -> int:
     """Write ``study/analysis``: results.csv, verdicts.md, figures; returns 0 (2: no complete run)."""
     from shared_cpg.files import write_text_atomic
 
+    if not (study / "cells").is_dir():
+        print(f"python -m sim.studies.confirm: error: {study}: expected a study folder with cells/ (sim.studies.confirm run)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     cells = read_cells(study / "cells")
     k = complete_runs(cells)
     if k < 2:
-        say(
-            f"sim.studies.confirm: {study / 'cells'}: expected at least 2 runs complete in every environment and system, found {k}"
-        )
+        print(f"python -m sim.studies.confirm: error: {study / 'cells'}: expected at least 2 runs complete in every "
+              f"environment and system, found {k}", file=sys.stderr)  # fmt: skip
         return 2
     tests, pooled = analyse(cells, k)
     descriptive = paper_transfer(cells, k)

@@ -117,3 +117,21 @@ def test_the_driver_runs_every_cell_once_and_resumes(tmp_path, capsys):
     assert confirm.run_study(out, runs=1, workers=1, preset="micro") == 0  # nothing left to do
     assert "12 of 12 cells done, 0 to go" in capsys.readouterr().out
     assert {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*.csv")} == before
+
+
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    assert confirm.main(["analyze", "--out", str(tmp_path)]) == 2
+    assert "expected a study folder with cells/" in capsys.readouterr().err
+    (tmp_path / "cells").mkdir()
+    assert confirm.main(["analyze", "--out", str(tmp_path)]) == 2
+    assert "expected at least 2 runs complete" in capsys.readouterr().err
+    (tmp_path / "x.sqlite").write_bytes(b"not a database")
+    assert confirm.main(["export", str(tmp_path / "x.sqlite"), "--run", "0", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "x.sqlite" in err and "Traceback" not in err
+
+
+def test_a_run_the_database_does_not_hold_is_one_line(micro, tmp_path, capsys):
+    args = ["export", str(micro / "r" / "flat_5-lamarckian.sqlite"), "--run", "7", "--out", str(tmp_path)]
+    assert confirm.main(args) == 2
+    assert "expected run 7, the database has none" in capsys.readouterr().err
