@@ -260,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         layout = load_layout(args.layout)
         with contextlib.ExitStack() as stack:
             view = None
-            if args.view:
+            if args.view:  # a source that cannot be read is refused before the view is announced
+                FrameSource(args.source).close()
                 view = stack.enter_context(LiveView("calibration.floor", port=args.view_port))
                 print(f"calibration.floor: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
             floor_cause: list[str | None] = []

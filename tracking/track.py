@@ -543,7 +543,8 @@ def main(argv: list[str] | None = None) -> int:
             )
         with contextlib.ExitStack() as stack:
             view = None
-            if args.view:
+            if args.view:  # a source that cannot be read is refused before the view is announced
+                FrameSource(args.source, size=args.camera_size, fps=args.camera_fps).close()
                 view = stack.enter_context(LiveView("tracking.track", port=args.view_port))
                 print(f"tracking.track: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
             if args.camera_size is not None and tuple(args.camera_size) != tuple(camera.image_size):

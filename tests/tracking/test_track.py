@@ -399,3 +399,24 @@ def test_a_hidden_tag_is_searched_near_where_it_went_and_found_again_when_it_com
     assert before["whole_frame_searches"] >= 2 * 24
     # now: a window first; the whole frame on the first lost frame, then every 4th
     assert now["whole_frame_searches"] <= 2 * (1 + 24 // 4)
+
+
+def test_a_source_that_cannot_be_read_is_refused_before_the_live_view_starts(twin_run, tmp_path, capsys):
+    garbage = tmp_path / "garbage.mp4"
+    garbage.write_bytes(bytes(range(256)) * 12)
+    out = tmp_path / "out"
+    assert _run_cli(twin_run, out, "--view", "--view-port", "0", source=garbage) == 2
+    err = capsys.readouterr().err
+    assert "live view on" not in err and "garbage.mp4" in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_floor_calibration_refuses_an_unreadable_source_before_its_live_view(twin_run, tmp_path, capsys):
+    from tracking import floor_calibration
+
+    garbage = tmp_path / "garbage.mp4"
+    garbage.write_bytes(bytes(range(256)) * 12)
+    args = ["--source", str(garbage), "--camera", str(twin_run.camera_path),
+            "--layout", str(twin_run.folder / "floor_layout.json"), "--out", str(tmp_path / "floor.json")]  # fmt: skip
+    assert floor_calibration.main([*args, "--view", "--view-port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "live view on" not in err and "garbage.mp4" in err and len(err.strip().splitlines()) == 1
