@@ -217,6 +217,14 @@ def output_path(text: str) -> Path:
     return path
 
 
+def output_file_path(text: str) -> Path:
+    """An argparse type for a file to write: :func:`output_path`, and not an existing folder."""
+    path = output_path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a folder, expected a file name")
+    return path
+
+
 def frame_size(text: str) -> tuple[int, int]:
     """An argparse type for an image size ``WxH`` (16 to 16384 pixels a side)."""
     parts = text.lower().split("x")

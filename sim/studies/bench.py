@@ -55,7 +55,7 @@ from shared_cpg import (
     robot_to_dict,
 )
 from shared_cpg.body import child_frame, core_module
-from shared_cpg.cli import OneLineParser, integer, number, output_path, workers
+from shared_cpg.cli import OneLineParser, integer, number, output_file_path, workers
 from shared_cpg.files import write_json_atomic
 from shared_cpg.terrains import TERRAIN_KINDS
 from sim.physics.evaluator import SIM_PROTOCOL, BodyEvaluator, Protocol
@@ -550,7 +550,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="speed: only this terrain (repeatable; default: both)",
     )
     parser.add_argument(
-        "--save", type=output_path, metavar="FILE.json", help="convergence: also write the raw fitnesses to this file"
+        "--save",
+        type=output_file_path,
+        metavar="FILE.json",
+        help="convergence: also write the raw fitnesses to this file",
     )
     parser.add_argument(
         "--controller", action="store_true", help="the controller's cost against its BLAS version and an evaluation"

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from shared_cpg.cli import OneLineParser, integer, max_workers, number, output_path, seed, workers
+from shared_cpg.cli import OneLineParser, integer, max_workers, number, output_file_path, seed, workers
 from shared_cpg.terrains import TERRAIN_KINDS
 from sim.evolution import PRESETS, LearningJob, learn_all, planned_evaluations
 from sim.evolution.environments import ENVIRONMENTS, terrain_schedule
@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=seed(), default=0)
     parser.add_argument(
         "--storage",
-        type=output_path,
+        type=output_file_path,
         metavar="PATH",
         help="only measure the database size of one paper-scale run at PATH",
     )

@@ -159,3 +159,12 @@ def test_a_report_on_a_folder_being_written_reports_what_is_finished(tmp_path, c
     err = capsys.readouterr().err
     assert "flat_2-darwinian.sqlite: no committed generation yet (still being written?), left out" in err
     assert (tmp_path / "report" / "report.html").is_file()
+
+
+def test_an_output_file_that_is_a_folder_is_bad_input_before_any_work(tmp_path, capsys):
+    # sim.studies.bench --convergence --save FOLDER ran the whole study before failing to write
+    from sim.studies import bench
+
+    with pytest.raises(SystemExit) as stopped:
+        bench.main(["--convergence", "--save", str(tmp_path)])
+    assert stopped.value.code == 2 and "is a folder, expected a file name" in one_line(capsys.readouterr().err)
