@@ -7,6 +7,7 @@ with ``sim.gap``, is :mod:`shared_cpg.tracked_run`.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -37,22 +38,6 @@ def frames_csv(run: TrackedRun) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _heading_travel(run: TrackedRun) -> dict:
-    """How the tracked heading sat against the direction of travel (a wrong mounting yaw shows
-    as a large offset with a consistency near 1; tracking.trajectory.HEADING_WARNING_RAD)."""
-    import math
-
-    from .trajectory import HEADING_CONSISTENCY, HEADING_WARNING_RAD, run_heading_offset
-
-    offset, consistency, count = run_heading_offset(run)
-    return {
-        "offset_deg": round(math.degrees(offset), 3),
-        "consistency": round(consistency, 4),
-        "steps": count,
-        "warned": bool(count >= 10 and consistency >= HEADING_CONSISTENCY and abs(offset) >= HEADING_WARNING_RAD),
-    }
-
-
 def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
     s = run.settings
     return {
@@ -81,7 +66,12 @@ def fitness_document(run: TrackedRun, *, provenance: dict) -> dict:
         "tag_id": s.tag_id,
         "tag_height_m": s.tag_height_m,
         "tracker_fps": run.tracker_fps,
-        "heading_travel": _heading_travel(run),
+        "heading_travel": {  # a wrong mounting yaw: a large offset with a consistency near 1
+            "offset_deg": round(math.degrees(run.heading_travel.offset_rad), 3),
+            "consistency": round(run.heading_travel.consistency, 4),
+            "steps": run.heading_travel.steps,
+            "warned": run.heading_travel.warned,
+        },
         **provenance,
     }
 

@@ -68,13 +68,12 @@ from .robot_tag import RobotTagError, load_robot_tag
 from .run_files import frame_jpeg, write_outputs
 from .source import FrameSource, SourceError, is_camera
 from .trajectory import (  # noqa: F401
-    HEADING_CONSISTENCY,
-    HEADING_WARNING_RAD,
     Gap,
+    HeadingTravel,
     Observation,
     Sample,
     find_gaps,
-    heading_travel_offset,
+    heading_travel,
     heading_warnings,
     interpolate_pose,
     motion_start,
@@ -135,6 +134,7 @@ class TrackedRun:
     targets_reached: int
     path_length_m: float
     complete: bool
+    heading_travel: HeadingTravel = HeadingTravel(0.0, 0.0, 0)
     images: list[tuple[float, bytes]] = field(default_factory=list)
     tracker_fps: float = 0.0
 
@@ -341,6 +341,7 @@ def score_run(records: Sequence[FrameRecord], settings: TrackSettings, *, key_t_
         targets_reached=score.targets_reached,
         path_length_m=score.path_length,
         complete=complete,
+        heading_travel=heading_travel(smoothed, t0, settings.duration_s),
     )
 
 

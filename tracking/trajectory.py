@@ -272,21 +272,36 @@ HEADING_WARNING_RAD = math.radians(15)
 HEADING_CONSISTENCY = 0.7
 
 
-def run_heading_offset(run) -> tuple[float, float, int]:
-    """:func:`heading_travel_offset` over the run's own span (``run``: a tracked run)."""
-    during = [o for o in run.smoothed if run.t0_s <= o.t_s <= run.t0_s + run.settings.duration_s]
-    return heading_travel_offset(during)
+@dataclass(frozen=True)
+class HeadingTravel:
+    """How a run's tracked heading sat against its direction of travel (:func:`heading_travel_offset`
+    over the run's own span) and whether that calls for the mounting warning."""
+
+    offset_rad: float
+    consistency: float
+    steps: int
+
+    @property
+    def warned(self) -> bool:
+        return (
+            self.steps >= 10 and self.consistency >= HEADING_CONSISTENCY and abs(self.offset_rad) >= HEADING_WARNING_RAD
+        )
+
+
+def heading_travel(smoothed: Sequence[Observation], t0_s: float, duration_s: float) -> HeadingTravel:
+    """:class:`HeadingTravel` of the observations from ``t0_s`` for ``duration_s``."""
+    return HeadingTravel(*heading_travel_offset([o for o in smoothed if t0_s <= o.t_s <= t0_s + duration_s]))
 
 
 def heading_warnings(run) -> list[str]:
-    """One warning line when the run's travel and its tracked heading disagree throughout
-    (:func:`heading_travel_offset`), else none. ``run``: a :class:`tracking.track.TrackedRun`."""
-    offset, consistency, count = run_heading_offset(run)
-    if count < 10 or consistency < HEADING_CONSISTENCY or abs(offset) < HEADING_WARNING_RAD:
+    """One warning line when the run's travel and its tracked heading disagree throughout, else
+    none. ``run``: a :class:`tracking.track.TrackedRun` (its ``heading_travel``)."""
+    h = run.heading_travel
+    if not h.warned:
         return []
     return [
-        f"the robot moved {math.degrees(offset):+.0f} degrees off its tracked heading for the whole run "
-        f"({count} steps, consistency {consistency:.2f}); unless it walks that way, the robot tag's mounting yaw "
+        f"the robot moved {math.degrees(h.offset_rad):+.0f} degrees off its tracked heading for the whole run "
+        f"({h.steps} steps, consistency {h.consistency:.2f}); unless it walks that way, the robot tag's mounting yaw "
         f"({math.degrees(run.settings.tag_yaw_rad):+.1f} degrees) is wrong: measure it again with "
         "python -m calibration.robot_tag"
     ]

@@ -287,13 +287,17 @@ def learning_curve_count(connection: sqlite3.Connection, run_id: int) -> int:
     return int(connection.execute("SELECT COUNT(*) FROM learning_curves WHERE run_id = ?", (run_id,)).fetchone()[0])
 
 
-def latest_robot_json(connection: sqlite3.Connection, run_id: int, robot_id: int) -> dict[str, Any]:
+def latest_robot_json(
+    connection: sqlite3.Connection, run_id: int, robot_id: int, *, before_generation: int | None = None
+) -> dict[str, Any]:
     """A robot's ``robot.json`` document with its latest learned brain: from its last
-    re-evaluation if it had one, else from its birth."""
-    row = connection.execute(
-        "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ? ORDER BY generation DESC LIMIT 1",
-        (run_id, robot_id),
-    ).fetchone()
+    re-evaluation (before ``before_generation``, if given) if it had one, else from its birth."""
+    sql = "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ?"
+    args: tuple = (run_id, robot_id)
+    if before_generation is not None:
+        sql += " AND generation < ?"
+        args += (before_generation,)
+    row = connection.execute(sql + " ORDER BY generation DESC LIMIT 1", args).fetchone()
     if row is None:
         row = connection.execute(
             "SELECT robot_json FROM robots WHERE run_id = ? AND robot_id = ?", (run_id, robot_id)

@@ -106,15 +106,16 @@ def has_a_generation(path: Path) -> bool:
         connection.close()
 
 
-def started_databases(paths: Sequence[Path], where: str, *, say) -> list[Path]:
+def started_databases(paths: Sequence[Path], where: str, *, say, required: bool = True) -> list[Path]:
     """The databases of ``paths`` with a committed generation; one line through ``say`` names
     each one left out.
 
     Raises:
-        ReportInputError: none has a committed generation (``where``: the folders searched).
+        ReportInputError: none has a committed generation and ``required`` (``where``: the
+            folders searched).
     """
     started = [p for p in paths if has_a_generation(p)]
-    if paths and not started:
+    if required and paths and not started:
         raise ReportInputError(where, "expected a database with a committed generation, found none")
     for p in paths:
         if p not in started:

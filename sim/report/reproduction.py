@@ -527,7 +527,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     from sim.report.loading import (
         ReportInputError,
         find_databases,
-        has_a_generation,
         load_experiments,
         started_databases,
     )
@@ -535,12 +534,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     say = lambda line: print(line, file=sys.stderr)  # noqa: E731
     try:
         paths = [p for folder in args.results_dirs for p in find_databases(folder)]
-        if args.cells:  # cells alone are enough: no started database is needed
-            started = [p for p in paths if has_a_generation(p)]
-            for p in sorted(set(paths) - set(started)):
-                say(f"{p}: no committed generation yet (still being written?), left out")
-        else:
-            started = started_databases(paths, ", ".join(map(str, args.results_dirs)), say=say)
+        where = ", ".join(map(str, args.results_dirs))
+        started = started_databases(paths, where, say=say, required=not args.cells)  # cells alone are enough
         sources = [("the databases", cells(load_experiments(started)) if started else [])]
         sources += [(str(folder), read_cells(folder)) for folder in args.cells]
     except (ReportInputError, storage.StorageError, CellsInputError) as error:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 import shutil
@@ -139,19 +138,12 @@ def export_cell(database: Path, run_id: int, cells_dir: Path, *, executor=None) 
 
 
 def _phenotype_before(connection, reevaluation: dict) -> dict:
-    """The survivor's robot.json before the change at ``reevaluation["generation"]``: from its
-    last re-evaluation before it, else from its birth."""
-    row = connection.execute(
-        "SELECT robot_json FROM reevaluations WHERE run_id = ? AND robot_id = ? AND generation < ? "
-        "ORDER BY generation DESC LIMIT 1",
-        (reevaluation["run_id"], reevaluation["robot_id"], reevaluation["generation"]),
-    ).fetchone()
-    if row is None:
-        row = connection.execute(
-            "SELECT robot_json FROM robots WHERE run_id = ? AND robot_id = ?",
-            (reevaluation["run_id"], reevaluation["robot_id"]),
-        ).fetchone()
-    return json.loads(row[0])
+    """The survivor's robot.json before the change at ``reevaluation["generation"]``."""
+    from sim.evolution import storage
+
+    return storage.latest_robot_json(
+        connection, reevaluation["run_id"], reevaluation["robot_id"], before_generation=reevaluation["generation"]
+    )
 
 
 # --- the power analysis on the pilot ----------------------------------------------------------

@@ -17,6 +17,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -119,18 +120,15 @@ def test_an_output_folder_that_is_a_file_is_bad_input(action, tmp_path):
     assert existing.read_text() == "someone's file"
 
 
-def test_every_out_option_is_typed(tmp_path):
+def test_every_out_option_is_typed():
     # an --out left as a bare string or Path is checked by nobody: it must be one of the typed kinds
-    untyped = []
-    for command, module in COMMANDS.items():
-        for words, parser in _parsers(capture_parser(module)):
-            for action in parser._actions:
-                if (
-                    "--out" in action.option_strings
-                    and action.type in (None, str, os.fspath)
-                    or ("--out" in action.option_strings and getattr(action.type, "__name__", "") == "Path")
-                ):
-                    untyped.append(" ".join([command, *words]))
+    untyped = [
+        " ".join([command, *words])
+        for command, module in COMMANDS.items()
+        for words, parser in _parsers(capture_parser(module))
+        for action in parser._actions
+        if "--out" in action.option_strings and action.type in (None, str, Path)
+    ]
     # these write one file and decide on it themselves (exists: refused, or --overwrite), exit 2
     assert sorted(untyped) == ["sim.reality.calibrate", "tracking.robot_tag"], untyped
 
