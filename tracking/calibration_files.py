@@ -116,6 +116,9 @@ class FloorCalibration:
             the fitted pose maps its pixel.
         residual_mm_max: the largest such distance.
         tags_used: ids of the floor tags found and used.
+        tag_corners_m: (id, four (x, y) floor corners) of each tag used, from the layout, so a
+            tool that has only this file can outline the floor tags (the tracker's live view);
+            empty in files written before it was recorded.
     """
 
     image_size: tuple[int, int]
@@ -125,6 +128,7 @@ class FloorCalibration:
     residual_mm_median: float
     residual_mm_max: float
     tags_used: tuple[int, ...]
+    tag_corners_m: tuple[tuple[int, tuple[tuple[float, float], ...]], ...] = ()
 
     @property
     def rotation(self) -> np.ndarray:
@@ -189,6 +193,7 @@ def floor_to_dict(floor: FloorCalibration) -> dict[str, Any]:
         "residual_mm_median": floor.residual_mm_median,
         "residual_mm_max": floor.residual_mm_max,
         "tags_used": list(floor.tags_used),
+        "tag_corners_m": [{"id": i, "corners": [list(c) for c in corners]} for i, corners in floor.tag_corners_m],
     }
 
 
@@ -225,7 +230,9 @@ class _Reader:
     def fail(self, field: str, message: str) -> CalibrationFileError:
         return CalibrationFileError(self.source, field, message)
 
-    def document(self, path: Path, expected_format: str, keys: set[str]) -> dict[str, Any]:
+    def document(
+        self, path: Path, expected_format: str, keys: set[str], optional: frozenset[str] = frozenset()
+    ) -> dict[str, Any]:
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as error:
@@ -242,9 +249,9 @@ class _Reader:
             raise self.fail("format", f"expected {expected_format!r} ({_KIND_HINT[expected_format]}), got {got}")
         if data.get("version") != VERSION:
             raise self.fail("version", f"expected {VERSION}, got {data.get('version')!r}")
-        unknown = sorted(set(data) - keys - {"format", "version"})
+        unknown = sorted(set(data) - keys - optional - {"format", "version"})
         if unknown:
-            raise self.fail(unknown[0], f"unknown field; expected one of {', '.join(sorted(keys))}")
+            raise self.fail(unknown[0], f"unknown field; expected one of {', '.join(sorted(keys | optional))}")
         missing = [k for k in sorted(keys) if k not in data]
         if missing:
             raise self.fail(missing[0], "missing required field")
@@ -346,9 +353,18 @@ def load_floor(path: str | Path) -> FloorCalibration:
     path = Path(path)
     r = _Reader(str(path))
     keys = {"image_size", "rvec", "tvec", "homography", "residual_mm_median", "residual_mm_max", "tags_used"}
-    data = r.document(path, FLOOR_FORMAT, keys)
+    data = r.document(path, FLOOR_FORMAT, keys, frozenset({"tag_corners_m"}))
     if not isinstance(data["tags_used"], list):
         raise r.fail("tags_used", "expected an array of tag ids")
+    corners = []
+    for i, tag in enumerate(data.get("tag_corners_m", [])):
+        where = f"tag_corners_m[{i}]"
+        if not isinstance(tag, dict) or set(tag) != {"id", "corners"}:
+            raise r.fail(where, "expected an object with id and corners")
+        if not isinstance(tag["corners"], list) or len(tag["corners"]) != 4:
+            raise r.fail(f"{where}.corners", "expected 4 [x, y] floor points in metres")
+        points = tuple(tuple(r.vector(c, f"{where}.corners[{k}]", 2)) for k, c in enumerate(tag["corners"]))
+        corners.append((r.integer(tag["id"], f"{where}.id"), points))
     return FloorCalibration(
         image_size=r.image_size(data["image_size"], "image_size"),
         rvec=r.vector(data["rvec"], "rvec", 3),  # type: ignore[arg-type]
@@ -357,4 +373,5 @@ def load_floor(path: str | Path) -> FloorCalibration:
         residual_mm_median=r.number(data["residual_mm_median"], "residual_mm_median"),
         residual_mm_max=r.number(data["residual_mm_max"], "residual_mm_max"),
         tags_used=tuple(r.integer(v, f"tags_used[{i}]") for i, v in enumerate(data["tags_used"])),
+        tag_corners_m=tuple(corners),  # type: ignore[arg-type]
     )

@@ -43,7 +43,8 @@ from .calibration_files import (
 )
 from .detect import detect_tags, make_detector
 from .geometry import pixels_to_floor, undistort_pixels
-from .live import FloorScenes, LiveView, ViewError, add_view_options
+from .live import LiveView, ViewError, add_view_options
+from .live_scenes import FloorScenes
 from .source import FrameSource, SourceError
 
 MIN_TAGS = 3
@@ -119,6 +120,7 @@ def fit_floor(
         float(np.median(residual)),
         float(residual.max()),
         draft.tags_used,
+        tuple((i, tuple((float(x), float(y)) for x, y, _ in layout.corners_m(by_id[i]))) for i in ids),
     )
 
 
@@ -265,9 +267,26 @@ def main(argv: list[str] | None = None) -> int:
                 view = stack.enter_context(LiveView("calibration.floor", port=args.view_port))
                 print(f"calibration.floor: live view on {view.url} (open it in a browser)", file=sys.stderr, flush=True)
             floor_cause: list[str | None] = []
-            floor = calibrate_floor_from_source(
-                args.source, camera, layout, frames=max(args.frames, 1), view=view, cause=floor_cause
-            )
+            try:
+                floor = calibrate_floor_from_source(
+                    args.source, camera, layout, frames=max(args.frames, 1), view=view, cause=floor_cause
+                )
+            except (SourceError, FloorCalibrationError) as error:
+                if view is not None:
+                    view.finish({"phase": "stopped"}, f"stopped: {error}", failed=True)
+                raise
+            if view is not None:
+                fits = floor.residual_mm_max <= args.max_residual_mm
+                view.finish(
+                    {"phase": "fitted" if fits else "refused"},
+                    f"fitted: corner residual max {floor.residual_mm_max:.2f} mm"
+                    + (
+                        f"; writing {args.out}"
+                        if fits
+                        else f", over --max-residual-mm {args.max_residual_mm}: not written"
+                    ),
+                    failed=not fits,
+                )
             if view is not None and sys.stdin.isatty():
                 input("calibration.floor: the fitted floor is on the live view; press Enter to finish\n")
     except (CalibrationFileError, SourceError, ViewError) as error:

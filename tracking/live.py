@@ -3,11 +3,14 @@
     python -m tracking.track --source 0 ... --view          # then open http://127.0.0.1:8765/
     python -m calibration.floor --source 0 ... --view
 
-The page (one HTML file with its script inline, nothing fetched from elsewhere, so it works
-offline) polls ``/status.json`` four times a second and reloads ``/frame.jpg`` when a newer
-frame is there: the camera image with the detected tags outlined, the floor frame's axes, the
-targets and their reach radius, the trajectory so far, and beside it a plan view of the floor
-and the status (tag found, frames per second, time into the run, targets reached).
+The page (:mod:`tracking.live_page`: one HTML file, its script inline, nothing fetched from
+elsewhere, so it works offline) holds one server-sent-events stream open, ``/events``, on
+which every image the view draws is pushed with its status and plan: the camera image with the
+robot's tag and the floor tags outlined, the floor frame's axes, the targets and their reach
+radius, the trajectory so far, and beside it a plan view of the floor and the status (tag found,
+frames per second, time into the run, targets reached). When the tool finishes, one last
+message carries its outcome (the scored fitness, where the results are), and the page keeps
+showing it. ``/status.json`` and ``/frame.jpg`` serve the newest status and image to scripts.
 
 Threads, and why tracking never waits for a browser: the tool calls :meth:`LiveView.show`
 with the frame and what it knows, which only replaces one reference under a lock (no copy, no
@@ -15,7 +18,8 @@ drawing, no encoding). A drawing thread takes the newest of those, at most ``max
 second, draws the overlay with OpenCV on a downscaled copy and encodes one JPEG; frames shown
 in between are simply skipped. The HTTP server (standard library, one thread per request,
 daemon threads, a socket timeout) only hands out the newest JPEG and status bytes, so a slow or
-stalled browser holds one of its own threads, never the tracker or the drawing thread.
+stalled browser holds one of its own threads, never the tracker or the drawing thread; a stream
+that has not taken the newest image when a newer one comes skips to the newer one.
 
 Only ``127.0.0.1`` is served: the page shows the lab, and nothing on it needs to be reachable
 from elsewhere.
@@ -23,6 +27,7 @@ from elsewhere.
 
 from __future__ import annotations
 
+import base64
 import http.server
 import json
 import math
@@ -37,6 +42,8 @@ import cv2
 import numpy as np
 
 from shared_cpg.cli import integer
+
+from .live_page import PAGE
 
 DEFAULT_PORT = 8765
 HOST = "127.0.0.1"
@@ -94,8 +101,61 @@ class Scene:
     plan: dict[str, Any] = field(default_factory=dict)
 
 
-def draw_scene(scene: Scene, *, max_width: int = 960) -> np.ndarray:
-    """The frame, downscaled to at most ``max_width`` pixels wide, with the scene drawn on it (BGR)."""
+#: A label's box: (left, top, width, height) in the drawn image's pixels.
+Box = tuple[int, int, int, int]
+
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def _overlaps(a: Box, b: Box, margin: int = 2) -> bool:
+    return (
+        a[0] < b[0] + b[2] + margin
+        and b[0] < a[0] + a[2] + margin
+        and a[1] < b[1] + b[3] + margin
+        and b[1] < a[1] + a[3] + margin
+    )
+
+
+def place_label(
+    size: tuple[int, int], candidates: list[tuple[int, int]], taken: list[Box], image: tuple[int, int]
+) -> Box:
+    """The first candidate top-left corner whose box lies in the image and clear of ``taken``; if
+    none is, the one overlapping the fewest boxes (a label is never dropped)."""
+    w, h = size
+    best: tuple[int, Box] | None = None
+    for x, y in candidates:
+        box = (x, y, w, h)
+        inside = x >= 0 and y >= 0 and x + w <= image[0] and y + h <= image[1]
+        clashes = sum(_overlaps(box, other) for other in taken) + (0 if inside else 100)
+        if clashes == 0:
+            return box
+        if best is None or clashes < best[0]:
+            best = (clashes, box)
+    assert best is not None
+    return best[1]
+
+
+def _around_point(p: tuple[float, float], w: int, h: int) -> list[tuple[int, int]]:
+    x, y = int(round(p[0])), int(round(p[1]))
+    spots = []
+    for gap in (7, 18, 34):
+        spots += [(x + gap, y - gap - h), (x + gap, y + gap), (x - gap - w, y - gap - h), (x - gap - w, y + gap)]
+        spots += [(x - w // 2, y - gap - h), (x - w // 2, y + gap)]
+    return spots
+
+
+def _around_box(box: Box, w: int, h: int) -> list[tuple[int, int]]:
+    x, y, bw, bh = box
+    return [(x, y - 4 - h), (x, y + bh + 4), (x + bw + 4, y), (x - 4 - w, y), (x + bw - w, y - 4 - h)]
+
+
+def draw_scene(scene: Scene, *, max_width: int = 960, labels: list[tuple[str, Box]] | None = None) -> np.ndarray:
+    """The frame, downscaled to at most ``max_width`` pixels wide, with the scene drawn on it (BGR).
+
+    Labels are drawn last, each on a dark box placed next to what it names where it overprints
+    no other label and no outlined tag (the robot's label first, then the marks in order);
+    ``labels``, when given, receives each (text, box).
+    """
     frame = scene.frame
     h, w = frame.shape[:2]
     scale = min(1.0, max_width / w)
@@ -113,25 +173,43 @@ def draw_scene(scene: Scene, *, max_width: int = 960) -> np.ndarray:
                 cv2.polylines(image, [px(points)], closed, COLOURS[colour], thickness, cv2.LINE_AA, shift=3)
 
     lines(trajectory=False)
+    wanted: list[tuple[str, str, float, list[tuple[int, int]]]] = []  # text, colour, font scale, spots
+    taken: list[Box] = []
     for corners, colour, label in scene.outlines:
         cv2.polylines(image, [px(corners)], True, COLOURS[colour], 2, cv2.LINE_AA, shift=3)
+        points = np.asarray(corners, dtype=np.float64).reshape(-1, 2) * scale
+        (x0, y0), (x1, y1) = points.min(axis=0), points.max(axis=0)
+        box = (int(x0), int(y0), int(x1 - x0) + 1, int(y1 - y0) + 1)
+        taken.append(box)
         if label:
-            corner = np.asarray(corners, dtype=np.float64).reshape(-1, 2).min(axis=0) * scale
-            cv2.putText(
-                image, label, (int(corner[0]), int(corner[1]) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                COLOURS[colour], 1, cv2.LINE_AA,
-            )  # fmt: skip
+            bw, bh, _ = _text_box(label, 0.45)
+            wanted.append((label, colour, 0.45, _around_box(box, bw, bh)))
+    # the robot's tag first: where the robot is matters most
+    wanted.sort(key=lambda item: item[1] != "tag")
     lines(trajectory=True)  # over the tag's outline: where the robot went matters most
     for point, colour, label in scene.marks:
         centre = tuple(int(v) for v in px(point)[0])
         cv2.circle(image, centre, 4 * 8, COLOURS[colour], -1, cv2.LINE_AA, shift=3)
         if label:
             p = np.asarray(point, dtype=np.float64).reshape(2) * scale
-            cv2.putText(
-                image, label, (int(p[0]) + 6, int(p[1]) - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[colour], 1,
-                cv2.LINE_AA,
-            )  # fmt: skip
+            bw, bh, _ = _text_box(label, 0.5)
+            wanted.append((label, colour, 0.5, _around_point((p[0], p[1]), bw, bh)))
+    for text, colour, font_scale, spots in wanted:
+        bw, bh, base = _text_box(text, font_scale)
+        box = place_label((bw, bh), spots, taken, size)
+        taken.append(box)
+        x, y = box[:2]
+        cv2.rectangle(image, (x, y), (x + bw - 1, y + bh - 1), (32, 32, 32), -1)
+        cv2.putText(image, text, (x + 2, y + bh - 2 - base), _FONT, font_scale, COLOURS[colour], 1, cv2.LINE_AA)
+        if labels is not None:
+            labels.append((text, box))
     return image
+
+
+def _text_box(text: str, font_scale: float) -> tuple[int, int, int]:
+    """(width, height, baseline) of a label's dark box (2 px of margin around the text)."""
+    (tw, th), base = cv2.getTextSize(text, _FONT, font_scale, 1)
+    return tw + 4, th + base + 4, base
 
 
 class LiveView:
@@ -142,21 +220,31 @@ class LiveView:
         port: TCP port on 127.0.0.1; 0 picks a free one (:attr:`url` says which).
         max_fps: the most images drawn and encoded per second.
         quality: JPEG quality.
+        linger_s: at :meth:`close`, how long to wait for open pages to take the final message.
     """
 
-    def __init__(self, title: str, *, port: int = DEFAULT_PORT, max_fps: float = 10.0, quality: int = 75):
+    def __init__(
+        self, title: str, *, port: int = DEFAULT_PORT, max_fps: float = 10.0, quality: int = 75, linger_s: float = 3.0
+    ):
         self.title = title
         self.max_fps = max_fps
         self.quality = quality
+        self.linger_s = linger_s
         self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)  # a new image, or the final message
         self._pending: Scene | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._jpeg = b""
-        self._status = json.dumps({"image": 0, "title": title, "status": {}, "plan": {}}).encode()
+        self._latest: dict[str, Any] = {"image": 0, "title": title, "status": {}, "plan": {}}
+        self._status = _dumps(self._latest)
+        self._event = b""  # the newest message for the streams (status, plan and the image in base64)
+        self._version = 0  # counts the messages; a stream sends whenever it moved on
+        self._final = False
+        self._outcome: dict[str, Any] | None = None
+        self._streams = 0
         self._image = 0
         self._shown = 0
-        self._finished = threading.Condition(self._lock)
         self._done = 0
         self.images_drawn = 0
         view = self
@@ -206,11 +294,33 @@ class LiveView:
         """Offer a scene built only if and when it is drawn (``make`` runs on the drawing thread)."""
         self.show(_Lazy(make))  # type: ignore[arg-type]
 
+    def finish(self, status: dict[str, Any], summary: str, *, failed: bool = False) -> None:
+        """Say how the tool ended: ``status`` (for example the phase and the scored fitness) is
+        merged into the last image's status, ``summary`` is the page's headline; sent at
+        :meth:`close`, after the last image."""
+        self._outcome = {"status": dict(status), "outcome": summary, "failed": failed}
+
     def close(self) -> None:
-        """Draw what is pending, then stop serving."""
+        """Draw what is pending, send the final message, give open pages up to ``linger_s`` to
+        take it, then stop serving."""
         self._stop.set()
         self._wake.set()
         self._threads[1].join(timeout=5)
+        outcome = self._outcome or {"status": {}, "outcome": "the tool has stopped", "failed": False}
+        with self._changed:
+            final = {
+                **self._latest,
+                "status": {**self._latest.get("status", {}), **outcome["status"]},
+                "final": True,
+                "outcome": outcome["outcome"],
+                "failed": outcome["failed"],
+            }
+            self._status = _dumps(final)
+            self._event = _dumps({**final, "jpeg": base64.b64encode(self._jpeg).decode("ascii")})
+            self._final = True
+            self._version += 1
+            self._changed.notify_all()
+            self._changed.wait_for(lambda: self._streams == 0, timeout=self.linger_s)
         self._server.shutdown()
         self._server.server_close()
 
@@ -224,8 +334,8 @@ class LiveView:
 
     def flush(self, timeout_s: float = 10.0) -> bool:
         """Wait until every scene offered so far is drawn or skipped (tests, the end of a run)."""
-        with self._finished:
-            return self._finished.wait_for(lambda: self._done >= self._shown, timeout=timeout_s)
+        with self._changed:
+            return self._changed.wait_for(lambda: self._done >= self._shown, timeout=timeout_s)
 
     def _draw_loop(self) -> None:
         period = 1.0 / self.max_fps
@@ -238,9 +348,9 @@ class LiveView:
             if scene is not None:
                 started = time.monotonic()
                 self._draw(scene)
-                with self._finished:
+                with self._changed:
                     self._done = taken
-                    self._finished.notify_all()
+                    self._changed.notify_all()
                 if not self._stop.is_set():
                     time.sleep(max(0.0, period - (time.monotonic() - started)))
             if self._stop.is_set():
@@ -249,9 +359,9 @@ class LiveView:
                     taken = self._shown
                 if scene is not None:
                     self._draw(scene)
-                with self._finished:
+                with self._changed:
                     self._done = taken
-                    self._finished.notify_all()
+                    self._changed.notify_all()
                 return
 
     def _draw(self, scene: Scene) -> None:
@@ -260,34 +370,44 @@ class LiveView:
                 scene = scene.make()
             image = draw_scene(scene)
             ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+            if not ok:
+                return
+            jpeg = data.tobytes()
+            latest = {
+                "image": self._image + 1,
+                "title": self.title,
+                "status": scene.status,
+                "plan": scene.plan,
+                "width": int(image.shape[1]),
+                "height": int(image.shape[0]),
+            }
+            status = _dumps(latest)
+            event = _dumps({**latest, "jpeg": base64.b64encode(jpeg).decode("ascii")})
         except Exception as error:  # a drawing bug must not stop the tool; the page says it
-            status = {"title": self.title, "error": f"live view: {error.__class__.__name__}: {error}"}
-            with self._lock:
-                self._status = json.dumps({"image": self._image, **status}).encode()
+            message = {
+                "image": self._image,
+                "title": self.title,
+                "error": f"live view: {error.__class__.__name__}: {error}",
+            }
+            with self._changed:
+                self._status = self._event = json.dumps(message).encode()
+                self._version += 1
+                self._changed.notify_all()
             return
-        if not ok:
-            return
-        with self._lock:
+        with self._changed:
             self._image += 1
-            self._jpeg = data.tobytes()
-            self._status = json.dumps(
-                {
-                    "image": self._image,
-                    "title": self.title,
-                    "status": scene.status,
-                    "plan": scene.plan,
-                    "width": int(image.shape[1]),
-                    "height": int(image.shape[0]),
-                },
-                allow_nan=False,
-                default=_json_default,
-            ).encode()
+            self._jpeg, self._latest, self._status, self._event = jpeg, latest, status, event
+            self._version += 1
+            self._changed.notify_all()
         self.images_drawn += 1
 
     # ------------------------------------------------------------------------------ server thread
 
     def _serve(self, handler: http.server.BaseHTTPRequestHandler) -> None:
         path = handler.path.split("?", 1)[0]
+        if path == "/events":
+            self._stream(handler)
+            return
         with self._lock:
             jpeg, status = self._jpeg, self._status
         if path in ("/", "/index.html"):
@@ -297,7 +417,7 @@ class LiveView:
         elif path == "/status.json":
             body, kind = status, "application/json"
         else:
-            handler.send_error(404, "not here: try / , /frame.jpg or /status.json")
+            handler.send_error(404, "not here: try / , /events, /frame.jpg or /status.json")
             return
         try:
             handler.send_response(200)
@@ -309,10 +429,43 @@ class LiveView:
         except OSError:  # the browser went away or stopped reading
             pass
 
+    def _stream(self, handler: http.server.BaseHTTPRequestHandler) -> None:
+        """Server-sent events: the newest message whenever there is a newer one than the last
+        sent (images drawn while one is being written are skipped), until the final one."""
+        sent = 0
+        with self._lock:
+            self._streams += 1
+        try:
+            handler.send_response(200)
+            handler.send_header("Content-Type", "text/event-stream")
+            handler.send_header("Cache-Control", "no-store")
+            handler.end_headers()
+            while True:
+                with self._changed:
+                    self._changed.wait_for(lambda sent=sent: self._version != sent, timeout=10.0)
+                    version, event, final = self._version, self._event, self._final
+                if version == sent:  # nothing new for a while: a comment keeps the connection alive
+                    handler.wfile.write(b": waiting\n\n")
+                    continue
+                handler.wfile.write(b"data: " + event + b"\n\n")
+                sent = version
+                if final:
+                    return
+        except OSError:  # the browser went away or stopped reading
+            pass
+        finally:
+            with self._changed:
+                self._streams -= 1
+                self._changed.notify_all()
+
 
 @dataclass
 class _Lazy:
     make: Callable[[], Scene]
+
+
+def _dumps(message: dict[str, Any]) -> bytes:
+    return json.dumps(message, allow_nan=False, default=_json_default).encode()
 
 
 def _json_default(value: Any) -> Any:
@@ -330,270 +483,3 @@ def _html_text(text: str) -> str:
 def finite(value: float | None, digits: int = 4) -> float | None:
     """A number for the status JSON (None for NaN or infinity, which JSON cannot carry)."""
     return None if value is None or not math.isfinite(value) else round(float(value), digits)
-
-
-PAGE = """<!doctype html>
-<html lang="en"><head><meta charset="utf-8"><title>__TITLE__ - live view</title>
-<style>
-body{font-family:sans-serif;margin:12px;background:#1d1f21;color:#e0e0e0}
-h1{font-size:18px;margin:0 0 8px}
-#main{display:flex;gap:12px;flex-wrap:wrap;align-items:flex-start}
-#camera{max-width:960px;width:100%;background:#000;display:block}
-#plan{background:#fafafa;border:1px solid #444}
-table{border-collapse:collapse;margin-top:8px;font-size:14px}
-td{padding:2px 10px 2px 0}td:first-child{color:#9a9a9a}
-.bad{color:#ff6b6b}.good{color:#7bd88f}
-#legend span{margin-right:12px;font-size:13px}
-</style></head><body>
-<h1>__TITLE__ <span id="conn" class="bad">connecting...</span></h1>
-<div id="main">
-<div><img id="camera" alt="camera image"><div id="legend">
-<span style="color:#ffc800">&#9632; robot tag</span><span style="color:#00a0ff">&#9632; floor tags</span>
-<span style="color:#ff00ff">&#9632; trajectory</span><span style="color:#e62828">&#9675; targets (reach radius)</span>
-<span style="color:#ff0000">x</span>/<span style="color:#00c800">y</span> floor axes</div></div>
-<div><canvas id="plan" width="420" height="420"></canvas><table id="status"></table></div>
-</div>
-<script>
-"use strict";
-const img = document.getElementById("camera"), plan = document.getElementById("plan");
-const table = document.getElementById("status"), conn = document.getElementById("conn");
-let shown = -1, loading = false, failures = 0;
-window.liveView = {statusPolls: 0, imagesLoaded: 0, planPoints: 0, last: null, natural: null};
-img.onload = () => {
-  loading = false; window.liveView.imagesLoaded += 1; window.liveView.natural = [img.naturalWidth, img.naturalHeight];
-};
-img.onerror = () => { loading = false; };
-function row(name, value, cls) {
-  const tr = document.createElement("tr"), a = document.createElement("td"), b = document.createElement("td");
-  a.textContent = name; b.textContent = value; if (cls) b.className = cls; tr.append(a, b); return tr;
-}
-function showStatus(s) {
-  table.replaceChildren();
-  for (const [name, value] of Object.entries(s)) {
-    let text = value, cls = "";
-    if (value === true) { text = "yes"; cls = "good"; } else if (value === false) { text = "no"; cls = "bad"; }
-    else if (value === null) { text = "-"; } else if (Array.isArray(value)) { text = value.join(", "); }
-    table.append(row(name.replaceAll("_", " "), String(text), cls));
-  }
-}
-function drawPlan(p) {
-  const ctx = plan.getContext("2d"), W = plan.width, H = plan.height;
-  ctx.clearRect(0, 0, W, H);
-  const pts = [].concat(p.trajectory || [], p.targets || [], p.tags || [], [[0, 0]]);
-  if (p.extent) pts.push(...p.extent);
-  let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
-  for (const [x, y] of pts) { x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y); }
-  const r = p.radius_m || 0.1, pad = r + 0.1, span = Math.max(x1 - x0, y1 - y0) + 2 * pad;
-  const s = W / span, cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
-  const X = x => W / 2 + (x - cx) * s, Y = y => H / 2 - (y - cy) * s;
-  ctx.lineWidth = 2;
-  ctx.strokeStyle = "#ff0000"; ctx.beginPath(); ctx.moveTo(X(0), Y(0)); ctx.lineTo(X(0.3), Y(0)); ctx.stroke();
-  ctx.strokeStyle = "#00c800"; ctx.beginPath(); ctx.moveTo(X(0), Y(0)); ctx.lineTo(X(0), Y(0.3)); ctx.stroke();
-  ctx.fillStyle = "#00a0ff";
-  for (const [x, y] of p.tags || []) ctx.fillRect(X(x) - 4, Y(y) - 4, 8, 8);
-  (p.targets || []).forEach(([x, y], i) => {
-    const reached = i < (p.targets_reached || 0);
-    ctx.strokeStyle = reached ? "#3cc83c" : "#e62828"; ctx.setLineDash(p.provisional ? [5, 4] : []);
-    ctx.beginPath(); ctx.arc(X(x), Y(y), r * s, 0, 2 * Math.PI); ctx.stroke();
-    ctx.fillStyle = ctx.strokeStyle; ctx.fillText("P" + (i + 1), X(x) + 5, Y(y) - 5);
-  });
-  ctx.setLineDash([]);
-  const t = p.trajectory || [];
-  window.liveView.planPoints = t.length;
-  if (t.length) {
-    ctx.strokeStyle = "#ff00ff"; ctx.beginPath(); ctx.moveTo(X(t[0][0]), Y(t[0][1]));
-    for (const [x, y] of t) ctx.lineTo(X(x), Y(y));
-    ctx.stroke();
-    const [ex, ey] = t[t.length - 1]; ctx.fillStyle = "#ff00ff"; ctx.beginPath(); ctx.arc(X(ex), Y(ey), 4, 0, 2 * Math.PI); ctx.fill();
-  }
-  if (p.start) { ctx.fillStyle = "#3cc83c"; ctx.beginPath(); ctx.arc(X(p.start[0]), Y(p.start[1]), 5, 0, 2 * Math.PI); ctx.fill(); }
-  ctx.fillStyle = "#555"; ctx.fillText("floor frame, m (plan view)", 6, H - 6);
-}
-async function poll() {
-  try {
-    const response = await fetch("/status.json", {cache: "no-store"});
-    const data = await response.json();
-    failures = 0; conn.textContent = ""; window.liveView.statusPolls += 1; window.liveView.last = data;
-    if (data.error) { conn.textContent = data.error; conn.className = "bad"; }
-    showStatus(data.status || {});
-    drawPlan(data.plan || {});
-    if (data.image > shown && !loading) { loading = true; shown = data.image; img.src = "/frame.jpg?" + data.image; }
-  } catch (e) {
-    failures += 1;
-    if (failures > 2) { conn.textContent = "(no answer: the tool has finished or stopped)"; conn.className = "bad"; }
-  }
-  setTimeout(poll, 250);
-}
-poll();
-</script></body></html>
-"""
-
-
-# ------------------------------------------------------------------------------ what tools show
-
-
-def _circle(centre: tuple[float, float], radius: float, height: float, sides: int = 48) -> np.ndarray:
-    a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
-    return np.column_stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a), np.full(sides, height)])
-
-
-def _to_floor(start: tuple[float, float, float], point: tuple[float, float]) -> tuple[float, float]:
-    """A start-frame point in floor coordinates (the start frame: origin S, +x along h0)."""
-    sx, sy, h0 = start
-    c, s = math.cos(h0), math.sin(h0)
-    return sx + c * point[0] - s * point[1], sy + s * point[0] + c * point[1]
-
-
-@dataclass(frozen=True)
-class TrackMoment:
-    """What the tracker knows after one frame (cheap to make: references and numbers)."""
-
-    frame: np.ndarray
-    corners_px: np.ndarray | None
-    records: list  # the tracker's FrameRecord list; only the first ``count`` are read
-    count: int
-    t_s: float
-    wall_s: float
-    start: tuple[float, float, float] | None
-    t0_s: float | None
-    phase: str
-
-
-class TrackingScenes:
-    """Builds the tracker's scenes (runs on the live view's drawing thread only).
-
-    Args:
-        camera, floor: the calibrations (to project floor points into the image).
-        settings: the run's :class:`tracking.track.TrackSettings`.
-        warnings: the tracker's warnings so far (shown in the status; appended to by the tracker).
-    """
-
-    def __init__(self, camera: Any, floor: Any, settings: Any, *, warnings: list[str] | None = None):
-        self.camera = camera
-        self.floor = floor
-        self.settings = settings
-        self.warnings = warnings if warnings is not None else []
-        self._rate: list[tuple[float, int]] = []
-
-    def _project(self, points: np.ndarray) -> np.ndarray:
-        from .geometry import floor_to_pixels
-
-        return floor_to_pixels(self.camera, self.floor, np.asarray(points, dtype=np.float64).reshape(-1, 3))
-
-    def _fps(self, moment: TrackMoment) -> float | None:
-        self._rate.append((moment.wall_s, moment.count))
-        while len(self._rate) > 2 and moment.wall_s - self._rate[0][0] > 2.0:
-            self._rate.pop(0)
-        (w0, n0), (w1, n1) = self._rate[0], self._rate[-1]
-        return (n1 - n0) / (w1 - w0) if w1 > w0 else None
-
-    def targets_reached(self, observations: list, start: tuple[float, float, float], t0: float) -> int:
-        """The scorer's count on the track so far: 5 Hz samples from t0, in the start frame."""
-        from shared_cpg import point_navigation_fitness
-
-        sx, sy, h0 = start
-        c, s = math.cos(h0), math.sin(h0)
-        samples, next_t = [], t0
-        for o in observations:
-            if o.t_s + 1e-9 >= next_t:
-                dx, dy = o.x_m - sx, o.y_m - sy
-                samples.append((c * dx + s * dy, -s * dx + c * dy))
-                next_t += 0.2
-        if not samples:
-            return 0
-        return point_navigation_fitness(samples, self.settings.targets).targets_reached
-
-    def scene(self, moment: TrackMoment) -> Scene:
-        settings = self.settings
-        h = settings.tag_height_m
-        observations = [r.observation for r in moment.records[: moment.count] if r.observation is not None]
-        scene = Scene(moment.frame)
-        axes = self._project([(0, 0, 0), (0.3, 0, 0), (0, 0.3, 0)])
-        scene.paths.append((axes[[0, 1]], "axis_x", False, 2))
-        scene.paths.append((axes[[0, 2]], "axis_y", False, 2))
-        scene.marks.append((axes[0], "text", "floor (0, 0)"))
-        track = np.array([(o.x_m, o.y_m, h) for o in observations]).reshape(-1, 3)
-        if len(track) >= 2:
-            scene.paths.append((self._project(track), "trajectory", False, 2))
-        if moment.corners_px is not None:
-            scene.outlines.append((moment.corners_px, "tag", f"robot tag {settings.tag_id}"))
-        provisional = moment.start is None
-        start = moment.start
-        if start is None and observations:
-            last = observations[-1]
-            start = (last.x_m, last.y_m, last.heading_rad)
-        reached = 0
-        targets_floor: list[tuple[float, float]] = []
-        if start is not None:
-            if not provisional and moment.t0_s is not None:
-                reached = self.targets_reached([o for o in observations if o.t_s >= moment.t0_s], start, moment.t0_s)
-            for i, target in enumerate(settings.targets):
-                tx, ty = _to_floor(start, target)
-                targets_floor.append((tx, ty))
-                colour = "target_reached" if i < reached else "target"
-                scene.paths.append((self._project(_circle((tx, ty), 0.1, h)), colour, True, 1 if provisional else 2))
-                scene.marks.append((self._project([(tx, ty, h)])[0], colour, f"P{i + 1}"))
-            if not provisional:
-                scene.marks.append((self._project([(start[0], start[1], h)])[0], "start", "start"))
-        into = None if moment.t0_s is None else max(0.0, moment.t_s - moment.t0_s)
-        scene.status = {
-            "phase": moment.phase,
-            "tag_found": moment.corners_px is not None,
-            "frames_per_second": finite(self._fps(moment), 1),
-            "time_into_run_s": finite(into, 1),
-            "run_length_s": settings.duration_s,
-            "targets_reached": f"{reached} of {len(settings.targets)}" if not provisional else None,
-            "frames": moment.count,
-            "frames_with_tag": len(observations),
-            "source_time_s": finite(moment.t_s, 2),
-        }
-        if self.warnings:
-            scene.status["warnings"] = " | ".join(self.warnings)
-        step = max(1, len(observations) // 600)
-        scene.plan = {
-            "trajectory": [[round(o.x_m, 4), round(o.y_m, 4)] for o in observations[::step]],
-            "targets": [[round(x, 4), round(y, 4)] for x, y in targets_floor],
-            "targets_reached": reached,
-            "radius_m": 0.1,
-            "provisional": provisional,
-            "start": None if provisional or start is None else [round(v, 4) for v in start],
-        }
-        return scene
-
-
-class FloorScenes:
-    """Builds the floor calibration's scenes: the floor tags found, then the fitted floor."""
-
-    def __init__(self, camera: Any, layout: Any):
-        self.camera = camera
-        self.layout = layout
-
-    def scene(self, frame: np.ndarray, detections: list, *, phase: str, floor: Any = None) -> Scene:
-        wanted = {t.id: t for t in self.layout.tags}
-        scene = Scene(frame)
-        for d in detections:
-            kind = "floor_tag" if d.tag_id in wanted else "tag"
-            scene.outlines.append(
-                (d.corners_px, kind, f"{d.tag_id}" if kind == "floor_tag" else f"{d.tag_id} (not in layout)")
-            )
-        status: dict[str, Any] = {
-            "phase": phase,
-            "floor_tags_found": sorted(d.tag_id for d in detections if d.tag_id in wanted),
-            "floor_tags_in_layout": sorted(wanted),
-        }
-        scene.plan = {"tags": [[t.x_m, t.y_m] for t in self.layout.tags], "trajectory": [], "targets": []}
-        if floor is not None:
-            from .geometry import floor_to_pixels
-
-            for tag in self.layout.tags:
-                corners = floor_to_pixels(self.camera, floor, self.layout.corners_m(tag))
-                scene.paths.append((corners, "target_reached", True, 1))
-            axes = floor_to_pixels(self.camera, floor, np.array([(0, 0, 0), (0.3, 0, 0), (0, 0.3, 0)], dtype=float))
-            scene.paths.append((axes[[0, 1]], "axis_x", False, 2))
-            scene.paths.append((axes[[0, 2]], "axis_y", False, 2))
-            scene.marks.append((axes[0], "text", "floor (0, 0)"))
-            status["residual_mm_median"] = finite(floor.residual_mm_median, 2)
-            status["residual_mm_max"] = finite(floor.residual_mm_max, 2)
-            status["camera_height_m"] = finite(float(floor.camera_position_m[2]), 3)
-        scene.status = status
-        return scene
