@@ -46,6 +46,10 @@ VERSION = 1
 #: means the robot did not face the named floor tag: refused (``--skewed-tag`` accepts it, for a
 #: tag mounted at an angle on purpose).
 QUARTER_TURN_TOLERANCE_DEG = 10.0
+#: The robot must stand still in the frames read: its tag's centre may lie at most this far from
+#: its median place (tracking noise is well under a millimetre). A run video's first seconds
+#: serve when the robot stood there facing a layout tag; frames after it starts moving do not.
+STANDING_TOLERANCE_M = 0.005
 
 #: The command that makes a robot-tag file (named by every refusal that needs one).
 COMMAND = (
@@ -229,6 +233,13 @@ def measure_mounting(
         headings.append(math.atan2(forward[1], forward[0]))
         centres.append(c.mean(axis=0))
     centre = np.median(np.array(centres), axis=0)
+    moved = float(np.max(np.linalg.norm(np.array(centres) - centre, axis=1)))
+    if moved > STANDING_TOLERANCE_M:
+        raise RobotTagMeasurementError(
+            f"--frames: the robot moved during the {len(seen)} frames read (its tag up to {1000 * moved:.1f} mm from "
+            f"where it stood, at most {1000 * STANDING_TOLERANCE_M:g} allowed); read only frames of it standing still "
+            "(fewer --frames: a run video's first frames, before it moves)"
+        )
     target = by_id[facing]
     to_target = np.array([target.x_m, target.y_m]) - centre
     distance = float(np.hypot(*to_target))
@@ -265,6 +276,7 @@ def measure_mounting(
             "tag_heading_rad": round(tag_heading, 6),
             "height_from": height_from,
             "off_quarter_turn_deg": round(off_square, 3),
+            "standing_spread_mm": round(1000 * moved, 2),
         },
     )
 

@@ -67,6 +67,27 @@ def test_mounting_yaw_and_height_are_measured_from_the_robot_facing_a_floor_tag(
     assert given.height_m == HEIGHT and math.degrees(given.yaw_rad) == pytest.approx(math.degrees(SKEWED), abs=0.5)
 
 
+def test_frames_of_a_robot_that_moves_are_refused(tmp_path):
+    """A run video read past its standing stretch: the robot creeps 2 mm a frame towards the tag;
+    the first 2 frames are accepted (a spread of 1 mm), all 8 are refused in one line."""
+    arena = dataclasses.replace(default_arena(), robot_tag_yaw_rad=YAW, robot_tag_height_m=HEIGHT)
+    renderer = TwinRenderer(arena)
+    heading = math.atan2(0.0 - 0.3, 1.35 - (-0.5))
+    frames = [
+        renderer.render(Pose(0.0, -0.5 + 0.002 * k * math.cos(heading), 0.3 + 0.002 * k * math.sin(heading), heading))
+        for k in range(8)
+    ]
+    floor = fit_floor(arena.camera, arena.layout, observe_floor_tags(frames, arena.layout), image_size=(1280, 720))
+    detector = make_detector()
+    detections = [detect_tags(f, detector) for f in frames]
+    kwargs = dict(facing=4, robot_id="snake", tag_height_m=HEIGHT)
+    tag = measure_mounting(arena.camera, floor, arena.layout, detections[:2], **kwargs)
+    assert tag.measured["standing_spread_mm"] < 2 and abs(math.degrees(tag.yaw_rad - YAW)) < 2
+    with pytest.raises(RobotTagMeasurementError) as refused:
+        measure_mounting(arena.camera, floor, arena.layout, detections, **kwargs)
+    assert str(refused.value).startswith("--frames: the robot moved during the 8 frames read (its tag up to 7")
+
+
 def test_a_square_tag_is_accepted_without_skewed_tag(facing):
     folder, arena, floor, detections = facing
     tag = measure_mounting(
