@@ -7,8 +7,15 @@ This file holds the numbers a lab cannot read off a data sheet, as fitted by
 * ``sliding_friction``: the sliding friction coefficient of every robot-ground contact;
 * ``servo_kp``, ``servo_kd``: the servo's position and velocity gains (N m / rad, N m s / rad);
 * ``servo_effort_nm``: its stall torque; ``servo_speed_rad_s``: its no-load speed;
-* ``control_latency_ticks``: control ticks between reading the pose and the servos acting on
-  the targets computed from it (camera, CPU, I2C and servo dead band together).
+* ``control_latency_s``: seconds between reading the pose and the servos acting on the targets
+  computed from it (camera, CPU, I2C and servo dead band together), a multiple of
+  :data:`LATENCY_STEP_S` (one tick of the protocol's 20 Hz control rate: the simulator delays by
+  whole ticks). In memory it is ``control_latency_ticks``, the count of those steps.
+
+Version 1 files held the latency in control ticks (``control_latency_ticks``); they still read,
+as ticks of the 20 Hz rate every version-1 file was fitted at. Version 2 (written since
+2026-12-24) holds seconds, so the file says a physical constant, not a count of some robot's
+ticks.
 
 Every command that simulates takes it with one option, ``--physics FILE`` (``sim.evaluate``,
 ``sim.evolve``, ``sim.gap``, ``sim.calibrate --start``, ``firmware_pi/run.py --plant sim``).
@@ -33,11 +40,14 @@ from typing import Any
 import numpy as np
 
 from shared_cpg.files import write_text_atomic
+from shared_cpg.protocol import DEFAULT_CONTROL_HZ
 from shared_cpg.strict_json import DataFileError, FieldReader, describe, first_non_finite, is_int, parse
 
 FORMAT = "physics-parameters"
-VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+VERSION = 2
+SUPPORTED_VERSIONS = (1, 2)
+#: The latency's resolution: one tick of the protocol's control rate (0.05 s).
+LATENCY_STEP_S = 1.0 / DEFAULT_CONTROL_HZ
 
 
 class PhysicsFileError(DataFileError):
@@ -53,7 +63,11 @@ class PhysicalParameters:
     servo_kd: float = 0.05
     servo_effort_nm: float = 0.948
     servo_speed_rad_s: float = 6.34
-    control_latency_ticks: int = 0
+    control_latency_ticks: int = 0  # in steps of LATENCY_STEP_S (control ticks at 20 Hz)
+
+    @property
+    def control_latency_s(self) -> float:
+        return round(self.control_latency_ticks * LATENCY_STEP_S, 9)
 
 
 #: What the reader accepts for each parameter (low, high); the fit searches inside these too.
@@ -68,6 +82,10 @@ RANGES: dict[str, tuple[float, float]] = {
 }
 NAMES = tuple(f.name for f in fields(PhysicalParameters))
 DEFAULT = PhysicalParameters()
+#: The names in the file (version 2): the latency in seconds.
+FILE_NAMES = (*NAMES[:-1], "control_latency_s")
+_IN_FILE = dict(zip(NAMES, FILE_NAMES, strict=True))
+_IN_MEMORY = {v: k for k, v in _IN_FILE.items()}
 
 
 @dataclass(frozen=True)
@@ -85,22 +103,48 @@ def physics_to_dict(physics: PhysicsFile | PhysicalParameters) -> dict[str, Any]
     """The canonical document (what :func:`save_physics` writes)."""
     if isinstance(physics, PhysicalParameters):
         physics = PhysicsFile(physics)
-    doc: dict[str, Any] = {"format": FORMAT, "version": VERSION, "parameters": asdict(physics.parameters)}
+    parameters = asdict(physics.parameters)
+    parameters["control_latency_ticks"] = physics.parameters.control_latency_s
+    doc: dict[str, Any] = {"format": FORMAT, "version": VERSION, "parameters": _file_keys(parameters)}
     if physics.uncertainty is not None:
-        doc["uncertainty"] = dict(physics.uncertainty)
+        u = dict(physics.uncertainty)
+        if "control_latency_ticks" in u:
+            u["control_latency_ticks"] = round(u["control_latency_ticks"] * LATENCY_STEP_S, 9)
+        doc["uncertainty"] = _file_keys(u)
     if physics.identified is not None:
-        doc["identified"] = dict(physics.identified)
+        doc["identified"] = _file_keys(dict(physics.identified))
     if physics.fit is not None:
         doc["fit"] = physics.fit
     return doc
 
 
-def _parameters(r: FieldReader, value: Any, where: str) -> PhysicalParameters:
-    p = r.obj(value, where, allowed=set(NAMES), required=NAMES)
+def _file_keys(values: dict[str, Any]) -> dict[str, Any]:
+    return {_IN_FILE[k]: v for k, v in values.items()}
+
+
+def _latency_ticks(r: FieldReader, value: Any, field: str) -> int:
+    """A version-2 latency in seconds as steps of :data:`LATENCY_STEP_S`."""
+    high = RANGES["control_latency_ticks"][1] * LATENCY_STEP_S
+    seconds = r.number(value, field, low=0.0, high=high)
+    ticks = round(seconds / LATENCY_STEP_S)
+    if abs(ticks * LATENCY_STEP_S - seconds) > 1e-6:
+        raise r.fail(
+            field,
+            f"expected a multiple of {LATENCY_STEP_S:g} s (the simulator delays by whole ticks of the "
+            f"{DEFAULT_CONTROL_HZ:g} Hz control rate), got {seconds:g}",
+        )
+    return ticks
+
+
+def _parameters(r: FieldReader, value: Any, where: str, names: tuple[str, ...]) -> PhysicalParameters:
+    p = r.obj(value, where, allowed=set(names), required=names)
     values: dict[str, Any] = {}
-    for name in NAMES:
-        low, high = RANGES[name]
+    for name in names:
         field = f"{where}.{name}"
+        if name == "control_latency_s":
+            values["control_latency_ticks"] = _latency_ticks(r, p[name], field)
+            continue
+        low, high = RANGES[name]
         if name == "control_latency_ticks":
             values[name] = r.integer(p[name], field, low=int(low), high=int(high))
         else:
@@ -127,19 +171,23 @@ def physics_from_dict(data: Any, *, source: str = "<physics>") -> PhysicsFile:
         )
     if not is_int(top["version"]) or top["version"] not in SUPPORTED_VERSIONS:
         raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS}, got {describe(top['version'])}")
-    parameters = _parameters(r, top["parameters"], "parameters")
+    names = NAMES if top["version"] == 1 else FILE_NAMES
+    parameters = _parameters(r, top["parameters"], "parameters", names)
     uncertainty = None
     if "uncertainty" in top:
-        u = r.obj(top["uncertainty"], "uncertainty", allowed=set(NAMES))
-        uncertainty = {k: r.number(v, f"uncertainty.{k}", low=0.0) for k, v in u.items()}
+        u = r.obj(top["uncertainty"], "uncertainty", allowed=set(names))
+        uncertainty = {}
+        for k, v in u.items():
+            value = r.number(v, f"uncertainty.{k}", low=0.0)
+            uncertainty[_IN_MEMORY.get(k, k)] = value / LATENCY_STEP_S if k == "control_latency_s" else value
     identified = None
     if "identified" in top:
-        ident = r.obj(top["identified"], "identified", allowed=set(NAMES))
+        ident = r.obj(top["identified"], "identified", allowed=set(names))
         identified = {}
         for k, v in ident.items():
             if not isinstance(v, bool):
                 raise r.fail(f"identified.{k}", f"expected true or false, got {describe(v)}")
-            identified[k] = v
+            identified[_IN_MEMORY.get(k, k)] = v
     fit = None
     if "fit" in top:
         fit = r.obj(top["fit"], "fit")

@@ -38,7 +38,7 @@ WEAK = PhysicalParameters(0.6, 3.0, 0.1, 0.6, 4.0, 2)
 def _doc(**parameters) -> dict:
     return {
         "format": "physics-parameters",
-        "version": 1,
+        "version": 2,
         "parameters": {**physics_to_dict(DEFAULT)["parameters"], **parameters},
     }
 
@@ -64,16 +64,22 @@ def test_round_trip_and_defaults(tmp_path):
         ({"parameters": {"servo_kp": 5.0}}, "parameters.sliding_friction", "missing required field"),
         ({"extra": 1}, "extra", "unknown field"),
         ({"format": "hardware.json"}, "format", "expected 'physics-parameters'"),
-        ({"version": 2}, "version", "expected one of (1,)"),
+        ({"version": 3}, "version", "expected one of (1, 2)"),
         (
             {"parameters": {**_doc()["parameters"], "sliding_friction": 9.0}},
             "parameters.sliding_friction",
             "[0.05, 3.0]",
         ),
         (
-            {"parameters": {**_doc()["parameters"], "control_latency_ticks": 1.5}},
-            "parameters.control_latency_ticks",
-            "integer",
+            {"parameters": {**_doc()["parameters"], "control_latency_s": 0.07}},
+            "parameters.control_latency_s",
+            "expected a multiple of 0.05 s (the simulator delays by whole ticks of the 20 Hz control rate), got 0.07",
+        ),
+        ({"parameters": {**_doc()["parameters"], "control_latency_s": 2}}, "parameters.control_latency_s", "[0.0, 1.0]"),
+        (
+            {"version": 1, "parameters": {**_doc()["parameters"]}},
+            "parameters.control_latency_s",
+            "unknown field",
         ),
         ({"parameters": {**_doc()["parameters"], "warp": 1}}, "parameters.warp", "unknown field"),
         ({"identified": {"servo_kp": "yes"}}, "identified.servo_kp", "true or false"),
@@ -86,6 +92,29 @@ def test_strict_reader_names_the_field(change, field, expected):
         loads_physics(json.dumps(doc), source="p.json")
     message = str(caught.value)
     assert message.startswith(f"p.json: {field}: ") and expected in message and "\n" not in message
+
+
+def test_the_file_holds_the_latency_in_seconds_and_version_1_files_still_read(tmp_path):
+    """Version 2 writes seconds (a physical constant); a version-1 file's ticks read as ticks of
+    the 20 Hz control rate it was fitted at, the committed fits' files included, and its
+    uncertainty in ticks becomes seconds when written again."""
+    doc = physics_to_dict(PhysicsFile(WEAK, {"control_latency_ticks": 0.5}, {"control_latency_ticks": True}))
+    assert doc["version"] == 2 and doc["parameters"]["control_latency_s"] == 0.1
+    assert doc["uncertainty"] == {"control_latency_s": 0.025} and doc["identified"] == {"control_latency_s": True}
+    assert "control_latency_ticks" not in doc["parameters"]
+    back = loads_physics(json.dumps(doc))
+    assert back.parameters == WEAK and back.uncertainty == {"control_latency_ticks": 0.5}
+    old = ROOT / "data" / "calibration" / "reality-novideo24" / "physics-simulated.json"
+    raw = json.loads(old.read_text())
+    assert raw["version"] == 1
+    loaded = load_physics(old)
+    assert loaded.parameters.control_latency_ticks == raw["parameters"]["control_latency_ticks"]
+    assert loaded.parameters.sliding_friction == raw["parameters"]["sliding_friction"]
+    assert loaded.identified["control_latency_ticks"] == raw["identified"]["control_latency_ticks"]
+    save_physics(loaded, tmp_path / "again.json")
+    again = json.loads((tmp_path / "again.json").read_text())
+    assert again["parameters"]["control_latency_s"] == pytest.approx(raw["parameters"]["control_latency_ticks"] / 20)
+    assert load_physics(tmp_path / "again.json").parameters == loaded.parameters
 
 
 def test_nan_is_refused():
