@@ -75,7 +75,11 @@ def test_round_trip_and_defaults(tmp_path):
             "parameters.control_latency_s",
             "expected a multiple of 0.05 s (the simulator delays by whole ticks of the 20 Hz control rate), got 0.07",
         ),
-        ({"parameters": {**_doc()["parameters"], "control_latency_s": 2}}, "parameters.control_latency_s", "[0.0, 1.0]"),
+        (
+            {"parameters": {**_doc()["parameters"], "control_latency_s": 2}},
+            "parameters.control_latency_s",
+            "[0.0, 1.0]",
+        ),
         (
             {"version": 1, "parameters": {**_doc()["parameters"]}},
             "parameters.control_latency_s",
