@@ -25,6 +25,11 @@ PROFILE_ROUNDS = 4
 CONFIDENCE = 0.95
 #: The latency: its bootstrap estimates spread by at most this many ticks.
 MAX_LATENCY_STD_TICKS = 0.5
+#: An interval that covers more than this share of the range searched (in log scale) is not an
+#: identification, even when it lies inside the range: at 3 runs a robot the fit called friction
+#: identified with an interval of 0.28-1.99 in a range of 0.2-2 (85 % of it), and kd over a
+#: factor of 29 (73 %). Half the range is a factor of about 3.2 for friction (0.2-2).
+MAX_INTERVAL_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -272,7 +277,19 @@ def judge(name: str, value: float, p: Probe, bootstrap_std: float) -> tuple[bool
                 f"its {100 * CONFIDENCE:.0f} % interval {lo:.3g}-{hi:.3g} reaches past the range searched "
                 f"({box[0]:g}-{box[1]:g}): the runs do not bound it"
             )
+        elif (share := interval_share(name, lo, hi)) > MAX_INTERVAL_SHARE:
+            reasons.append(
+                f"its {100 * CONFIDENCE:.0f} % interval {lo:.3g}-{hi:.3g} spans {100 * share:.0f} % of the range "
+                f"searched ({box[0]:g}-{box[1]:g}, log scale; at most {100 * MAX_INTERVAL_SHARE:.0f} %): the runs "
+                "barely narrow it"
+            )
     return not reasons, ("not identified: " + "; ".join(reasons)) if reasons else ""
+
+
+def interval_share(name: str, lo: float, hi: float) -> float:
+    """How much of the range searched an interval covers, in log scale (0-1; above 1 past it)."""
+    box = SEARCH[name]
+    return math.log(hi / lo) / math.log(box[1] / box[0])
 
 
 def interval_text(lo: float, hi: float) -> str:

@@ -13,7 +13,7 @@ import pytest
 from shared_cpg import load_robot, point_navigation_fitness, robot_sha256
 from sim.physics.evaluator import Protocol, evaluate
 from sim.physics.robot_physics import DEFAULT, load_physics, settings_with
-from sim.reality import calibrate
+from sim.reality import calibrate, calibrate_cli
 from sim.reality.trajectory_error import (
     aligned_position_error,
     dtw_distance,
@@ -322,7 +322,7 @@ def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
     out = tmp_path / "physics.json"
     args = ["--robot", str(SPIDER), "--real", str(runs), "--out", str(out), "--fit", "sliding_friction",
             "--budget", "12", "--bootstrap", "2", "--bootstrap-budget", "6"]  # fmt: skip
-    assert calibrate.main(args) == 0
+    assert calibrate_cli.main(args) == 0
     captured = capsys.readouterr()
     assert "parameter sets" in captured.err and "ETA" in captured.err and "best error" in captured.err
     assert "trajectory error" in captured.out and "before" in captured.out
@@ -331,7 +331,7 @@ def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
     assert set(physics.uncertainty) == {"sliding_friction"} and physics.identified == {"sliding_friction": True}
     assert physics.fit["trajectory_error_after_m"] < physics.fit["trajectory_error_before_m"]
     # never overwrites what it did not create
-    assert calibrate.main(args) == 2
+    assert calibrate_cli.main(args) == 2
     assert "exists" in capsys.readouterr().err
 
 
@@ -347,7 +347,7 @@ def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
 def test_bad_input_is_one_line_exit_2(runs, tmp_path, capsys, extra, message):
     args = ["--robot", str(SPIDER), "--real", str(runs), "--out", str(tmp_path / "p.json"), *extra]
     try:
-        code = calibrate.main(args)
+        code = calibrate_cli.main(args)
     except SystemExit as stop:  # refused by the option parser
         code = stop.code
     assert code == 2
@@ -503,7 +503,7 @@ FIT_SCRIPT = """
 import sys
 from pathlib import Path
 from shared_cpg import load_robot
-from sim.reality import calibrate
+from sim.reality import calibrate, calibrate_cli
 groups = calibrate.run_groups([load_robot(sys.argv[1])], [Path(sys.argv[2])], None)
 names = ("sliding_friction", "servo_kp", "servo_effort_nm", "control_latency_ticks")
 c = calibrate.calibrate(groups, names=names, budget=60, latency_budget=12, refine_budget=24, bootstrap=2,
