@@ -1,4 +1,4 @@
-"""Cheaper robot self-collision (issue 13): merged collision boxes and contact exclusion.
+"""Cheaper robot self-collision: merged collision boxes and contact exclusion.
 
 Two options of :class:`sim.physics.model.PhysicsSettings`, both off by default. Each edits the spec that
 :func:`sim.physics.model.build_spec` has built, from what MuJoCo compiles of it (a probe compile of a copy),

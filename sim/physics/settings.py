@@ -56,7 +56,7 @@ class ServoModel:
 class PhysicsSettings:
     """How MuJoCo integrates the world. The defaults come from the fidelity study
     (``python -m sim.studies.bench --fidelity``, docs/physics.md): the fastest settings that rank robots,
-    and the candidates of a RevDE iteration, as the pre-issue-13 default (:data:`LEGACY_PHYSICS`,
+    and the candidates of a RevDE iteration, as the legacy default (:data:`LEGACY_PHYSICS`,
     implicitfast 1 ms, itself chosen by ``--convergence``) does: 2 ms on rugged ground, 2.5 ms on
     flat ground, constraint islands off, hinge frames without contacts. (Stage 1 of the study chose
     1 ms on rugged ground, :data:`STAGE1_PHYSICS`; its stage 5, every row rerun on an idle machine
@@ -158,7 +158,7 @@ class PhysicsSettings:
             raise ValueError(f"latency_ticks: expected a whole number of ticks >= 0, got {self.latency_ticks!r}")
 
 
-#: The settings of every evaluation before issue 13 (and of every database that does not record
+#: The settings of every evaluation before 2026-12-15 (commit 69cbe65; and of every database that does not record
 #: its physics): implicitfast 1 ms, Newton 50 / 20, pyramidal cones, condim 3, all parts collide.
 LEGACY_PHYSICS = PhysicsSettings(
     timestep_s=0.001,
