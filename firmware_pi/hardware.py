@@ -207,6 +207,32 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
             500-2500 us, or a servo pulse limit longer than the PWM period.
     """
     r = _Reader(source)
+    top = _top(r, data)
+    i2c = _i2c(r, top.get("i2c", {}))
+    pwm_hz = r.number(top.get("pwm_hz", DEFAULT_PWM_HZ), "pwm_hz", low=PWM_RANGE_HZ[0], high=PWM_RANGE_HZ[1])
+    reference_clock_hz = r.number(
+        top.get("reference_clock_hz", 25_000_000.0), "reference_clock_hz", low=20_000_000.0, high=30_000_000.0
+    )
+    slew = r.number(
+        top.get("slew_rate_rad_s", DEFAULT_SLEW_RATE_RAD_S), "slew_rate_rad_s", low=0.0, high=1000.0, open_low=True
+    )
+    servos = _servo_list(r, top["servos"], pwm_hz=pwm_hz)
+    camera = _camera(r, top.get("camera", {}))
+    gpio = _gpio(r, top.get("gpio", {}))
+    return Hardware(
+        servos=servos,
+        i2c=i2c,
+        pwm_hz=pwm_hz,
+        reference_clock_hz=reference_clock_hz,
+        slew_rate_rad_s=slew,
+        camera=camera,
+        gpio=gpio,
+        source=source,
+    )
+
+
+def _top(r: _Reader, data: Any) -> dict[str, Any]:
+    """The document's top-level object, with its format, version and meta checked."""
     top_keys = {
         "format",
         "version",
@@ -226,28 +252,27 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
         raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS}, got {describe(top['version'])}")
     if "meta" in top and not isinstance(top["meta"], dict):
         raise r.fail("meta", f"expected an object, got {describe(top['meta'])}")
+    return top
 
-    i2c_obj = r.obj(top.get("i2c", {}), "i2c", allowed={"bus", "address"})
-    i2c = I2cSettings(
+
+def _i2c(r: _Reader, value: Any) -> I2cSettings:
+    """The ``i2c`` object: bus number and the PCA9685's address (defaults: bus 1, 0x40)."""
+    i2c_obj = r.obj(value, "i2c", allowed={"bus", "address"})
+    return I2cSettings(
         bus=r.integer(i2c_obj.get("bus", 1), "i2c.bus", low=0, high=255),
         address=_address(r, i2c_obj.get("address", DEFAULT_ADDRESS), "i2c.address"),
     )
-    pwm_hz = r.number(top.get("pwm_hz", DEFAULT_PWM_HZ), "pwm_hz", low=PWM_RANGE_HZ[0], high=PWM_RANGE_HZ[1])
-    reference_clock_hz = r.number(
-        top.get("reference_clock_hz", 25_000_000.0), "reference_clock_hz", low=20_000_000.0, high=30_000_000.0
-    )
-    slew = r.number(
-        top.get("slew_rate_rad_s", DEFAULT_SLEW_RATE_RAD_S), "slew_rate_rad_s", low=0.0, high=1000.0, open_low=True
-    )
 
-    servo_list = top["servos"]
-    if not isinstance(servo_list, list):
-        raise r.fail("servos", f"expected an array, got {describe(servo_list)}")
+
+def _servo_list(r: _Reader, value: Any, *, pwm_hz: float) -> tuple[ServoCalibration, ...]:
+    """The ``servos`` array: each channel and hinge once, every pulse limit shorter than the PWM period."""
+    if not isinstance(value, list):
+        raise r.fail("servos", f"expected an array, got {describe(value)}")
     servos: list[ServoCalibration] = []
     channels: dict[int, int] = {}
     hinges: dict[int, int] = {}
     period_us = 1e6 / pwm_hz
-    for i, entry in enumerate(servo_list):
+    for i, entry in enumerate(value):
         where = f"servos[{i}]"
         servo = _servo(r, entry, where)
         if servo.channel in channels:
@@ -268,9 +293,13 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
         channels[servo.channel] = i
         hinges[servo.hinge] = i
         servos.append(servo)
+    return tuple(servos)
 
+
+def _camera(r: _Reader, value: Any) -> CameraSettings:
+    """The ``camera`` object (every field optional, defaults of :class:`CameraSettings`)."""
     cam = r.obj(
-        top.get("camera", {}),
+        value,
         "camera",
         allowed={"source", "width_px", "height_px", "fps", "hfov_deg", "hsv_ranges", "min_area_px", "max_age_s"},
     )
@@ -279,7 +308,7 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
         raise r.fail(
             "camera.source", f'expected "auto", "picamera2", a device index or a video path, got {describe(cam_source)}'
         )
-    camera = CameraSettings(
+    return CameraSettings(
         source=cam_source,
         width_px=r.integer(cam.get("width_px", 320), "camera.width_px", low=16, high=4096),
         height_px=r.integer(cam.get("height_px", 240), "camera.height_px", low=16, high=4096),
@@ -292,23 +321,17 @@ def hardware_from_dict(data: Any, *, source: str = "<hardware>") -> Hardware:
         max_age_s=r.number(cam.get("max_age_s", 0.5), "camera.max_age_s", low=0.0, high=60.0, open_low=True),
     )
 
-    gpio_obj = r.obj(top.get("gpio", {}), "gpio", allowed={"start_button_pin", "status_led_pin"})
+
+def _gpio(r: _Reader, value: Any) -> GpioSettings:
+    """The ``gpio`` object: start button and status LED pins (null = not fitted), never the same pin."""
+    gpio_obj = r.obj(value, "gpio", allowed={"start_button_pin", "status_led_pin"})
     gpio = GpioSettings(
         start_button_pin=r.optional_pin(gpio_obj.get("start_button_pin", 17), "gpio.start_button_pin"),
         status_led_pin=r.optional_pin(gpio_obj.get("status_led_pin", 27), "gpio.status_led_pin"),
     )
     if gpio.start_button_pin is not None and gpio.start_button_pin == gpio.status_led_pin:
         raise r.fail("gpio.status_led_pin", f"expected a pin other than the start button's ({gpio.start_button_pin})")
-    return Hardware(
-        servos=tuple(servos),
-        i2c=i2c,
-        pwm_hz=pwm_hz,
-        reference_clock_hz=reference_clock_hz,
-        slew_rate_rad_s=slew,
-        camera=camera,
-        gpio=gpio,
-        source=source,
-    )
+    return gpio
 
 
 def loads_hardware(text: str, *, source: str = "<hardware>") -> Hardware:

@@ -27,7 +27,7 @@ import statistics
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from shared_cpg import Controller, Robot
@@ -138,6 +138,52 @@ class Steering(Protocol):
     def latest(self, now_s: float | None = None) -> Any: ...
 
 
+@dataclass
+class _Tally:
+    """The running figures of a loop: per-tick lateness and compute time, missed and seen counts."""
+
+    lateness: list[float] = field(default_factory=list)
+    compute: list[float] = field(default_factory=list)
+    missed: int = 0
+    seen_ticks: int = 0
+    ticks: int = 0
+    was_seen: bool | None = None
+
+    def stats(self, *, planned: int, duration_s: float, ended_by: str) -> LoopStats:
+        """The finished run's :class:`LoopStats` (means and maxima in ms; 0 with no ticks)."""
+        lateness, compute = self.lateness, self.compute
+        return LoopStats(
+            ticks=self.ticks,
+            planned_ticks=planned,
+            missed_ticks=self.missed,
+            duration_s=duration_s,
+            lateness_mean_ms=1e3 * statistics.fmean(lateness) if lateness else 0.0,
+            lateness_max_ms=1e3 * max(lateness) if lateness else 0.0,
+            compute_mean_ms=1e3 * statistics.fmean(compute) if compute else 0.0,
+            compute_max_ms=1e3 * max(compute) if compute else 0.0,
+            target_seen_ticks=self.seen_ticks,
+            ended_by=ended_by,
+        )
+
+
+@dataclass(frozen=True)
+class _Wiring:
+    """What every tick of one run uses: schedule, brain, servos, watchdog and callbacks."""
+
+    clock: Clock
+    stop: threading.Event
+    bank: ServoBank
+    controller: Controller
+    slew: SlewLimiter
+    watchdog: Watchdog
+    steering: Steering | None
+    on_tick: Callable[[TickRecord], None] | None
+    event: Callable[[str, str, float], None]
+    start_s: float
+    period_s: float
+    planned: int
+
+
 def run_control_loop(
     robot: Robot,
     hardware: Hardware,
@@ -187,99 +233,95 @@ def run_control_loop(
     watchdog = Watchdog(
         bank, timeout_s=watchdog_timeout_s, clock=clock.now, on_trip=lambda m: event("ERROR", m, clock.now())
     )
-    lateness: list[float] = []
-    compute: list[float] = []
-    missed = 0
-    seen_ticks = 0
-    ticks = 0
-    was_seen: bool | None = None
-    ended_by = "completed"
+    tally = _Tally()
     start_s = clock.now()
-    k = 0
+    wiring = _Wiring(
+        clock=clock,
+        stop=stop,
+        bank=bank,
+        controller=controller,
+        slew=slew,
+        watchdog=watchdog,
+        steering=steering,
+        on_tick=on_tick,
+        event=event,
+        start_s=start_s,
+        period_s=period_s,
+        planned=planned,
+    )
     watchdog.start()
     try:
-        while k < planned:
-            deadline = start_s + k * period_s
-            clock.sleep_until(deadline, stop)
-            if stop.is_set():
-                ended_by = "stopped"
-                break
-            if bank.tripped:
-                raise WatchdogStop(bank.trip_reason)
-            now = clock.now()
-            late_s = now - deadline  # wake-up lateness against the deadline slept for
-            late_s = 0.0 if abs(late_s) < 1e-9 else late_s  # float dust of k * period
-            behind = int(late_s // period_s)
-            skipped = 0
-            if behind >= 1:  # woke a whole period or more late: keep the CPG in phase with the clock
-                skipped = min(behind, planned - 1 - k)
-                for _ in range(skipped):
-                    controller.tick(None)  # not written: the servos keep the last command
-                k += skipped
-                missed += skipped
-            t_compute = time.perf_counter()
-            detection = steering.latest(now) if steering is not None else None
-            theta = detection.theta_rad if detection is not None else None
-            targets = controller.tick(theta)
-            commanded = slew.step(targets)
-            pulses = bank.command_angles(commanded)
-            if bank.tripped:
-                raise WatchdogStop(bank.trip_reason)
-            watchdog.feed()
-            compute_s = time.perf_counter() - t_compute
-            ticks += 1
-            seen = theta is not None
-            seen_ticks += seen
-            if steering is not None and seen != was_seen:
-                event(
-                    "INFO" if seen else "WARNING",
-                    "target seen: steering" if seen else "no target seen: no steering",
-                    now,
-                )
-                was_seen = seen
-            lateness.append(late_s)
-            compute.append(compute_s)
-            if on_tick is not None:
-                on_tick(
-                    TickRecord(
-                        k,
-                        now - start_s,
-                        lateness[-1],
-                        compute_s,
-                        skipped,
-                        theta,
-                        tuple(targets),
-                        tuple(commanded),
-                        tuple(pulses),
-                    )
-                )
-            k += 1
-        else:
-            clock.sleep_until(start_s + planned * period_s, stop)  # hold the last command for its period
-            if stop.is_set():
-                ended_by = "stopped"
-    except WatchdogStop:
-        ended_by = "watchdog"
-        raise
-    except BaseException:
-        ended_by = "error"
-        raise
+        ended_by = _run_ticks(wiring, tally)
     finally:
         watchdog.stop()
         end_s = clock.now()
         shutdown(bank, clock=clock, hold_s=neutral_hold_s, on_event=event)
-    return LoopStats(
-        ticks=ticks,
-        planned_ticks=planned,
-        missed_ticks=missed,
-        duration_s=end_s - start_s,
-        lateness_mean_ms=1e3 * statistics.fmean(lateness) if lateness else 0.0,
-        lateness_max_ms=1e3 * max(lateness) if lateness else 0.0,
-        compute_mean_ms=1e3 * statistics.fmean(compute) if compute else 0.0,
-        compute_max_ms=1e3 * max(compute) if compute else 0.0,
-        target_seen_ticks=seen_ticks,
-        ended_by=ended_by,
-    )
+    return tally.stats(planned=planned, duration_s=end_s - start_s, ended_by=ended_by)
+
+
+def _run_ticks(w: _Wiring, tally: _Tally) -> str:
+    """Tick on the deadline schedule until the planned ticks are done; returns how the run ended."""
+    k = 0
+    while k < w.planned:
+        deadline = w.start_s + k * w.period_s
+        w.clock.sleep_until(deadline, w.stop)
+        if w.stop.is_set():
+            return "stopped"
+        if w.bank.tripped:
+            raise WatchdogStop(w.bank.trip_reason)
+        now = w.clock.now()
+        late_s = now - deadline  # wake-up lateness against the deadline slept for
+        late_s = 0.0 if abs(late_s) < 1e-9 else late_s  # float dust of k * period
+        skipped = _catch_up(w, late_s, k)
+        k += skipped
+        tally.missed += skipped
+        _tick(w, tally, k=k, now=now, late_s=late_s, skipped=skipped)
+        k += 1
+    w.clock.sleep_until(w.start_s + w.planned * w.period_s, w.stop)  # hold the last command for its period
+    return "stopped" if w.stop.is_set() else "completed"
+
+
+def _catch_up(w: _Wiring, late_s: float, k: int) -> int:
+    """Advance the CPG through the ticks a late wake-up missed (nothing written); returns how many."""
+    behind = int(late_s // w.period_s)
+    if behind < 1:
+        return 0
+    # woke a whole period or more late: keep the CPG in phase with the clock
+    skipped = min(behind, w.planned - 1 - k)
+    for _ in range(skipped):
+        w.controller.tick(None)  # not written: the servos keep the last command
+    return skipped
+
+
+def _tick(w: _Wiring, tally: _Tally, *, k: int, now: float, late_s: float, skipped: int) -> None:
+    """One tick: steer, write the slew-limited pulses, feed the watchdog, then count and report it."""
+    t_compute = time.perf_counter()
+    detection = w.steering.latest(now) if w.steering is not None else None
+    theta = detection.theta_rad if detection is not None else None
+    targets = w.controller.tick(theta)
+    commanded = w.slew.step(targets)
+    pulses = w.bank.command_angles(commanded)
+    if w.bank.tripped:
+        raise WatchdogStop(w.bank.trip_reason)
+    w.watchdog.feed()
+    compute_s = time.perf_counter() - t_compute
+    tally.ticks += 1
+    seen = theta is not None
+    tally.seen_ticks += seen
+    if w.steering is not None and seen != tally.was_seen:
+        w.event(
+            "INFO" if seen else "WARNING",
+            "target seen: steering" if seen else "no target seen: no steering",
+            now,
+        )
+        tally.was_seen = seen
+    tally.lateness.append(late_s)
+    tally.compute.append(compute_s)
+    if w.on_tick is not None:
+        record = TickRecord(
+            k, now - w.start_s, late_s, compute_s, skipped, theta, tuple(targets), tuple(commanded), tuple(pulses)
+        )
+        w.on_tick(record)
 
 
 def shutdown(

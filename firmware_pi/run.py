@@ -51,9 +51,11 @@ import sys
 import threading
 import traceback
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shared_cpg import Robot
 from shared_cpg.cli import OneLineParser, number, output_file, seed
 from shared_cpg.files import write_json_atomic
 from shared_cpg.outputs import describe_os_error, starts_with
@@ -86,6 +88,7 @@ def _is_bus_log(path: Path) -> bool:
 
 
 def _parser() -> argparse.ArgumentParser:
+    """The command line: the robot and hardware files, run options, plant options, safety options."""
     p = OneLineParser(
         prog="python -m firmware_pi.run",
         description="Run an exported robot's CPG brain on the Raspberry Pi's servos, steered by its camera.",
@@ -120,6 +123,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--dry-run", action="store_true", help="validate both files, print the plan and exit without touching hardware"
     )
+    _add_plant_options(p)
+    _add_safety_options(p)
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
+    return p
+
+
+def _add_plant_options(p: argparse.ArgumentParser) -> None:
+    """The options that pick the plant and its camera, logs and simulation."""
     p.add_argument(
         "--plant",
         choices=PLANTS,
@@ -162,6 +173,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-compare", action="store_true", help="sim plant: skip the sim.evaluate --protocol physical comparison"
     )
+
+
+def _add_safety_options(p: argparse.ArgumentParser) -> None:
+    """The options that say how the outputs are made safe: the watchdog and the neutral hold."""
     p.add_argument(
         "--watchdog",
         type=number(MIN_WATCHDOG_S, MAX_WATCHDOG_S),
@@ -176,8 +191,6 @@ def _parser() -> argparse.ArgumentParser:
         metavar="S",
         help="hold the neutral pose this long before PWM off (default: %(default)s)",
     )
-    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary line")
-    return p
 
 
 def _hardware_bus(hardware: Hardware) -> Any:
@@ -200,6 +213,19 @@ def _hardware_bus(hardware: Hardware) -> Any:
         ) from None
 
 
+@dataclass(frozen=True)
+class _Plant:
+    """What the chosen plant gives the run: its bus and clock, camera frames and GPIO stand-ins."""
+
+    bus: Any
+    clock: Clock | None = None
+    frame_source: Any = None
+    pin_factory: Any = None
+    on_start: Callable[[], None] | None = None
+    sim: Any = None  # the SimPlant (--plant sim)
+    chip: Any = None  # the fake PCA9685 (--plant fake)
+
+
 def main(
     argv: list[str] | None = None, *, bus_factory: Callable[[Hardware], Any] | None = None, pin_factory: Any = None
 ) -> int:
@@ -215,124 +241,17 @@ def main(
 
     try:
         robot, hardware = load_inputs(args.robot, args.hardware)
-        period_s = 1.0 / robot.control_hz
-        if args.watchdog <= period_s:
-            raise InputError(
-                f"--watchdog: expected more than one control period ({period_s:g} s at {robot.control_hz:g} Hz), "
-                f"got {args.watchdog:g}"
-            )
+        _check_watchdog(args.watchdog, robot)
         if args.dry_run:
-            for line in plan_lines(robot, hardware, duration_s=args.duration):
-                print(line)
-            print("dry run: both files are valid; nothing was written to the servos")
+            _print_plan(robot, hardware, duration_s=args.duration)
             return 0
-        if args.log is not None and Path(args.log).is_dir():  # one file per run: 10 runs per robot and terrain
-            stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-            args.log = str(Path(args.log) / f"{robot.id}-{stamp}.mcap")
-        for option, value in (("--log", args.log), ("--bus-log", args.bus_log), ("--plot", args.plot)):
-            if value is not None and not Path(value).resolve().parent.is_dir():
-                raise InputError(f"{option}: expected a path in an existing directory, got {value}")
-            if value is not None and not os.access(Path(value).resolve().parent, os.W_OK | os.X_OK):
-                raise InputError(f"{option} {value}: the folder is not writable")
-        if args.log is not None and Path(args.log).exists():
-            raise InputError(
-                f"--log {args.log}: exists; an earlier run's log is never overwritten (name a new file or a folder)"
-            )
-        if args.plot is not None and args.plant != "sim":
-            raise InputError("--plot: only the sim plant has a trajectory to draw (use --plant sim)")
-        if args.physics is not None and args.plant != "sim":
-            raise InputError("--physics: only the sim plant simulates (use --plant sim)")
+        args.log = _log_file(args.log, robot.id)
+        _check_outputs(args)
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGTERM, on_signal)
             signal.signal(signal.SIGINT, on_signal)
-
-        camera_source = args.camera if args.camera is not None else None
-        plant = None
-        clock: Clock | None = None
-        frame_source = None
-        on_start = None
-        if args.plant == "sim":
-            from .plant_sim import SimPlant  # the only path that imports MuJoCo and sim/
-
-            try:
-                physics = None
-                if args.physics is not None:
-                    from .plant_sim import physics_settings
-
-                    try:
-                        physics = physics_settings(args.physics)
-                    except ValueError as error:  # sim.physics.robot_physics.PhysicsFileError: one line
-                        raise InputError(str(error)) from None
-                plant = SimPlant(
-                    robot,
-                    hardware,
-                    duration_s=args.duration,
-                    terrain=args.terrain,
-                    seed=args.seed,
-                    camera=camera_source != "none",
-                    compare=not args.no_compare,
-                    plot_path=args.plot,
-                    progress=say,
-                    physics=physics,
-                )
-            except ImportError as error:  # a Pi installed with [pi] only
-                raise InputError(f"--plant sim: expected the simulator (pip install '.[sim]'): {error}") from None
-            except RuntimeError as error:  # mujoco refuses a bad MUJOCO_GL at import
-                raise InputError(f"--plant sim: MuJoCo could not start ({error})") from None
-            bus, clock, frame_source = plant.bus, plant.clock, plant.frame_source
-        elif args.plant == "fake":
-            from .fake_bus import fake_servo_hat
-
-            bus, chip = fake_servo_hat(address=hardware.i2c.address)
-        else:
-            bus = bus_factory(hardware) if bus_factory is not None else _hardware_bus(hardware)
-        if args.plant != "hardware" and pin_factory is None:
-            from gpiozero.pins.mock import MockFactory, MockPWMPin
-
-            pin_factory = MockFactory(pin_class=MockPWMPin)
-        if args.wait_start and args.plant != "hardware":
-            button_pin = hardware.gpio.start_button_pin
-
-            def on_start() -> None:  # nobody is there to press it: press it after 0.2 s
-                if button_pin is not None:
-                    threading.Timer(0.2, pin_factory.pin(button_pin).drive_low).start()
-
-        if plant is None and camera_source != "none" and (args.plant == "hardware" or camera_source is not None):
-            from .camera import CameraError, open_frame_source
-
-            try:
-                frame_source = open_frame_source(hardware.camera, source=camera_source)
-            except CameraError as error:
-                raise InputError(
-                    f"{hardware.source}: {error}" if camera_source is None else f"--camera: {error}"
-                ) from None
-
-        try:
-            result = run(
-                robot,
-                hardware,
-                bus=bus,
-                clock=clock,
-                duration_s=args.duration,
-                frame_source=frame_source,
-                log_path=args.log,
-                wait_start=args.wait_start,
-                pin_factory=pin_factory,
-                stop=stop,
-                watchdog_timeout_s=args.watchdog,
-                neutral_hold_s=args.neutral_hold,
-                image_hz=args.image_hz,
-                metadata={"plant": args.plant, "argv": sys.argv[1:] if argv is None else list(argv)},
-                progress=say,
-                on_start=on_start,
-                plant=plant,
-            )
-        finally:
-            if args.bus_log is not None and args.plant in ("fake", "sim"):
-                state = (plant.chip if plant is not None else chip).state_dict()
-                write_json_atomic(Path(args.bus_log), state, indent=1)
-            if plant is not None:
-                plant.close()
+        plant = _open_plant(args, robot, hardware, bus_factory=bus_factory, pin_factory=pin_factory, say=say)
+        result = _run_on(plant, args, robot, hardware, stop=stop, say=say, argv=argv)
         print(result.summary_line(), flush=True)
         if caught:
             return 128 + caught[0]
@@ -359,6 +278,172 @@ def main(
         traceback.print_exc()
         print(f"error: {error.__class__.__name__}: {error} (servos neutral, then off)", file=sys.stderr)
         return 1
+
+
+def _check_watchdog(watchdog_s: float, robot: Robot) -> None:
+    """Refuse a watchdog that does not outlast one control period (it would trip at once)."""
+    period_s = 1.0 / robot.control_hz
+    if watchdog_s <= period_s:
+        raise InputError(
+            f"--watchdog: expected more than one control period ({period_s:g} s at {robot.control_hz:g} Hz), "
+            f"got {watchdog_s:g}"
+        )
+
+
+def _print_plan(robot: Robot, hardware: Hardware, *, duration_s: float) -> None:
+    """--dry-run: print what the run would do, and that nothing was written."""
+    for line in plan_lines(robot, hardware, duration_s=duration_s):
+        print(line)
+    print("dry run: both files are valid; nothing was written to the servos")
+
+
+def _log_file(log: str | None, robot_id: str) -> str | None:
+    """--log as a file name: a folder gets ROBOT-YYYYmmddTHHMMSSZ.mcap inside it."""
+    if log is not None and Path(log).is_dir():  # one file per run: 10 runs per robot and terrain
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        return str(Path(log) / f"{robot_id}-{stamp}.mcap")
+    return log
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse output paths that cannot be written, an existing log, and sim-only options on other plants."""
+    for option, value in (("--log", args.log), ("--bus-log", args.bus_log), ("--plot", args.plot)):
+        if value is not None and not Path(value).resolve().parent.is_dir():
+            raise InputError(f"{option}: expected a path in an existing directory, got {value}")
+        if value is not None and not os.access(Path(value).resolve().parent, os.W_OK | os.X_OK):
+            raise InputError(f"{option} {value}: the folder is not writable")
+    if args.log is not None and Path(args.log).exists():
+        raise InputError(
+            f"--log {args.log}: exists; an earlier run's log is never overwritten (name a new file or a folder)"
+        )
+    if args.plot is not None and args.plant != "sim":
+        raise InputError("--plot: only the sim plant has a trajectory to draw (use --plant sim)")
+    if args.physics is not None and args.plant != "sim":
+        raise InputError("--physics: only the sim plant simulates (use --plant sim)")
+
+
+def _open_plant(
+    args: argparse.Namespace,
+    robot: Robot,
+    hardware: Hardware,
+    *,
+    bus_factory: Callable[[Hardware], Any] | None,
+    pin_factory: Any,
+    say: Callable[[str], None],
+) -> _Plant:
+    """Open the --plant's bus (and simulation), mock GPIO off the robot, and the camera unless the plant has one."""
+    camera_source = args.camera
+    sim = chip = clock = frame_source = on_start = None
+    if args.plant == "sim":
+        sim = _sim_plant(args, robot, hardware, say=say)
+        bus, clock, frame_source = sim.bus, sim.clock, sim.frame_source
+    elif args.plant == "fake":
+        from .fake_bus import fake_servo_hat
+
+        bus, chip = fake_servo_hat(address=hardware.i2c.address)
+    else:
+        bus = bus_factory(hardware) if bus_factory is not None else _hardware_bus(hardware)
+    if args.plant != "hardware" and pin_factory is None:
+        from gpiozero.pins.mock import MockFactory, MockPWMPin
+
+        pin_factory = MockFactory(pin_class=MockPWMPin)
+    if args.wait_start and args.plant != "hardware":
+        on_start = _button_presser(pin_factory, hardware.gpio.start_button_pin)
+    if sim is None and camera_source != "none" and (args.plant == "hardware" or camera_source is not None):
+        frame_source = _open_camera(hardware, camera_source)
+    return _Plant(
+        bus=bus, clock=clock, frame_source=frame_source, pin_factory=pin_factory, on_start=on_start, sim=sim, chip=chip
+    )
+
+
+def _sim_plant(args: argparse.Namespace, robot: Robot, hardware: Hardware, *, say: Callable[[str], None]) -> Any:
+    """The software-in-the-loop plant (MuJoCo); a missing simulator or bad physics file is an InputError."""
+    from .plant_sim import SimPlant  # the only path that imports MuJoCo and sim/
+
+    try:
+        physics = None
+        if args.physics is not None:
+            from .plant_sim import physics_settings
+
+            try:
+                physics = physics_settings(args.physics)
+            except ValueError as error:  # sim.physics.robot_physics.PhysicsFileError: one line
+                raise InputError(str(error)) from None
+        return SimPlant(
+            robot,
+            hardware,
+            duration_s=args.duration,
+            terrain=args.terrain,
+            seed=args.seed,
+            camera=args.camera != "none",
+            compare=not args.no_compare,
+            plot_path=args.plot,
+            progress=say,
+            physics=physics,
+        )
+    except ImportError as error:  # a Pi installed with [pi] only
+        raise InputError(f"--plant sim: expected the simulator (pip install '.[sim]'): {error}") from None
+    except RuntimeError as error:  # mujoco refuses a bad MUJOCO_GL at import
+        raise InputError(f"--plant sim: MuJoCo could not start ({error})") from None
+
+
+def _button_presser(pin_factory: Any, button_pin: int | None) -> Callable[[], None]:
+    """``on_start`` off the robot, where nobody is there to press the button: press it after 0.2 s."""
+
+    def on_start() -> None:
+        if button_pin is not None:
+            threading.Timer(0.2, pin_factory.pin(button_pin).drive_low).start()
+
+    return on_start
+
+
+def _open_camera(hardware: Hardware, camera_source: str | None) -> Any:
+    """The camera's frames (the hardware file's source, or --camera); a camera that fails is an InputError."""
+    from .camera import CameraError, open_frame_source
+
+    try:
+        return open_frame_source(hardware.camera, source=camera_source)
+    except CameraError as error:
+        raise InputError(f"{hardware.source}: {error}" if camera_source is None else f"--camera: {error}") from None
+
+
+def _run_on(
+    plant: _Plant,
+    args: argparse.Namespace,
+    robot: Robot,
+    hardware: Hardware,
+    *,
+    stop: threading.Event,
+    say: Callable[[str], None],
+    argv: list[str] | None,
+) -> RunResult:
+    """Run the session on the plant; then, however it ended, write the --bus-log and close the simulation."""
+    try:
+        return run(
+            robot,
+            hardware,
+            bus=plant.bus,
+            clock=plant.clock,
+            duration_s=args.duration,
+            frame_source=plant.frame_source,
+            log_path=args.log,
+            wait_start=args.wait_start,
+            pin_factory=plant.pin_factory,
+            stop=stop,
+            watchdog_timeout_s=args.watchdog,
+            neutral_hold_s=args.neutral_hold,
+            image_hz=args.image_hz,
+            metadata={"plant": args.plant, "argv": sys.argv[1:] if argv is None else list(argv)},
+            progress=say,
+            on_start=plant.on_start,
+            plant=plant.sim,
+        )
+    finally:
+        if args.bus_log is not None and args.plant in ("fake", "sim"):
+            state = (plant.sim.chip if plant.sim is not None else plant.chip).state_dict()
+            write_json_atomic(Path(args.bus_log), state, indent=1)
+        if plant.sim is not None:
+            plant.sim.close()
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ the register-level fake PCA9685 (to try the tool off the robot).
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import math
@@ -157,8 +158,8 @@ def _pi_bus(hardware: Hardware) -> Any:
         ) from None
 
 
-def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[[str], str] = input) -> int:
-    """Run the calibration. ``bus`` injects an I2C bus (tests); ``read_line`` reads a command."""
+def _parser() -> OneLineParser:
+    """The command line of ``python -m calibration.servo``."""
     parser = OneLineParser(
         prog="python -m calibration.servo",
         description="Calibrate each servo's centre, direction and limits from the terminal; writes the hardware file.",
@@ -184,32 +185,33 @@ def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[
     parser.add_argument(
         "--fake-bus", action="store_true", help="drive the register-level fake PCA9685 instead of the Pi's I2C bus"
     )
-    args = parser.parse_args(argv)
-    path = Path(args.hardware)
-    out = Path(args.out or args.hardware)
-    try:
-        if path.exists() or not args.robot:
-            hardware = load_hardware(path)
+    return parser
+
+
+def _open(args: argparse.Namespace, path: Path, bus: Any) -> tuple[Hardware, ServoBank]:
+    """The hardware file to edit (or a new one for ``--robot``) and its servo bank on ``bus``."""
+    if path.exists() or not args.robot:
+        hardware = load_hardware(path)
+    else:
+        from shared_cpg import load_robot
+
+        robot = load_robot(args.robot)
+        hardware = replace(default_hardware([h.id for h in robot.body.hinges]), source=str(path))
+    if not hardware.servos:
+        raise HardwareFileError(str(path), "servos", "expected at least one servo to calibrate")
+    if bus is None:
+        if args.fake_bus:
+            from firmware_pi.fake_bus import fake_servo_hat
+
+            bus, _ = fake_servo_hat(address=hardware.i2c.address)
         else:
-            from shared_cpg import load_robot
+            bus = _pi_bus(hardware)
+    return hardware, open_servo_bank(bus, hardware, hardware.servos)
 
-            robot = load_robot(args.robot)
-            hardware = replace(default_hardware([h.id for h in robot.body.hinges]), source=str(path))
-        if not hardware.servos:
-            raise HardwareFileError(str(path), "servos", "expected at least one servo to calibrate")
-        if bus is None:
-            if args.fake_bus:
-                from firmware_pi.fake_bus import fake_servo_hat
 
-                bus, _ = fake_servo_hat(address=hardware.i2c.address)
-            else:
-                bus = _pi_bus(hardware)
-        bank = open_servo_bank(bus, hardware, hardware.servos)
-    except (HardwareFileError, ServoBusError, ValueError) as error:
-        print(error, file=sys.stderr)
-        return 2
-
-    session = _Session(hardware, bank, step_us=args.step, say=print)
+def _command_loop(session: _Session, read_line: Callable[[str], str]) -> str:
+    """Read and run commands until write, quit or end of input; then every servo to its centre, then limp."""
+    hardware, bank = session.hardware, session.bank
     outcome = "quit"
     try:
         print(
@@ -230,7 +232,22 @@ def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[
         for servo in session.servos:
             bank.write_pulse(servo.channel, servo.centre_us)
         bank.off([servo.channel for servo in session.servos])
-    if outcome != "write":
+    return outcome
+
+
+def main(argv: list[str] | None = None, *, bus: Any = None, read_line: Callable[[str], str] = input) -> int:
+    """Run the calibration. ``bus`` injects an I2C bus (tests); ``read_line`` reads a command."""
+    args = _parser().parse_args(argv)
+    path = Path(args.hardware)
+    out = Path(args.out or args.hardware)
+    try:
+        hardware, bank = _open(args, path, bus)
+    except (HardwareFileError, ServoBusError, ValueError) as error:
+        print(error, file=sys.stderr)
+        return 2
+
+    session = _Session(hardware, bank, step_us=args.step, say=print)
+    if _command_loop(session, read_line) != "write":
         print(f"calibration.servo: {out} not written")
         return 0
     result = session.result()

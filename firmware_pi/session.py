@@ -11,13 +11,14 @@ camera steering, waits for the start button if asked, runs the control loop
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import math
 import shlex
 import socket
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,9 +27,9 @@ from shared_cpg import Controller, Robot, RobotFileError, dumps_robot, load_robo
 from shared_cpg.protocol import PHYSICAL_PROTOCOL
 from shared_cpg.provenance import git_version
 
-from .hardware import Hardware, HardwareFileError, check_robot_mapping, dumps_hardware, load_hardware
+from .hardware import Hardware, HardwareFileError, ServoCalibration, check_robot_mapping, dumps_hardware, load_hardware
 from .loop import Clock, LoopStats, TickRecord, WallClock, run_control_loop
-from .servos import ServoBusError, open_servo_bank, pulse_for_angle
+from .servos import ServoBank, ServoBusError, open_servo_bank, pulse_for_angle
 
 
 class InputError(Exception):
@@ -144,6 +145,45 @@ class _Gpio:
                 device.close()
 
 
+@dataclass(frozen=True)
+class _RunLog:
+    """Where a run's records go: the log (stamped with the clock's wall time) and progress lines."""
+
+    log: Any
+    clock: Clock
+    say: Callable[[str], None]
+
+    def at(self, t_s: float) -> int:
+        """The log time (UTC nanoseconds) of loop time ``t_s``."""
+        return self.clock.epoch_ns(t_s)
+
+    def event(self, level: str, message: str, t_s: float) -> None:
+        """A notable event: a progress line and a text record in the log."""
+        self.say(message)
+        self.log.text(message, time_ns=self.at(t_s), level=level)
+
+
+class _Opened:
+    """What a run opened and must release whatever happens: the log, the GPIO pins, the camera."""
+
+    def __init__(self, log: Any, frame_source: Any):
+        self.log = log
+        self.frame_source = frame_source
+        self.gpio: _Gpio | None = None
+        self.camera: Any = None
+        self.started = False
+
+    def close(self) -> None:
+        """Stop the camera (or close the unused frame source), free the pins, keep or drop the log."""
+        if self.camera is not None:
+            self.camera.stop()
+        elif self.frame_source is not None:
+            self.frame_source.close()
+        if self.gpio is not None:
+            self.gpio.close()
+        self.log.close() if self.started else self.log.abandon()
+
+
 def run(
     robot: Robot,
     hardware: Hardware,
@@ -197,139 +237,16 @@ def run(
     """
     clock = clock or WallClock()
     stop = stop or threading.Event()
-    say = progress or (lambda line: None)
     servos = check_robot_mapping(hardware, [h.id for h in robot.body.hinges])
-    hinge_ids = [s.hinge for s in servos]
-    channels = [s.channel for s in servos]
-
-    if log_path is not None:
-        from mcap_log import McapLog
-
-        log: Any = McapLog(log_path)
-    else:
-        from mcap_log import NullLog
-
-        log = NullLog()
-    started = False
-    gpio: _Gpio | None = None
-    camera_thread = None
+    opened = _Opened(_open_log(log_path), frame_source)
+    run_log = _RunLog(opened.log, clock, progress or (lambda line: None))
     try:
-        try:
-            bank = open_servo_bank(bus, hardware, servos)
-        except ServoBusError as error:
-            raise InputError(str(error)) from None
-        gpio = _Gpio(hardware, pin_factory=pin_factory, need_button=wait_start)
-        started = True
-
-        def at(t_s: float) -> int:
-            return clock.epoch_ns(t_s)
-
-        def event(level: str, message: str, t_s: float) -> None:
-            say(message)
-            log.text(message, time_ns=at(t_s), level=level)
-
-        log.metadata(
-            "run",
-            {
-                "robot_id": robot.id,
-                "robot_json": dumps_robot(robot),
-                "hardware_file": hardware.source,
-                "hardware_json": dumps_hardware(hardware),
-                "git_version": git_version(),
-                "duration_s": duration_s,
-                "control_hz": robot.control_hz,
-                "hinge_ids": hinge_ids,
-                "channels": channels,
-                "pwm_hz_actual": bank.frequency_hz,
-                "host": socket.gethostname(),
-                "start_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                **(metadata or {}),
-            },
-        )
-
+        bank, gpio = _open_outputs(opened, bus, hardware, servos, pin_factory=pin_factory, wait_start=wait_start)
+        opened.log.metadata("run", _run_metadata(robot, hardware, servos, bank, duration_s, metadata))
         if plant is not None:
-            plant.attach_log(log, at)
-
-        if steering is None and frame_source is not None:
-            from .camera import CameraSteering, RedTargetDetector, encode_jpeg, frame_info
-
-            last_image = [-math.inf]
-
-            def on_detection(detection: Any, frame: Any) -> None:
-                log.log(
-                    "/camera/detection",
-                    {"time_s": detection.time_s, **frame_info(detection)},
-                    time_ns=at(detection.time_s),
-                )
-                if image_hz > 0 and detection.time_s - last_image[0] >= 1.0 / image_hz:
-                    last_image[0] = detection.time_s
-                    log.image("/camera/image", time_ns=at(detection.time_s), data=encode_jpeg(frame))
-
-            camera_thread = CameraSteering(
-                frame_source,
-                RedTargetDetector(hardware.camera),
-                clock=clock.now,
-                max_age_s=hardware.camera.max_age_s,
-                on_detection=on_detection if log_path is not None else None,
-            ).start()
-            steering = camera_thread
-        elif steering is None:
-            event("WARNING", "no camera: running without steering", clock.now())
-
-        if wait_start:
-            say("waiting for the start button")
-            gpio.waiting()
-            if on_start is not None:
-                on_start()
-            if not gpio.wait_for_start(stop):
-                raise Stopped()
-        gpio.running()
-        log.text(f"start: robot {robot.id}, {duration_s:g} s", time_ns=at(clock.now()))
-        next_progress = [0.0]
-
-        def tick(record: TickRecord) -> None:
-            t_ns = at(clock.now())
-            log.log(
-                "/joints",
-                {
-                    "tick": record.tick,
-                    "t_s": record.time_s,
-                    "hinges": hinge_ids,
-                    "targets_rad": list(record.targets_rad),
-                    "commanded_rad": list(record.commanded_rad),
-                },
-                time_ns=t_ns,
-            )
-            log.log(
-                "/pulses",
-                {"tick": record.tick, "channels": channels, "pulse_us": list(record.pulses_us)},
-                time_ns=t_ns,
-            )
-            log.log(
-                "/steering",
-                {"tick": record.tick, "seen": record.theta_rad is not None, "theta_rad": record.theta_rad},
-                time_ns=t_ns,
-            )
-            log.log(
-                "/loop",
-                {
-                    "tick": record.tick,
-                    "lateness_ms": 1e3 * record.lateness_s,
-                    "compute_ms": 1e3 * record.compute_s,
-                    "missed": record.missed,
-                },
-                time_ns=t_ns,
-            )
-            if record.time_s >= next_progress[0]:
-                next_progress[0] += 1.0
-                theta = "none" if record.theta_rad is None else f"{math.degrees(record.theta_rad):+.1f} deg"
-                say(
-                    f"t {record.time_s:5.1f} s  tick {record.tick:4d}  theta {theta:>10}  late {1e3 * record.lateness_s:.2f} ms"
-                )
-            if on_tick is not None:
-                on_tick(record)
-
-        try:
+            plant.attach_log(opened.log, run_log.at)
+        steering = _steering(opened, run_log, hardware, steering, image_hz=image_hz, log_images=log_path is not None)
+        with _running(gpio, run_log, robot, duration_s=duration_s, wait_start=wait_start, stop=stop, on_start=on_start):
             stats = run_control_loop(
                 robot,
                 hardware,
@@ -340,33 +257,211 @@ def run(
                 stop=stop,
                 watchdog_timeout_s=watchdog_timeout_s,
                 neutral_hold_s=neutral_hold_s,
-                on_tick=tick,
-                on_event=event,
+                on_tick=_tick_logger(run_log, servos, on_tick),
+                on_event=run_log.event,
             )
-        finally:
-            gpio.done()
-        log.metadata("summary", {"line": stats.line(), **dataclasses.asdict(stats)})
-        plant_summary = plant.summary() if plant is not None else {}
-        if plant_summary:
-            log.metadata("plant", plant_summary)
-        extra = tuple(plant_summary.get("lines", ())) if plant_summary else ()
-        if camera_thread is not None:
-            camera_line = f"camera {camera_thread.frames} frames, target in {camera_thread.frames_with_target}"
-            if camera_thread.error:
-                camera_line += f", camera failed: {camera_thread.error}"
-                event("ERROR", f"camera failed: {camera_thread.error}", clock.now())
-            elif camera_thread.ended:
-                camera_line += ", the camera source ended before the run"
-            extra = (camera_line, *extra)
-        return RunResult(robot.id, stats, Path(log_path) if log_path is not None else None, extra, plant_summary)
+        return _result(run_log, robot, stats, log_path, plant=plant, camera=opened.camera)
     finally:
-        if camera_thread is not None:
-            camera_thread.stop()
-        elif frame_source is not None:
-            frame_source.close()
-        if gpio is not None:
-            gpio.close()
-        log.close() if started else log.abandon()
+        opened.close()
+
+
+def _open_log(log_path: str | Path | None) -> Any:
+    """The run's MCAP log at ``log_path``, or a log that keeps nothing when there is none."""
+    if log_path is not None:
+        from mcap_log import McapLog
+
+        return McapLog(log_path)
+    from mcap_log import NullLog
+
+    return NullLog()
+
+
+def _open_outputs(
+    opened: _Opened,
+    bus: Any,
+    hardware: Hardware,
+    servos: tuple[ServoCalibration, ...],
+    *,
+    pin_factory: Any,
+    wait_start: bool,
+) -> tuple[ServoBank, _Gpio]:
+    """Open the servo bank and the GPIO pins; a missing PCA9685 is an :class:`InputError`."""
+    try:
+        bank = open_servo_bank(bus, hardware, servos)
+    except ServoBusError as error:
+        raise InputError(str(error)) from None
+    opened.gpio = gpio = _Gpio(hardware, pin_factory=pin_factory, need_button=wait_start)
+    opened.started = True
+    return bank, gpio
+
+
+def _run_metadata(
+    robot: Robot,
+    hardware: Hardware,
+    servos: tuple[ServoCalibration, ...],
+    bank: ServoBank,
+    duration_s: float,
+    metadata: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """The log's "run" record: robot, hardware, wiring, and where and when it ran (plus ``metadata``)."""
+    return {
+        "robot_id": robot.id,
+        "robot_json": dumps_robot(robot),
+        "hardware_file": hardware.source,
+        "hardware_json": dumps_hardware(hardware),
+        "git_version": git_version(),
+        "duration_s": duration_s,
+        "control_hz": robot.control_hz,
+        "hinge_ids": [s.hinge for s in servos],
+        "channels": [s.channel for s in servos],
+        "pwm_hz_actual": bank.frequency_hz,
+        "host": socket.gethostname(),
+        "start_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        **(metadata or {}),
+    }
+
+
+def _steering(
+    opened: _Opened, run_log: _RunLog, hardware: Hardware, steering: Any, *, image_hz: float, log_images: bool
+) -> Any:
+    """The run's steering: ``steering`` if given, else camera steering on the frame source, else None (warned)."""
+    if steering is not None:
+        return steering
+    if opened.frame_source is None:
+        run_log.event("WARNING", "no camera: running without steering", run_log.clock.now())
+        return None
+    from .camera import CameraSteering, RedTargetDetector, encode_jpeg, frame_info
+
+    log, at = run_log.log, run_log.at
+    last_image = [-math.inf]
+
+    def on_detection(detection: Any, frame: Any) -> None:
+        log.log(
+            "/camera/detection",
+            {"time_s": detection.time_s, **frame_info(detection)},
+            time_ns=at(detection.time_s),
+        )
+        if image_hz > 0 and detection.time_s - last_image[0] >= 1.0 / image_hz:
+            last_image[0] = detection.time_s
+            log.image("/camera/image", time_ns=at(detection.time_s), data=encode_jpeg(frame))
+
+    opened.camera = CameraSteering(
+        opened.frame_source,
+        RedTargetDetector(hardware.camera),
+        clock=run_log.clock.now,
+        max_age_s=hardware.camera.max_age_s,
+        on_detection=on_detection if log_images else None,
+    ).start()
+    return opened.camera
+
+
+@contextlib.contextmanager
+def _running(
+    gpio: _Gpio,
+    run_log: _RunLog,
+    robot: Robot,
+    *,
+    duration_s: float,
+    wait_start: bool,
+    stop: threading.Event,
+    on_start: Callable[[], None] | None,
+) -> Iterator[None]:
+    """Wait for the button if asked (:class:`Stopped` on ``stop``), LED on, log the start; LED off after the block."""
+    if wait_start:
+        run_log.say("waiting for the start button")
+        gpio.waiting()
+        if on_start is not None:
+            on_start()
+        if not gpio.wait_for_start(stop):
+            raise Stopped()
+    gpio.running()
+    run_log.log.text(f"start: robot {robot.id}, {duration_s:g} s", time_ns=run_log.at(run_log.clock.now()))
+    try:
+        yield
+    finally:
+        gpio.done()
+
+
+def _tick_logger(
+    run_log: _RunLog, servos: tuple[ServoCalibration, ...], on_tick: Callable[[TickRecord], None] | None
+) -> Callable[[TickRecord], None]:
+    """The loop's ``on_tick``: log every tick, say a progress line each second, then call ``on_tick``."""
+    hinge_ids = [s.hinge for s in servos]
+    channels = [s.channel for s in servos]
+    next_progress = [0.0]
+
+    def tick(record: TickRecord) -> None:
+        _log_tick(run_log.log, record, run_log.at(run_log.clock.now()), hinge_ids=hinge_ids, channels=channels)
+        if record.time_s >= next_progress[0]:
+            next_progress[0] += 1.0
+            theta = "none" if record.theta_rad is None else f"{math.degrees(record.theta_rad):+.1f} deg"
+            run_log.say(
+                f"t {record.time_s:5.1f} s  tick {record.tick:4d}  theta {theta:>10}  late {1e3 * record.lateness_s:.2f} ms"
+            )
+        if on_tick is not None:
+            on_tick(record)
+
+    return tick
+
+
+def _log_tick(log: Any, record: TickRecord, t_ns: int, *, hinge_ids: list[int], channels: list[int]) -> None:
+    """One tick in the log: joint targets, pulses, steering and loop timing, one topic each."""
+    log.log(
+        "/joints",
+        {
+            "tick": record.tick,
+            "t_s": record.time_s,
+            "hinges": hinge_ids,
+            "targets_rad": list(record.targets_rad),
+            "commanded_rad": list(record.commanded_rad),
+        },
+        time_ns=t_ns,
+    )
+    log.log(
+        "/pulses",
+        {"tick": record.tick, "channels": channels, "pulse_us": list(record.pulses_us)},
+        time_ns=t_ns,
+    )
+    log.log(
+        "/steering",
+        {"tick": record.tick, "seen": record.theta_rad is not None, "theta_rad": record.theta_rad},
+        time_ns=t_ns,
+    )
+    log.log(
+        "/loop",
+        {
+            "tick": record.tick,
+            "lateness_ms": 1e3 * record.lateness_s,
+            "compute_ms": 1e3 * record.compute_s,
+            "missed": record.missed,
+        },
+        time_ns=t_ns,
+    )
+
+
+def _result(
+    run_log: _RunLog, robot: Robot, stats: LoopStats, log_path: str | Path | None, *, plant: Any, camera: Any
+) -> RunResult:
+    """Log the loop's and the plant's summaries and gather the run's :class:`RunResult`."""
+    run_log.log.metadata("summary", {"line": stats.line(), **dataclasses.asdict(stats)})
+    plant_summary = plant.summary() if plant is not None else {}
+    if plant_summary:
+        run_log.log.metadata("plant", plant_summary)
+    extra = tuple(plant_summary.get("lines", ())) if plant_summary else ()
+    if camera is not None:
+        extra = (_camera_line(run_log, camera), *extra)
+    return RunResult(robot.id, stats, Path(log_path) if log_path is not None else None, extra, plant_summary)
+
+
+def _camera_line(run_log: _RunLog, camera: Any) -> str:
+    """The summary's camera line: frames, frames with the target, and a failure (also logged) or early end."""
+    line = f"camera {camera.frames} frames, target in {camera.frames_with_target}"
+    if camera.error:
+        line += f", camera failed: {camera.error}"
+        run_log.event("ERROR", f"camera failed: {camera.error}", run_log.clock.now())
+    elif camera.ended:
+        line += ", the camera source ended before the run"
+    return line
 
 
 class Stopped(Exception):
