@@ -71,13 +71,29 @@ def robot_from_dict(data: Any, *, source: str = "<robot>", body: Body | None = N
     if body is None:
         body = _body_from_dict(r, top["body"])
 
-    brain_obj = r.obj(top["brain"], "brain", allowed={"type", "hinges", "connections"}, required=("type", "hinges"))
+    brain = _brain_from_dict(r, top["brain"], body)
+    return Robot(id=robot_id, body=body, brain=brain, control_hz=control_hz, meta=meta)
+
+
+def _brain_from_dict(r: FieldReader, brain_data: Any, body: Body) -> BrainParameters:
+    """The CPG brain of a ``robot.json`` document (its ``brain`` field), checked against ``body``."""
+    brain_obj = r.obj(brain_data, "brain", allowed={"type", "hinges", "connections"}, required=("type", "hinges"))
     if brain_obj["type"] != "cpg":
         raise r.fail("brain.type", f"expected 'cpg', got {describe(brain_obj['type'])}")
     hinge_ids = [h.id for h in body.hinges]
     order = {module_id: k for k, module_id in enumerate(hinge_ids)}
+    weights = _hinge_weights(r, brain_obj["hinges"], hinge_ids, order)
+    coupling = _coupling_weights(r, brain_obj.get("connections", []), body, hinge_ids, order)
+    return BrainParameters(
+        hinge_weights=tuple(weights[m] for m in hinge_ids),
+        connections=tuple(Connection(a, b, coupling[(a, b)]) for a, b in sorted(coupling)),
+    )
+
+
+def _hinge_weights(r: FieldReader, hinges: Any, hinge_ids: list[int], order: dict[int, int]) -> dict[int, float]:
+    """``brain.hinges``: one weight per hinge module, by module id."""
     weights: dict[int, float] = {}
-    for i, h in enumerate(r.array(brain_obj["hinges"], "brain.hinges")):
+    for i, h in enumerate(r.array(hinges, "brain.hinges")):
         where = f"brain.hinges[{i}]"
         r.obj(h, where, allowed={"module", "weight"}, required=("module", "weight"))
         module_id = r.integer(h["module"], f"{where}.module")
@@ -89,10 +105,16 @@ def robot_from_dict(data: Any, *, source: str = "<robot>", body: Body | None = N
     missing = [m for m in hinge_ids if m not in weights]
     if missing:
         raise r.fail("brain.hinges", f"expected a weight for every hinge; hinge {missing[0]} has none")
+    return weights
 
+
+def _coupling_weights(
+    r: FieldReader, connections: Any, body: Body, hinge_ids: list[int], order: dict[int, int]
+) -> dict[tuple[int, int], float]:
+    """``brain.connections``: one weight per pair of neighbouring hinges (a, b), a < b in hinge order."""
     pairs = set(neighbour_pairs(body))
     coupling: dict[tuple[int, int], float] = {}
-    for i, c in enumerate(r.array(brain_obj.get("connections", []), "brain.connections")):
+    for i, c in enumerate(r.array(connections, "brain.connections")):
         where = f"brain.connections[{i}]"
         r.obj(c, where, allowed={"from", "to", "weight"}, required=("from", "to", "weight"))
         ends = []
@@ -117,11 +139,7 @@ def robot_from_dict(data: Any, *, source: str = "<robot>", body: Body | None = N
             "brain.connections",
             f"expected a weight for every neighbouring pair; {hinge_ids[a]}-{hinge_ids[b]} has none",
         )
-    brain = BrainParameters(
-        hinge_weights=tuple(weights[m] for m in hinge_ids),
-        connections=tuple(Connection(a, b, coupling[(a, b)]) for a, b in sorted(coupling)),
-    )
-    return Robot(id=robot_id, body=body, brain=brain, control_hz=control_hz, meta=meta)
+    return coupling
 
 
 def _body_from_dict(r: FieldReader, body_data: Any) -> Body:

@@ -20,11 +20,19 @@ import argparse
 import json
 import sys
 import time
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from shared_cpg.cli import USAGE_ERROR, OneLineParser, existing_file, number, output_file, seed
 from shared_cpg.outputs import starts_with
 from shared_cpg.terrains import TERRAIN_KINDS
 from sim.physics.render import choose_gl_backend
+
+if TYPE_CHECKING:  # mujoco is imported only after choose_gl_backend
+    from shared_cpg import Robot
+    from shared_cpg.protocol import Protocol
+    from sim.physics.evaluator import EvaluationResult
+    from sim.physics.model import PhysicsSettings
+    from sim.physics.terrain import Terrain
 
 #: Target coordinates lie in the 10 x 10 m arena.
 _COORDINATE = number(-5.0, 5.0)
@@ -97,13 +105,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.video is not None:
         choose_gl_backend()  # must happen before mujoco is imported
 
-    import dataclasses
-
     from shared_cpg import RobotFileError, load_robot
     from sim.physics.evaluator import Protocol, evaluate, protocol_by_name
-    from sim.physics.model import PhysicsSettings
     from sim.physics.render import NoGLBackend, render_evaluation
-    from sim.physics.robot_physics import PhysicsFileError, load_physics, settings_with
+    from sim.physics.robot_physics import PhysicsFileError
     from sim.physics.terrain import Terrain
 
     prog = "sim.evaluate"
@@ -121,17 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         tuple(args.targets) if args.targets is not None else base.targets,
         base.sample_hz,
     )
-    physics = PhysicsSettings()
-    if args.physics is not None:
-        try:
-            physics = settings_with(load_physics(args.physics).parameters, physics)
-        except PhysicsFileError as error:
-            print(f"{prog}: {error}", file=sys.stderr)
-            return USAGE_ERROR
-    if args.timestep is not None:
-        physics = dataclasses.replace(physics, timestep_s=args.timestep, flat_timestep_s=None)
-    if args.integrator is not None:
-        physics = dataclasses.replace(physics, integrator=args.integrator)
+    try:
+        physics = _physics(args)
+    except PhysicsFileError as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return USAGE_ERROR
     terrain = Terrain(args.terrain, args.seed)
 
     started = time.perf_counter()
@@ -154,32 +153,82 @@ def main(argv: list[str] | None = None) -> int:
         return USAGE_ERROR
     wall_s = time.perf_counter() - started
 
+    run = _Run(args, robot, terrain, protocol, physics, result, wall_s, video_written)
     if args.json:
-        document = {
-            "robot": robot.id,
-            "file": str(args.robot),
-            "terrain": terrain.name,
-            "protocol": {
-                "name": args.protocol,
-                "duration_s": protocol.duration_s,
-                "targets": [list(t) for t in protocol.targets],
-                "sample_hz": protocol.sample_hz,
-            },
-            "physics": dataclasses.asdict(physics),
-            "physics_file": None if args.physics is None else str(args.physics),
-            **result.to_dict(),
-            "wall_s": wall_s,
-        }
-        if video_written:
-            document["video"] = str(args.video)
-        print(json.dumps(document, allow_nan=False))
-        return UNSTABLE if result.unstable else 0
+        print(json.dumps(_document(run), allow_nan=False))
+    else:
+        _print_summary(run)
+    return UNSTABLE if result.unstable else 0
+
+
+def _physics(args: argparse.Namespace) -> PhysicsSettings:
+    """The physics settings: SPEC 1's, or those of ``--physics``, with ``--timestep`` and ``--integrator`` applied.
+
+    Raises:
+        PhysicsFileError: the ``--physics`` file cannot be used.
+    """
+    import dataclasses
+
+    from sim.physics.model import PhysicsSettings
+    from sim.physics.robot_physics import load_physics, settings_with
+
+    physics = PhysicsSettings()
+    if args.physics is not None:
+        physics = settings_with(load_physics(args.physics).parameters, physics)
+    if args.timestep is not None:
+        physics = dataclasses.replace(physics, timestep_s=args.timestep, flat_timestep_s=None)
+    if args.integrator is not None:
+        physics = dataclasses.replace(physics, integrator=args.integrator)
+    return physics
+
+
+class _Run(NamedTuple):
+    """One evaluation as the command ran it: its options, inputs, result and wall time."""
+
+    args: argparse.Namespace
+    robot: Robot
+    terrain: Terrain
+    protocol: Protocol
+    physics: PhysicsSettings
+    result: EvaluationResult
+    wall_s: float
+    video_written: bool
+
+
+def _document(run: _Run) -> dict[str, Any]:
+    """The ``--json`` object: the robot, its settings and its result."""
+    import dataclasses
+
+    args, protocol = run.args, run.protocol
+    document = {
+        "robot": run.robot.id,
+        "file": str(args.robot),
+        "terrain": run.terrain.name,
+        "protocol": {
+            "name": args.protocol,
+            "duration_s": protocol.duration_s,
+            "targets": [list(t) for t in protocol.targets],
+            "sample_hz": protocol.sample_hz,
+        },
+        "physics": dataclasses.asdict(run.physics),
+        "physics_file": None if args.physics is None else str(args.physics),
+        **run.result.to_dict(),
+        "wall_s": run.wall_s,
+    }
+    if run.video_written:
+        document["video"] = str(args.video)
+    return document
+
+
+def _print_summary(run: _Run) -> None:
+    """The human-readable result: the robot, the protocol, the fitness (or the instability) and the timing."""
+    args, robot, protocol, result = run.args, run.robot, run.protocol, run.result
     final = result.trajectory[-1] if result.trajectory else (0.0, float("nan"), float("nan"))
     targets = " ".join(f"({x:g}, {y:g})" for x, y in protocol.targets) or "none"
     print(
         f"robot {robot.id}: {len(robot.body.modules)} modules, {len(robot.body.hinges)} hinges, {robot.control_hz:g} Hz control"
     )
-    print(f"terrain {terrain.name}, protocol {args.protocol}: {protocol.duration_s:g} s, targets {targets}")
+    print(f"terrain {run.terrain.name}, protocol {args.protocol}: {protocol.duration_s:g} s, targets {targets}")
     if result.unstable:
         print(f"UNSTABLE simulation ({result.reason}) at t = {final[0]:.1f} s: fitness {result.fitness:g} (failed)")
     else:
@@ -187,10 +236,9 @@ def main(argv: list[str] | None = None) -> int:
             f"fitness {result.fitness:.4f}   targets reached {result.targets_reached}/{len(protocol.targets)}   "
             f"path length {result.path_length:.3f} m   final position ({final[1]:+.3f}, {final[2]:+.3f}) m"
         )
-    print(f"{len(result.trajectory)} samples at {protocol.sample_hz:g} Hz, {wall_s:.2f} s wall time")
-    if video_written:
+    print(f"{len(result.trajectory)} samples at {protocol.sample_hz:g} Hz, {run.wall_s:.2f} s wall time")
+    if run.video_written:
         print(f"video: {args.video}")
-    return UNSTABLE if result.unstable else 0
 
 
 if __name__ == "__main__":

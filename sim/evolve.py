@@ -30,7 +30,7 @@ from concurrent.futures import Executor
 from contextlib import ExitStack
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -67,6 +67,7 @@ PROGRESS_PNG = "progress.png"
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line: what to evolve here, the rest in :func:`_add_run_options` (in ``--help`` order)."""
     parser = OneLineParser(
         prog="python -m sim.evolve",
         description=(
@@ -105,6 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--config", type=existing_file, metavar="FILE",
         help='JSON (or .toml) object overriding preset fields, e.g. {"generations": 10, "learning": {"iterations": 5}}',
     )  # fmt: skip
+    _add_run_options(parser)
+    return parser
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The options of where and how the experiments run, what they learn with, and what they write."""
     parser.add_argument(
         "--workers", type=workers(), default=min(os.cpu_count() or 1, max_workers()),
         help="local worker processes (1 = evaluate in this process); with --executor dask and no --scheduler, LocalCluster workers",
@@ -146,7 +153,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-plot", action="store_true",
         help="do not redraw OUT/progress.png (mean and best fitness per generation) after every generation",
     )  # fmt: skip
-    return parser
 
 
 def _environments(text: str) -> tuple[str, ...]:
@@ -394,6 +400,16 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(str(error))
 
 
+class _Experiment(NamedTuple):
+    """One environment x system: its database and the settings its runs use (on a resume, the recorded ones)."""
+
+    env: str
+    system: str
+    path: Path
+    config: EvolutionConfig
+    randomization: Randomization | None
+
+
 def _evolve(
     args: argparse.Namespace,
     config: EvolutionConfig,
@@ -403,47 +419,24 @@ def _evolve(
 ) -> int:
     """The run itself, with the writer lock held; appends every database it creates to ``created``."""
     paths = [database_path(args.out, env, system) for env, system in experiments]
-    configs: dict[tuple[str, str], EvolutionConfig] = {}
     explicit_physics = args.physics is not None or (
         args.config is not None and "physics" in _config_document(args.config)
     )
-    randomizations: dict[tuple[str, str], Randomization | None] = {}
+    planned: list[_Experiment] = []
     for (env, system), path in zip(experiments, paths, strict=True):
-        configs[(env, system)] = config
-        randomizations[(env, system)] = args.randomization
         if path.exists() and not args.resume:
             return _fail(f"{path}: exists; pass --resume to continue it or choose another --out")
+        experiment = _Experiment(env, system, path, config, args.randomization)
         if path.exists() and not storage.is_unstarted(path):  # an unstarted one is created below
             try:
-                connection = storage.connect(path)
-                try:
-                    meta = storage.metadata(connection)
-                finally:
-                    connection.close()
-                recorded = meta.get("config")
-                if recorded is not None:
-                    configs[(env, system)] = resumed_learner(
-                        resumed_config(config, recorded, explicit_physics=explicit_physics, path=path),
-                        recorded, explicit=args.learner is not None, path=path,
-                    )  # fmt: skip
-                    randomizations[(env, system)] = resumed_randomization(
-                        args.randomization, meta, explicit=bool(args.randomize), path=path
-                    )
-                connection = storage.connect(path)
-                try:  # every refusal before the banner: a resume with other settings starts nothing
-                    for run_id in range(args.first_run, args.first_run + args.runs):
-                        check_resumable(
-                            connection, run_id, system=system, env=env, seed=args.seed, config=configs[(env, system)]
-                        )
-                finally:
-                    connection.close()
+                experiment = _resumed_experiment(experiment, args, explicit_physics=explicit_physics)
             except (storage.StorageError, ConfigError) as error:
                 return _fail(str(error))
+        planned.append(experiment)
     if not args.no_plot:
         folder.check_writable([PROGRESS_PNG])
 
     progress = Progress(sum(planned_evaluations(config, env) for env, _ in experiments) * args.runs)
-    databases: list[Path] = []
 
     def on_generation(report: GenerationReport) -> None:
         progress.generation(report)
@@ -454,55 +447,24 @@ def _evolve(
     try:
         with ExitStack() as stack:
             executor = make_executor(stack, kind=args.executor, workers=args.workers, scheduler=args.scheduler)
-            print(
-                f"sim.evolve: preset {config.preset}, learner {config.learner}, {len(experiments)} experiment(s) x {args.runs} run(s), seed {args.seed}, "
-                f"{args.executor} executor, {args.workers} worker(s), {progress.total} assessments planned -> {args.out}"
-                + (f"; physics {args.physics}" if args.physics else "")
-                + (f"; domain randomization, spread {args.randomize:g}" if args.randomize else ""),
-                file=sys.stderr,
-            )
+            print(_banner(args, config, len(experiments), progress.total), file=sys.stderr)
             progress.started = time.monotonic()  # the rate counts evaluations, not worker start-up
-            connections = {}
-            for (env, system), path in zip(experiments, paths, strict=True):
-                if not path.exists():
-                    created.append(path)
-                connection = storage.connect(path, create=True)
-                stack.callback(connection.close)
-                folder.record([path.name])
-                if not storage.metadata(connection):
-                    storage.write_metadata(
-                        connection,
-                        experiment_metadata(
-                            env=env,
-                            system=system,
-                            config=configs[(env, system)],
-                            seed=args.seed,
-                            args=args,
-                            randomization=randomizations[(env, system)],
-                        ),  # fmt: skip
-                    )
-                connections[(env, system)] = connection
+            connections = []
+            for experiment in planned:
+                connection = _open_database(stack, experiment, args, folder, created)
+                connections.append(connection)
                 for run_id in range(args.first_run, args.first_run + args.runs):
                     progress.skip(_committed_evaluations(connection, run_id) * config.learning.budget)
             # Run k of every experiment before run k + 1 of any: whole (environment, system)
             # comparisons finish early; a run's result does not depend on the order.
             for run_id in range(args.first_run, args.first_run + args.runs):
-                for env, system in experiments:
+                for e, connection in zip(planned, connections, strict=True):
                     Run(
-                        connections[(env, system)], system=system, env=env, run_id=run_id, seed=args.seed,
-                        config=configs[(env, system)], executor=executor, progress=on_generation,
-                        on_evaluations=progress.evaluations,
-                        randomization=randomizations[(env, system)],
+                        connection, system=e.system, env=e.env, run_id=run_id, seed=args.seed,
+                        config=e.config, executor=executor, progress=on_generation,
+                        on_evaluations=progress.evaluations, randomization=e.randomization,
                     ).run()  # fmt: skip
-            databases = list(paths)
-            if not args.no_plot and databases:
-                plot_progress(databases, args.out / PROGRESS_PNG)
-                folder.record([PROGRESS_PNG])
-            if not args.no_export:
-                for path in databases:
-                    for exported in export_best(path, args.out / "best", executor=executor):
-                        print(exported)
-            print(_where_results_are(args, databases), file=sys.stderr)
+            _finish(args, folder, paths, executor)
     except KeyboardInterrupt:
         print("\nsim.evolve: interrupted; continue with the same command and --resume", file=sys.stderr)
         return 130
@@ -519,6 +481,78 @@ def _evolve(
     except (storage.StorageError, SchedulerError, OutputError) as error:
         return _fail(str(error))
     return 0
+
+
+def _resumed_experiment(experiment: _Experiment, args: argparse.Namespace, *, explicit_physics: bool) -> _Experiment:
+    """The experiment with its database's recorded settings, refused unless every run to do can continue it."""
+    connection = storage.connect(experiment.path)
+    try:
+        meta = storage.metadata(connection)
+    finally:
+        connection.close()
+    recorded, path = meta.get("config"), experiment.path
+    if recorded is not None:
+        config = resumed_learner(
+            resumed_config(experiment.config, recorded, explicit_physics=explicit_physics, path=path),
+            recorded, explicit=args.learner is not None, path=path,
+        )  # fmt: skip
+        randomization = resumed_randomization(args.randomization, meta, explicit=bool(args.randomize), path=path)
+        experiment = experiment._replace(config=config, randomization=randomization)
+    connection = storage.connect(path)
+    try:  # every refusal before the banner: a resume with other settings starts nothing
+        for run_id in range(args.first_run, args.first_run + args.runs):
+            check_resumable(
+                connection,
+                run_id,
+                system=experiment.system,
+                env=experiment.env,
+                seed=args.seed,
+                config=experiment.config,
+            )
+    finally:
+        connection.close()
+    return experiment
+
+
+def _banner(args: argparse.Namespace, config: EvolutionConfig, experiments: int, planned: int) -> str:
+    """The run's first line: what it runs, where, and how many assessments."""
+    return (
+        f"sim.evolve: preset {config.preset}, learner {config.learner}, {experiments} experiment(s) x {args.runs} run(s), seed {args.seed}, "
+        f"{args.executor} executor, {args.workers} worker(s), {planned} assessments planned -> {args.out}"
+        + (f"; physics {args.physics}" if args.physics else "")
+        + (f"; domain randomization, spread {args.randomize:g}" if args.randomize else "")
+    )
+
+
+def _open_database(
+    stack: ExitStack, experiment: _Experiment, args: argparse.Namespace, folder: OutputFolder, created: list[Path]
+) -> sqlite3.Connection:
+    """The experiment's database, open until ``stack`` closes; created, with its metadata, if new."""
+    path = experiment.path
+    if not path.exists():
+        created.append(path)
+    connection = storage.connect(path, create=True)
+    stack.callback(connection.close)
+    folder.record([path.name])
+    if not storage.metadata(connection):
+        metadata = experiment_metadata(
+            env=experiment.env, system=experiment.system, config=experiment.config, seed=args.seed,
+            args=args, randomization=experiment.randomization,
+        )  # fmt: skip
+        storage.write_metadata(connection, metadata)
+    return connection
+
+
+def _finish(args: argparse.Namespace, folder: OutputFolder, databases: list[Path], executor: Executor | None) -> None:
+    """After the last run: the final progress plot, the best robots' export, and where the results are."""
+    if not args.no_plot and databases:
+        plot_progress(databases, args.out / PROGRESS_PNG)
+        folder.record([PROGRESS_PNG])
+    if not args.no_export:
+        for path in databases:
+            for exported in export_best(path, args.out / "best", executor=executor):
+                print(exported)
+    print(_where_results_are(args, databases), file=sys.stderr)
 
 
 def _where_results_are(args: argparse.Namespace, databases: list[Path]) -> str:

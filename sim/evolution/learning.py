@@ -8,7 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared_cpg import Robot
+from shared_cpg import Body, Robot
+from shared_cpg.protocol import Protocol
 from sim.evolution.config import EvolutionConfig
 from sim.genome import brain_genotype as bg
 from sim.genome.body_genotype import (
@@ -87,26 +88,10 @@ def learn_all(
     histories: list[tuple[float, ...]] = [()] * len(jobs)
     budget = config.learning.budget
 
-    around = parameters_of(config.physics)
-
-    def run_batch(i: int, vectors: np.ndarray) -> list[EvaluationResult]:
-        brains = [bg.brain_parameters(slots[i], v) for v in vectors]
-        if randomization is None:
-            return evaluate_brains(
-                bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz,
-                physics=config.physics, executor=executor,
-            )  # fmt: skip
-        rng = jobs[i].physics_rng
-        if rng is None:
-            raise ValueError("domain randomization: every learning job needs a physics_rng")
-        drawn = [settings_with(randomization.draw(around, rng), config.physics) for _ in brains]
-        robots = [
-            Robot(id=f"candidate-{k}", body=bodies[i], brain=b, control_hz=config.control_hz)
-            for k, b in enumerate(brains)
-        ]
-        return evaluate_jobs(
-            [Job(r, terrain, protocol, p) for r, p in zip(robots, drawn, strict=True)], executor=executor
-        )
+    run_batch = _batch_evaluator(
+        jobs, bodies, slots, terrain=terrain, protocol=protocol, config=config, executor=executor,
+        randomization=randomization,
+    )  # fmt: skip
 
     # A body without hinges has nothing to learn: one evaluation (in the first round) stands
     # for its whole budget.
@@ -142,6 +127,43 @@ def learn_all(
         _, vector, result = best[i]
         outcomes.append(LearningOutcome(job, tuple(history), vector, result, evaluations[i]))
     return outcomes
+
+
+def _batch_evaluator(
+    jobs: Sequence[LearningJob],
+    bodies: list[Body],
+    slots: list[bg.GeneSlots],
+    *,
+    terrain: Terrain,
+    protocol: Protocol,
+    config: EvolutionConfig,
+    executor: Executor | None,
+    randomization: Randomization | None,
+) -> Callable[[int, np.ndarray], list[EvaluationResult]]:
+    """``run_batch(i, vectors)``: the results of learner ``i``'s candidate brain vectors, in order
+    (under randomization, each in physics drawn from the learner's ``physics_rng``)."""
+    around = parameters_of(config.physics)
+
+    def run_batch(i: int, vectors: np.ndarray) -> list[EvaluationResult]:
+        brains = [bg.brain_parameters(slots[i], v) for v in vectors]
+        if randomization is None:
+            return evaluate_brains(
+                bodies[i], brains, terrain=terrain, protocol=protocol, control_hz=config.control_hz,
+                physics=config.physics, executor=executor,
+            )  # fmt: skip
+        rng = jobs[i].physics_rng
+        if rng is None:
+            raise ValueError("domain randomization: every learning job needs a physics_rng")
+        drawn = [settings_with(randomization.draw(around, rng), config.physics) for _ in brains]
+        robots = [
+            Robot(id=f"candidate-{k}", body=bodies[i], brain=b, control_hz=config.control_hz)
+            for k, b in enumerate(brains)
+        ]
+        return evaluate_jobs(
+            [Job(r, terrain, protocol, p) for r, p in zip(robots, drawn, strict=True)], executor=executor
+        )
+
+    return run_batch
 
 
 def _dispatch(batches, run_batch, executor, settle) -> None:

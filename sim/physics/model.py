@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -188,6 +189,42 @@ def build_spec(
         the body tree, not the hinge order).
     """
     physics = physics.for_terrain(terrain.kind)
+    spec = _empty_spec(physics)
+    friction = list(physics.friction)
+    _add_ground(spec, terrain, friction, physics.terrain_stride)
+    _add_targets(spec, terrain, targets)
+    spec.worldbody.add_light(
+        name="sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7], castshadow=False
+    )  # software GL renders shadows ~5x slower
+
+    boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world centre and world half-extents at spawn
+    core = body.core
+    core_body = spec.worldbody.add_body(name="core")
+    core_body.add_freejoint(name="root")
+    placed: dict[int, _Placed] = {core.id: _Placed(core_body, np.eye(3), np.zeros(3))}
+    _add_boxes(core_body, module_layout(CORE).fixed, f"m{core.id}", friction, placed[core.id], boxes)
+    for module in body.modules[1:]:
+        placed[module.id] = _add_module(spec, body, module, placed, friction, boxes)
+
+    for module in body.hinges:
+        _add_servo(spec, f"hinge_{module.id}", physics.servo)
+    _set_contacts(spec, physics)
+    if physics.merged_collision_boxes:
+        merge_collision_boxes(spec)
+    if physics.exclude_unreachable_pairs:
+        for body1, body2 in _unreachable_pairs(
+            body, physics.hinge_frame_contacts, physics.self_contacts, physics.merged_collision_boxes
+        ):
+            spec.add_exclude(bodyname1=body1, bodyname2=body2)
+
+    core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
+    if terrain.kind != "flat":
+        core_body.pos = [0.0, 0.0, core_body.pos[2] - _terrain_clearance(spec)]
+    return spec
+
+
+def _empty_spec(physics: PhysicsSettings) -> mujoco.MjSpec:
+    """A spec with nothing in it yet, with the compiler and solver options of ``physics``."""
     spec = mujoco.MjSpec()
     spec.modelname = "robot"
     spec.compiler.degree = False
@@ -208,9 +245,11 @@ def build_spec(
     # The midphase (bounding-volume tree) only prunes collision pairs; for a 10-module robot it
     # costs more than it saves (3-8 % of an evaluation) and results are identical without it.
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
-    friction = list(physics.friction)
+    return spec
 
-    _add_ground(spec, terrain, friction, physics.terrain_stride)
+
+def _add_targets(spec: mujoco.MjSpec, terrain: Terrain, targets: Sequence[tuple[float, float]]) -> None:
+    """The red target cubes, resting on the terrain: visual only (no collisions, no mass)."""
     for i, target in enumerate(targets):
         spec.worldbody.add_geom(
             name=f"target_{i + 1}",
@@ -223,70 +262,53 @@ def build_spec(
             mass=0.0,
             group=1,
         )
-    spec.worldbody.add_light(
-        name="sun", pos=[0.0, 0.0, 4.0], dir=[0.0, 0.0, -1.0], diffuse=[0.7, 0.7, 0.7], castshadow=False
-    )  # software GL renders shadows ~5x slower
 
-    boxes: list[tuple[np.ndarray, np.ndarray]] = []  # world centre and world half-extents at spawn
-    core = body.core
-    core_body = spec.worldbody.add_body(name="core")
-    core_body.add_freejoint(name="root")
-    placed: dict[int, _Placed] = {core.id: _Placed(core_body, np.eye(3), np.zeros(3))}
-    _add_boxes(core_body, module_layout(CORE).fixed, f"m{core.id}", friction, placed[core.id], boxes)
 
-    for module in body.modules[1:]:
-        parent = body.module(module.parent)
-        carrier = placed[parent.id]
-        layout = module_layout(module.type)
-        face_at = np.asarray(module_layout(parent.type).faces[module.face])
-        relative = _relative_rotation(parent, module)
-        name = f"m{module.id}"
-        frame = _Placed(
-            carrier.spec_body.add_body(
-                name=name if module.type != HINGE else f"{name}_frame", pos=face_at.tolist(), quat=_quat(relative)
-            ),
-            carrier.rotation @ relative,
-            carrier.position + carrier.rotation @ face_at,
-        )
-        _add_boxes(frame.spec_body, layout.fixed, name, friction, frame, boxes)
-        if module.type != HINGE:
-            placed[module.id] = frame
-            continue
-        joint_at = np.asarray(layout.joint_at)
-        moving = _Placed(
-            frame.spec_body.add_body(name=f"hinge_{module.id}", pos=joint_at.tolist()),
-            frame.rotation,
-            frame.position + frame.rotation @ joint_at,
-        )
-        moving.spec_body.add_joint(
-            name=f"hinge_{module.id}",
-            type=mujoco.mjtJoint.mjJNT_HINGE,
-            axis=[0.0, 1.0, 0.0],
-            range=[-JOINT_RANGE_RAD, JOINT_RANGE_RAD],
-            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            armature=SERVO_ARMATURE,
-        )
-        _add_boxes(moving.spec_body, layout.moving, name, friction, moving, boxes)
-        # Frame and servo touch at the joint. MuJoCo filters parent-child contacts anyway, except
-        # under a body welded to the world (a caller may weld the core), so exclude them outright.
-        spec.add_exclude(bodyname1=f"{name}_frame", bodyname2=f"hinge_{module.id}")
-        placed[module.id] = moving
-
-    for module in body.hinges:
-        _add_servo(spec, f"hinge_{module.id}", physics.servo)
-    _set_contacts(spec, physics)
-    if physics.merged_collision_boxes:
-        merge_collision_boxes(spec)
-    if physics.exclude_unreachable_pairs:
-        for body1, body2 in _unreachable_pairs(
-            body, physics.hinge_frame_contacts, physics.self_contacts, physics.merged_collision_boxes
-        ):
-            spec.add_exclude(bodyname1=body1, bodyname2=body2)
-
-    core_body.pos = [0.0, 0.0, _spawn_lift(boxes, terrain)]
-    if terrain.kind != "flat":
-        core_body.pos = [0.0, 0.0, core_body.pos[2] - _terrain_clearance(spec)]
-    return spec
+def _add_module(
+    spec: mujoco.MjSpec,
+    body: Body,
+    module: PlacedModule,
+    placed: dict[int, _Placed],
+    friction: list[float],
+    boxes: list[tuple[np.ndarray, np.ndarray]],
+) -> _Placed:
+    """One non-core module as bodies and boxes on its parent's body in ``placed``; returns the body
+    its children attach to (for a hinge, the moving one behind the joint)."""
+    parent = body.module(module.parent)
+    carrier = placed[parent.id]
+    layout = module_layout(module.type)
+    face_at = np.asarray(module_layout(parent.type).faces[module.face])
+    relative = _relative_rotation(parent, module)
+    name = f"m{module.id}"
+    frame = _Placed(
+        carrier.spec_body.add_body(
+            name=name if module.type != HINGE else f"{name}_frame", pos=face_at.tolist(), quat=_quat(relative)
+        ),
+        carrier.rotation @ relative,
+        carrier.position + carrier.rotation @ face_at,
+    )
+    _add_boxes(frame.spec_body, layout.fixed, name, friction, frame, boxes)
+    if module.type != HINGE:
+        return frame
+    joint_at = np.asarray(layout.joint_at)
+    moving = _Placed(
+        frame.spec_body.add_body(name=f"hinge_{module.id}", pos=joint_at.tolist()),
+        frame.rotation,
+        frame.position + frame.rotation @ joint_at,
+    )
+    moving.spec_body.add_joint(
+        name=f"hinge_{module.id}",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[0.0, 1.0, 0.0],
+        range=[-JOINT_RANGE_RAD, JOINT_RANGE_RAD],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        armature=SERVO_ARMATURE,
+    )
+    _add_boxes(moving.spec_body, layout.moving, name, friction, moving, boxes)
+    # Frame and servo touch at the joint. MuJoCo filters parent-child contacts anyway, except
+    # under a body welded to the world (a caller may weld the core), so exclude them outright.
+    spec.add_exclude(bodyname1=f"{name}_frame", bodyname2=f"hinge_{module.id}")
+    return moving
 
 
 @functools.lru_cache(maxsize=256)

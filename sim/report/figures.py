@@ -99,6 +99,13 @@ def figure_learning_delta(setups: Setups, out: Path) -> Section:
     )
 
 
+_DIRECTION_TITLES = {
+    analysis.EASY_TO_COMPLEX: "easy to complex",
+    analysis.COMPLEX_TO_EASY: "complex to easy",
+    analysis.ALL_CHANGES: "all changes",
+}
+
+
 def figure_transferability(setups: Setups, out: Path) -> tuple[Section, dict]:
     """Figure 3: transferability per direction, with the test between the systems.
 
@@ -107,6 +114,35 @@ def figure_transferability(setups: Setups, out: Path) -> tuple[Section, dict]:
     """
     import matplotlib.pyplot as plt
 
+    per_run, values = _transfer_ratios(setups)
+    dynamic = [
+        env
+        for env in setups.envs
+        if any(values.get((env, s, analysis.ALL_CHANGES), np.array([])).size for s in setups.systems)
+    ]
+    tests = []
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4), squeeze=False)
+    for ax, direction in zip(axes[0], analysis.DIRECTIONS, strict=True):
+        tests += _transfer_panel(ax, direction, setups, values, dynamic)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if handles:
+        axes[0][0].legend(fontsize=7)
+    save_figure(fig, out / "transferability.png")
+    write_csv(
+        out / "transferability.csv",
+        ["env", "system", "run", "generation", "direction", "mean_before", "mean_after", "ratio", "survivors"],
+        per_run,
+    )
+    write_csv(
+        out / "transferability_tests.csv",
+        ["env", "direction", "system_a", "system_b", "n_a", "n_b", "mean_a", "mean_b", "test", "statistic", "p_value"],
+        tests,
+    )
+    return _transfer_section(setups, tests), values
+
+
+def _transfer_ratios(setups: Setups) -> tuple[list[tuple], dict[tuple[str, str, str], np.ndarray]]:
+    """The CSV rows of every run's transferability per change, and the ratios by (env, system, direction)."""
     per_run = []
     values: dict[tuple[str, str, str], np.ndarray] = {}
     for env in setups.envs:
@@ -130,84 +166,64 @@ def figure_transferability(setups: Setups, out: Path) -> tuple[Section, dict]:
             ]
             for direction, ratios in analysis.transfer_by_direction(transfers).items():
                 values[(env, system, direction)] = ratios
-    dynamic = [
-        env
-        for env in setups.envs
-        if any(values.get((env, s, analysis.ALL_CHANGES), np.array([])).size for s in setups.systems)
-    ]
+    return per_run, values
+
+
+def _transfer_panel(ax, direction: str, setups: Setups, values: dict, dynamic: list[str]) -> list[tuple]:
+    """One direction's bars and single values per dynamic environment; returns the rows of its tests."""
     tests = []
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4), squeeze=False)
-    titles = {
-        analysis.EASY_TO_COMPLEX: "easy to complex",
-        analysis.COMPLEX_TO_EASY: "complex to easy",
-        analysis.ALL_CHANGES: "all changes",
-    }
     width = 0.8 / max(len(setups.systems), 1)
-    for ax, direction in zip(axes[0], analysis.DIRECTIONS, strict=True):
-        for e, env in enumerate(dynamic):
-            for s, system in enumerate(setups.systems):
-                v = values.get((env, system, direction), np.array([]))
-                x = e + (s - (len(setups.systems) - 1) / 2) * width
-                if v.size:
-                    ax.bar(
-                        x,
-                        v.mean(),
-                        width * 0.9,
-                        color=setups.colour(system),
-                        alpha=0.6,
-                        label=system if e == 0 else None,
-                    )
-                    ax.plot(np.full(v.size, x), v, ".", color="k", markersize=3)
-            if len(setups.systems) >= 2:
-                a = values.get((env, setups.systems[0], direction), np.array([]))
-                b = values.get((env, setups.systems[1], direction), np.array([]))
-                result = analysis.compare_systems(a, b)
-                tests.append(
-                    (
-                        env,
-                        direction,
-                        setups.systems[0],
-                        setups.systems[1],
-                        result.n_a,
-                        result.n_b,
-                        float(np.mean(a)) if a.size else math.nan,
-                        float(np.mean(b)) if b.size else math.nan,
-                        result.test,
-                        result.statistic,
-                        result.p_value,
-                    )
+    for e, env in enumerate(dynamic):
+        for s, system in enumerate(setups.systems):
+            v = values.get((env, system, direction), np.array([]))
+            x = e + (s - (len(setups.systems) - 1) / 2) * width
+            if v.size:
+                ax.bar(
+                    x, v.mean(), width * 0.9, color=setups.colour(system), alpha=0.6, label=system if e == 0 else None
                 )
-        ax.axhline(1.0, color="grey", linewidth=0.8)
-        p_values = {t[0]: t[-1] for t in tests if t[1] == direction}
-        ax.set_xticks(range(len(dynamic)), [f"{env}\np={fmt_p(p_values.get(env, math.nan))}" for env in dynamic])
-        ax.set_title(titles[direction])
-        ax.set_ylabel("transferability (after / before)")
-        if not any(values.get((env, s, direction), np.array([])).size for env in dynamic for s in setups.systems):
-            ax.text(
-                0.5, 0.5, "no change with a ratio\nin this direction", ha="center", va="center", transform=ax.transAxes
-            )
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    if handles:
-        axes[0][0].legend(fontsize=7)
-    save_figure(fig, out / "transferability.png")
-    write_csv(
-        out / "transferability.csv",
-        ["env", "system", "run", "generation", "direction", "mean_before", "mean_after", "ratio", "survivors"],
-        per_run,
+                ax.plot(np.full(v.size, x), v, ".", color="k", markersize=3)
+        if len(setups.systems) >= 2:
+            tests.append(_transfer_test(setups, values, env, direction))
+    ax.axhline(1.0, color="grey", linewidth=0.8)
+    p_values = {t[0]: t[-1] for t in tests}
+    ax.set_xticks(range(len(dynamic)), [f"{env}\np={fmt_p(p_values.get(env, math.nan))}" for env in dynamic])
+    ax.set_title(_DIRECTION_TITLES[direction])
+    ax.set_ylabel("transferability (after / before)")
+    if not any(values.get((env, s, direction), np.array([])).size for env in dynamic for s in setups.systems):
+        ax.text(0.5, 0.5, "no change with a ratio\nin this direction", ha="center", va="center", transform=ax.transAxes)
+    return tests
+
+
+def _transfer_test(setups: Setups, values: dict, env: str, direction: str) -> tuple:
+    """The row of the test between the first two systems' ratios in one environment and direction."""
+    a = values.get((env, setups.systems[0], direction), np.array([]))
+    b = values.get((env, setups.systems[1], direction), np.array([]))
+    result = analysis.compare_systems(a, b)
+    return (
+        env,
+        direction,
+        setups.systems[0],
+        setups.systems[1],
+        result.n_a,
+        result.n_b,
+        float(np.mean(a)) if a.size else math.nan,
+        float(np.mean(b)) if b.size else math.nan,
+        result.test,
+        result.statistic,
+        result.p_value,
     )
-    write_csv(
-        out / "transferability_tests.csv",
-        ["env", "direction", "system_a", "system_b", "n_a", "n_b", "mean_a", "mean_b", "test", "statistic", "p_value"],
-        tests,
-    )
+
+
+def _transfer_section(setups: Setups, tests: list[tuple]) -> Section:
+    """The transferability section: the figure, its CSVs and the table of the tests."""
     table = html_table(
         ["environment", "direction", "n (runs x changes)", "mean ratio", "test", "p-value"],
         [
-            (env, titles[d], f"{na} / {nb}", f"{fmt(ma)} / {fmt(mb)}", test, fmt_p(p))
+            (env, _DIRECTION_TITLES[d], f"{na} / {nb}", f"{fmt(ma)} / {fmt(mb)}", test, fmt_p(p))
             for env, d, _, _, na, nb, ma, mb, test, _, p in tests
         ],
     )
-    section = Section(
+    return Section(
         "Transferability at terrain changes",
         "At each change every survivor is evaluated again in the new terrain (learning included). "
         "Transferability = mean survivor fitness in the new terrain / mean fitness they had in the "
@@ -220,7 +236,6 @@ def figure_transferability(setups: Setups, out: Path) -> tuple[Section, dict]:
         ["transferability.csv", "transferability_tests.csv"],
         [table] if tests else [],
     )
-    return section, values
 
 
 def _similarity_rows(setups: Setups, env: str) -> dict[str, list[dict]]:
@@ -235,16 +250,19 @@ def _similarity_rows(setups: Setups, env: str) -> dict[str, list[dict]]:
     return per_system
 
 
+_SIMILARITY_KINDS = (
+    ("controller_similarity", "controller (cosine)"),
+    ("expressed_similarity", "controller (expressed genes)"),
+    ("descriptor_similarity", "morphology (descriptors)"),
+    ("tree_similarity", "morphology (tree edit)"),
+)
+
+
 def figure_similarity(setups: Setups, out: Path) -> list[Section]:
     """Figure 4: parent-offspring similarities per generation, and fitness against them."""
     import matplotlib.pyplot as plt
 
-    kinds = (
-        ("controller_similarity", "controller (cosine)"),
-        ("expressed_similarity", "controller (expressed genes)"),
-        ("descriptor_similarity", "morphology (descriptors)"),
-        ("tree_similarity", "morphology (tree edit)"),
-    )
+    kinds = _SIMILARITY_KINDS
     n = len(setups.envs)
     fig, axes = plt.subplots(n, len(kinds), figsize=(4.3 * len(kinds), 3.0 * n), squeeze=False)
     sfig, saxes = plt.subplots(n, len(kinds), figsize=(4.3 * len(kinds), 3.0 * n), squeeze=False)
@@ -252,45 +270,11 @@ def figure_similarity(setups: Setups, out: Path) -> list[Section]:
     for i, env in enumerate(setups.envs):
         per_system = _similarity_rows(setups, env)
         for j, (key, title) in enumerate(kinds):
-            ax, sax = axes[i][j], saxes[i][j]
-            for system, rows in per_system.items():
-                # controller similarities count generation 0 as 0 (no parent), as in the paper;
-                # morphological ones have no value there
-                used = [r for r in rows if math.isfinite(r[key])]
-                if not used:
-                    continue
-                band = analysis.generation_band(
-                    [r["run"] for r in used], [r["generation"] for r in used], [r[key] for r in used]
-                )
-                band_plot(ax, band, setups.colour(system), system)
-                band_rows += band_csv_rows(band, env, system, key)
-                children = [r for r in rows if r.get("fitter_parent_id") is not None and math.isfinite(r[key])]
-                x = [r[key] for r in children]
-                y = [r["fitness_after"] for r in children]
-                c = analysis.correlation(x, y)
-                corr_rows.append((env, system, key, c.n, c.pearson_r, c.pearson_p, c.spearman_rho, c.spearman_p))
-                sax.plot(
-                    x,
-                    y,
-                    ".",
-                    color=setups.colour(system),
-                    alpha=0.35,
-                    markersize=3,
-                    label=f"{system}: r={fmt(c.pearson_r, 2)}, rho={fmt(c.spearman_rho, 2)}",
-                )
-                point_rows += [
-                    (env, system, r["run"], r["robot_id"], r["generation"], key, r[key], r["fitness_after"])
-                    for r in children
-                ]
-            mark_changes(ax, setups.schedule(env))
-            ax.set_title(f"{env}: {title}", fontsize=9)
-            ax.set_xlabel("generation")
-            ax.set_ylabel("similarity to fitter parent")
-            sax.set_title(f"{env}: fitness vs {title}", fontsize=9)
-            sax.set_xlabel("similarity to fitter parent")
-            sax.set_ylabel("fitness")
-            if sax.get_legend_handles_labels()[0]:
-                sax.legend(fontsize=6)
+            bands, points, correlations = _similarity_panels(axes[i][j], saxes[i][j], setups, env, key, per_system)
+            band_rows += bands
+            point_rows += points
+            corr_rows += correlations
+            _label_similarity_panels(axes[i][j], saxes[i][j], setups, env, title)
         axes[i][0].legend(fontsize=7)
     save_figure(fig, out / "similarity.png")
     save_figure(sfig, out / "similarity_scatter.png")
@@ -309,6 +293,61 @@ def figure_similarity(setups: Setups, out: Path) -> list[Section]:
         ["env", "system", "similarity", "n", "pearson_r", "pearson_p", "spearman_rho", "spearman_p"],
         corr_rows,
     )
+    return _similarity_sections(corr_rows)
+
+
+def _similarity_panels(
+    ax, sax, setups: Setups, env: str, key: str, per_system: dict[str, list[dict]]
+) -> tuple[list, list, list]:
+    """One similarity in one environment: its band per generation on ``ax``, fitness against it on
+    ``sax``; returns the rows of the band, point and correlation CSVs."""
+    band_rows, point_rows, corr_rows = [], [], []
+    for system, rows in per_system.items():
+        # controller similarities count generation 0 as 0 (no parent), as in the paper;
+        # morphological ones have no value there
+        used = [r for r in rows if math.isfinite(r[key])]
+        if not used:
+            continue
+        band = analysis.generation_band(
+            [r["run"] for r in used], [r["generation"] for r in used], [r[key] for r in used]
+        )
+        band_plot(ax, band, setups.colour(system), system)
+        band_rows += band_csv_rows(band, env, system, key)
+        children = [r for r in rows if r.get("fitter_parent_id") is not None and math.isfinite(r[key])]
+        x = [r[key] for r in children]
+        y = [r["fitness_after"] for r in children]
+        c = analysis.correlation(x, y)
+        corr_rows.append((env, system, key, c.n, c.pearson_r, c.pearson_p, c.spearman_rho, c.spearman_p))
+        sax.plot(
+            x,
+            y,
+            ".",
+            color=setups.colour(system),
+            alpha=0.35,
+            markersize=3,
+            label=f"{system}: r={fmt(c.pearson_r, 2)}, rho={fmt(c.spearman_rho, 2)}",
+        )
+        point_rows += [
+            (env, system, r["run"], r["robot_id"], r["generation"], key, r[key], r["fitness_after"]) for r in children
+        ]
+    return band_rows, point_rows, corr_rows
+
+
+def _label_similarity_panels(ax, sax, setups: Setups, env: str, title: str) -> None:
+    """Terrain changes, titles, axis labels and the scatter's legend of one similarity's panels."""
+    mark_changes(ax, setups.schedule(env))
+    ax.set_title(f"{env}: {title}", fontsize=9)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("similarity to fitter parent")
+    sax.set_title(f"{env}: fitness vs {title}", fontsize=9)
+    sax.set_xlabel("similarity to fitter parent")
+    sax.set_ylabel("fitness")
+    if sax.get_legend_handles_labels()[0]:
+        sax.legend(fontsize=6)
+
+
+def _similarity_sections(corr_rows: list[tuple]) -> list[Section]:
+    """The similarity section and the fitness-against-similarity section with its table of correlations."""
     table = html_table(
         ["environment", "system", "similarity", "n", "Pearson r (p)", "Spearman rho (p)"],
         [

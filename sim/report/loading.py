@@ -194,23 +194,10 @@ def load_experiments(paths: Sequence[Path], *, workers: int = 1, progress=None) 
 
 
 def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
+    """The experiment in an open database (:func:`load_experiment` turns database errors into one line)."""
     meta = storage.metadata(connection)
     runs = storage.runs(connection)
-    if not runs:
-        raise ReportInputError(path, "expected at least one run, the runs table is empty")
-    systems = {r["system"] for r in runs}
-    envs = {r["env"] for r in runs}
-    if len(systems) != 1 or len(envs) != 1:
-        raise ReportInputError(
-            path, f"expected one system and one environment per database, found {sorted(systems)} x {sorted(envs)}"
-        )
-    system, env = systems.pop(), envs.pop()
-    for run in runs:
-        unknown = sorted(set(run["schedule"]) - {analysis.FLAT, analysis.RUGGED})
-        if unknown:
-            raise ReportInputError(
-                path, f"runs.schedule of run {run['run_id']}: expected flat or rugged terrains, got {unknown[0]!r}"
-            )
+    system, env = _system_and_env(runs, path)
     tag = path.stem
     robots: list[dict] = []
     population: list[dict] = []
@@ -225,22 +212,8 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
             continue
         if progress:
             progress(f"  {path.name} run {run_id}: {len(rows)} robots")
-        by_id = {r["robot_id"]: r for r in rows}
         robot_json = storage.robot_jsons(connection, run_id)
-        bodies = {rid: robot_body(data, f"{path} run {run_id} robot {rid}") for rid, data in robot_json.items()}
-        for row in rows:
-            row = dict(row)
-            row["run"] = label
-            parent = row.get("fitter_parent_id")
-            if parent is None or parent not in by_id:
-                row.update(NO_PARENT)  # initial population (paper: similarity 0)
-            else:
-                row.update(
-                    similarity_to_parent(
-                        connection, run_id, row, by_id[parent], bodies[row["robot_id"]], bodies[parent], trees
-                    )
-                )
-            robots.append(row)
+        robots += _with_similarities(connection, path, run_id, label, rows, robot_json, trees)
         members = storage.population(connection, run_id)
         for m in members:
             population.append({**m, "run": label})
@@ -251,24 +224,7 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
                 | {"run": label}
             )
         if members:
-            last = max(m["generation"] for m in members)
-            latest_reeval = {}
-            for r in reevals:
-                if r["generation"] <= last:
-                    latest_reeval[r["robot_id"]] = r
-            for m in members:
-                if m["generation"] != last:
-                    continue
-                if m["robot_id"] in latest_reeval:
-                    source = latest_reeval[m["robot_id"]]
-                    traj, rj = source["trajectory"], source["robot_json"]
-                else:
-                    traj, rj = storage.trajectory(connection, run_id, m["robot_id"]), robot_json[m["robot_id"]]
-                final.append(
-                    FinalRobot(
-                        label, m["robot_id"], last, m["terrain"], float(m["fitness_after"]), np.asarray(traj), rj
-                    )
-                )
+            final += _final_robots(connection, run_id, label, members, reevals, robot_json)
     if not robots:
         raise ReportInputError(path, "expected at least one committed generation, found no robots")
     final.sort(key=lambda f: -f.fitness)
@@ -286,3 +242,80 @@ def _load(connection: sqlite3.Connection, path: Path, progress) -> Experiment:
         schedule=tuple(first["schedule"]),
         targets=_targets_from_config(first["config"]),
     )
+
+
+def _system_and_env(runs: list[dict], path: Path) -> tuple[str, str]:
+    """The one system and environment of a database's runs, whose schedules hold known terrains.
+
+    Raises:
+        ReportInputError: no runs, several systems or environments, or an unknown terrain.
+    """
+    if not runs:
+        raise ReportInputError(path, "expected at least one run, the runs table is empty")
+    systems = {r["system"] for r in runs}
+    envs = {r["env"] for r in runs}
+    if len(systems) != 1 or len(envs) != 1:
+        raise ReportInputError(
+            path, f"expected one system and one environment per database, found {sorted(systems)} x {sorted(envs)}"
+        )
+    for run in runs:
+        unknown = sorted(set(run["schedule"]) - {analysis.FLAT, analysis.RUGGED})
+        if unknown:
+            raise ReportInputError(
+                path, f"runs.schedule of run {run['run_id']}: expected flat or rugged terrains, got {unknown[0]!r}"
+            )
+    return systems.pop(), envs.pop()
+
+
+def _with_similarities(
+    connection: sqlite3.Connection,
+    path: Path,
+    run_id: int,
+    label: str,
+    rows: list,
+    robot_json: dict[int, dict],
+    trees: TreeDistances,
+) -> list[dict]:
+    """A run's robots as dicts labelled ``label``, each with its similarities to its fitter parent."""
+    by_id = {r["robot_id"]: r for r in rows}
+    bodies = {rid: robot_body(data, f"{path} run {run_id} robot {rid}") for rid, data in robot_json.items()}
+    robots = []
+    for row in rows:
+        row = dict(row)
+        row["run"] = label
+        parent = row.get("fitter_parent_id")
+        if parent is None or parent not in by_id:
+            row.update(NO_PARENT)  # initial population (paper: similarity 0)
+        else:
+            row.update(
+                similarity_to_parent(
+                    connection, run_id, row, by_id[parent], bodies[row["robot_id"]], bodies[parent], trees
+                )
+            )
+        robots.append(row)
+    return robots
+
+
+def _final_robots(
+    connection: sqlite3.Connection, run_id: int, label: str, members: list, reevals: list, robot_json: dict[int, dict]
+) -> list[FinalRobot]:
+    """The members of a run's last generation, each with its latest trajectory and robot (a survivor's
+    latest re-evaluation up to that generation, else its birth)."""
+    last = max(m["generation"] for m in members)
+    latest_reeval = {}
+    for r in reevals:
+        if r["generation"] <= last:
+            latest_reeval[r["robot_id"]] = r
+    final = []
+    for m in members:
+        if m["generation"] != last:
+            continue
+        if m["robot_id"] in latest_reeval:
+            source = latest_reeval[m["robot_id"]]
+            traj, rj = source["trajectory"], source["robot_json"]
+        else:
+            traj, rj = storage.trajectory(connection, run_id, m["robot_id"]), robot_json[m["robot_id"]]
+        final.append(
+            FinalRobot(label, m["robot_id"], last, m["terrain"], float(m["fitness_after"]), np.asarray(traj), rj)
+        )
+    return final

@@ -490,75 +490,7 @@ def _row_list(text: str) -> tuple[int, ...]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = OneLineParser(prog="python -m sim.studies.bench", description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark"
-    )
-    parser.add_argument(
-        "--fidelity",
-        action="store_true",
-        help="run the fidelity study (ranking agreement of cheaper physics settings; docs/physics.md)",
-    )
-    parser.add_argument("--quick", action="store_true", help="fidelity: a smoke test of a few short evaluations")
-    parser.add_argument(
-        "--cache",
-        metavar="FILE.jsonl",
-        help="fidelity: results file, resumed from and rewritten atomically (default: the committed "
-        "data/physics/fidelity.jsonl; --quick: fidelity-quick.jsonl)",
-    )
-    parser.add_argument(
-        "--servo-speed",
-        nargs="+",
-        metavar="ROBOT.json",
-        help="measure how far joints exceed the servo's no-load speed, at the default and the legacy settings",
-    )
-    parser.add_argument(
-        "--physics-only",
-        action="store_true",
-        help="speed: only the default physics against the settings before issue 13",
-    )
-    parser.add_argument(
-        "--first-rows",
-        type=integer(1, 1000),
-        metavar="N",
-        help="fidelity: only the first N settings of the study (stage 1 is the first 7)",
-    )
-    parser.add_argument(
-        "--rows",
-        type=_row_list,
-        metavar="LIST",
-        help="fidelity: only these settings, by row number of the study (e.g. 1-7,21-24; row 1, the reference, "
-        "is always included)",
-    )
-    parser.add_argument("--workers", type=workers(), default=2, help="worker processes (default: 2)")
-    parser.add_argument(
-        "--robots",
-        type=integer(3, 10_000),
-        help="robots in the convergence study (default: 20) or the fidelity study (default: 60)",
-    )
-    parser.add_argument(
-        "--duration",
-        type=number(0.0, 3600.0, low_open=True),
-        default=60.0,
-        help="simulated seconds per convergence evaluation (default: 60)",
-    )
-    parser.add_argument("--repeats", type=integer(1, 1000), default=3, help="timing repeats, best taken (default: 3)")
-    parser.add_argument(
-        "--terrain",
-        choices=TERRAIN_KINDS,
-        action="append",
-        help="speed: only this terrain (repeatable; default: both)",
-    )
-    parser.add_argument(
-        "--save",
-        type=output_file_path,
-        metavar="FILE.json",
-        help="convergence: also write the raw fitnesses to this file",
-    )
-    parser.add_argument(
-        "--controller", action="store_true", help="the controller's cost against its BLAS version and an evaluation"
-    )
-    args = parser.parse_args(argv)
+    args = _build_parser().parse_args(argv)
     if args.controller:
         from sim.studies.bench_controller import controller
 
@@ -585,6 +517,65 @@ def main(argv: Sequence[str] | None = None) -> int:
             physics_only=args.physics_only,
         )
     return 0
+
+
+def _build_parser() -> OneLineParser:
+    """The command line: which study runs (speed by default), and its options."""
+    parser = OneLineParser(prog="python -m sim.studies.bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--convergence", action="store_true", help="run the physics convergence study instead of the speed benchmark"
+    )
+    parser.add_argument(
+        "--fidelity", action="store_true",
+        help="run the fidelity study (ranking agreement of cheaper physics settings; docs/physics.md)",
+    )  # fmt: skip
+    parser.add_argument("--quick", action="store_true", help="fidelity: a smoke test of a few short evaluations")
+    parser.add_argument(
+        "--cache", metavar="FILE.jsonl",
+        help="fidelity: results file, resumed from and rewritten atomically (default: the committed "
+        "data/physics/fidelity.jsonl; --quick: fidelity-quick.jsonl)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--servo-speed", nargs="+", metavar="ROBOT.json",
+        help="measure how far joints exceed the servo's no-load speed, at the default and the legacy settings",
+    )  # fmt: skip
+    parser.add_argument(
+        "--physics-only",
+        action="store_true",
+        help="speed: only the default physics against the settings before issue 13",
+    )
+    parser.add_argument(
+        "--first-rows", type=integer(1, 1000), metavar="N",
+        help="fidelity: only the first N settings of the study (stage 1 is the first 7)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rows", type=_row_list, metavar="LIST",
+        help="fidelity: only these settings, by row number of the study (e.g. 1-7,21-24; row 1, the reference, "
+        "is always included)",
+    )  # fmt: skip
+    parser.add_argument("--workers", type=workers(), default=2, help="worker processes (default: 2)")
+    parser.add_argument(
+        "--robots", type=integer(3, 10_000),
+        help="robots in the convergence study (default: 20) or the fidelity study (default: 60)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--duration", type=number(0.0, 3600.0, low_open=True), default=60.0,
+        help="simulated seconds per convergence evaluation (default: 60)",
+    )  # fmt: skip
+    parser.add_argument("--repeats", type=integer(1, 1000), default=3, help="timing repeats, best taken (default: 3)")
+    parser.add_argument(
+        "--terrain", choices=TERRAIN_KINDS, action="append", help="speed: only this terrain (repeatable; default: both)"
+    )
+    parser.add_argument(
+        "--save",
+        type=output_file_path,
+        metavar="FILE.json",
+        help="convergence: also write the raw fitnesses to this file",
+    )
+    parser.add_argument(
+        "--controller", action="store_true", help="the controller's cost against its BLAS version and an evaluation"
+    )
+    return parser
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ benchmark takes minutes; every assessment is a full-length evaluation.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import os
 import time
@@ -112,86 +113,95 @@ def storage_size(path: str, *, learners: int = 775, reevaluations: int = 125, se
             "brain": list(rng.normal(size=40)),
         }
     )
-    trajectory = np.column_stack([np.arange(301) / 5.0, np.cumsum(rng.normal(0, 0.01, (301, 2)), axis=0)])
-    scalars = dict.fromkeys(storage.DESCRIPTOR_COLUMNS, 0.5)
+    trajectory = storage.encode_array(
+        np.column_stack([np.arange(301) / 5.0, np.cumsum(rng.normal(0, 0.01, (301, 2)), axis=0)])
+    )
     with storage.transaction(connection):
         for k in range(learners):
             genotype = mutate(random_brain_genotype(rng), rng)
-            learned = genotype.copy()
-            learned[:20] += 0.1
-            storage.insert_rows(
-                connection,
-                "robots",
-                [
-                    dict(
-                        run_id=0,
-                        robot_id=k,
-                        generation=k // 25,
-                        parent1_id=None,
-                        parent2_id=None,
-                        fitter_parent_id=None,
-                        terrain="flat",
-                        body_genotype=body,
-                        brain_inherited=storage.encode_array(genotype),
-                        brain_learned=storage.encode_array(learned),
-                        robot_json=robot_json,
-                        n_modules=10,
-                        n_hinges=5,
-                        brain_size=20,
-                        evaluations=280,
-                        fitness_before=0.1,
-                        fitness_after=0.2,
-                        targets_reached=0,
-                        path_length=1.0,
-                        trajectory=storage.encode_array(trajectory),
-                        **scalars,
-                    )
-                ],
-            )
-            storage.insert_rows(
-                connection,
-                "learning_curves",
-                [
-                    dict(
-                        run_id=0,
-                        robot_id=k,
-                        generation=k // 25,
-                        kind="birth",
-                        rewards=storage.encode_array(rng.normal(size=280)),
-                    )
-                ],
-            )
+            row = _robot_row(k, genotype, body=body, robot_json=robot_json, trajectory=trajectory)
+            storage.insert_rows(connection, "robots", [row])
+            rewards = storage.encode_array(rng.normal(size=280))
+            curve = dict(run_id=0, robot_id=k, generation=k // 25, kind="birth", rewards=rewards)
+            storage.insert_rows(connection, "learning_curves", [curve])
         for k in range(reevaluations):
             genotype = mutate(random_brain_genotype(rng), rng)
-            storage.insert_rows(
-                connection,
-                "reevaluations",
-                [
-                    dict(
-                        run_id=0,
-                        generation=10 + k // 25,
-                        robot_id=k,
-                        terrain_old="flat",
-                        terrain_new="rugged",
-                        fitness_old=0.1,
-                        fitness_before=0.1,
-                        fitness_after=0.2,
-                        brain_start=storage.encode_array(genotype),
-                        brain_learned=storage.encode_array(genotype + 0.01),
-                        robot_json=robot_json,
-                        evaluations=280,
-                        targets_reached=0,
-                        path_length=1.0,
-                        trajectory=storage.encode_array(trajectory),
-                    )
-                ],
-            )
+            row = _reevaluation_row(k, genotype, robot_json=robot_json, trajectory=trajectory)
+            storage.insert_rows(connection, "reevaluations", [row])
     connection.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     connection.close()
     return os.path.getsize(path)
 
 
+def _robot_row(k: int, genotype: np.ndarray, *, body: str, robot_json: str, trajectory: bytes) -> dict:
+    """A ``robots`` row of :func:`storage_size`: robot ``k``, its brain learned a little from ``genotype``."""
+    from sim.evolution import storage
+
+    learned = genotype.copy()
+    learned[:20] += 0.1
+    return dict(
+        run_id=0,
+        robot_id=k,
+        generation=k // 25,
+        parent1_id=None,
+        parent2_id=None,
+        fitter_parent_id=None,
+        terrain="flat",
+        body_genotype=body,
+        brain_inherited=storage.encode_array(genotype),
+        brain_learned=storage.encode_array(learned),
+        robot_json=robot_json,
+        n_modules=10,
+        n_hinges=5,
+        brain_size=20,
+        evaluations=280,
+        fitness_before=0.1,
+        fitness_after=0.2,
+        targets_reached=0,
+        path_length=1.0,
+        trajectory=trajectory,
+        **dict.fromkeys(storage.DESCRIPTOR_COLUMNS, 0.5),
+    )
+
+
+def _reevaluation_row(k: int, genotype: np.ndarray, *, robot_json: str, trajectory: bytes) -> dict:
+    """A ``reevaluations`` row of :func:`storage_size`: survivor ``k`` at a change from flat to rugged."""
+    from sim.evolution import storage
+
+    return dict(
+        run_id=0,
+        generation=10 + k // 25,
+        robot_id=k,
+        terrain_old="flat",
+        terrain_new="rugged",
+        fitness_old=0.1,
+        fitness_before=0.1,
+        fitness_after=0.2,
+        brain_start=storage.encode_array(genotype),
+        brain_learned=storage.encode_array(genotype + 0.01),
+        robot_json=robot_json,
+        evaluations=280,
+        targets_reached=0,
+        path_length=1.0,
+        trajectory=trajectory,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = _build_parser().parse_args(argv)
+    if args.project:
+        return project_study(args.project, args.envs.split(","), args.runs, offspring=args.offspring, seed=args.seed)
+    if args.storage:
+        size = storage_size(args.storage)
+        print(
+            f"one paper-scale run (775 robots, 125 re-evaluations): {size / 1e6:.1f} MB ({size / 775 / 1e3:.0f} KB per robot)"
+        )
+        return 0
+    return _benchmark(args)
+
+
+def _build_parser() -> OneLineParser:
+    """The command line: the benchmark's options, ``--storage`` and ``--project``."""
     parser = OneLineParser(prog="python -m sim.studies.evolve_bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--offspring", type=integer(1, 1000), default=6, help="learners in the benchmark generation")
     parser.add_argument(
@@ -221,16 +231,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--runs", type=integer(1, 10_000), default=5, help="runs per environment and system for --project"
     )
-    args = parser.parse_args(argv)
-    if args.project:
-        return project_study(args.project, args.envs.split(","), args.runs, offspring=args.offspring, seed=args.seed)
-    if args.storage:
-        size = storage_size(args.storage)
-        print(
-            f"one paper-scale run (775 robots, 125 re-evaluations): {size / 1e6:.1f} MB ({size / 775 / 1e3:.0f} KB per robot)"
-        )
-        return 0
+    return parser
 
+
+def _benchmark(args: argparse.Namespace) -> int:
+    """The throughput benchmark (module docstring): the reference, the pool, and the paper-scale projection."""
     config = dataclasses.replace(
         PRESETS["paper"],
         learning=revde.RevDEParameters(iterations=args.iterations),
