@@ -202,7 +202,8 @@ def occlusion(frames: list[np.ndarray], tag_id: int, *, start: int, length: int)
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> OneLineParser:
+    """The command line of ``python -m tracking.bench``."""
     parser = OneLineParser(prog="python -m tracking.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--robot",
@@ -218,11 +219,88 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--keep", type=output_folder, help="keep the rendered video and outputs in this folder")
     parser.add_argument("--noise", type=number(0.0, 100.0), default=2.5, help="sensor noise, grey levels (default 2.5)")
     parser.add_argument("--blur", type=number(0.0, 20.0), default=0.7, help="optical blur sigma, pixels (default 0.7)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _ok(good: bool) -> str:
+    """A limit's verdict: "ok" or "FAIL"."""
+    return "ok" if good else "FAIL"
+
+
+def _good(acc: Accuracy) -> bool:
+    """Whether the tracked frames are within the accuracy limits."""
+    return (
+        acc.median_error_mm <= MAX_MEDIAN_ERROR_MM
+        and acc.max_error_mm <= MAX_ERROR_MM
+        and acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG
+    )
+
+
+def _print_accuracy(acc: Accuracy, run: TrackedRun, tag_height_m: float) -> None:
+    """Print the tracked frames' errors against the limits, and the run's score."""
+    print(f"accuracy over {acc.frames_compared} tracked frames (tag {tag_height_m * 1000:.1f} mm above the floor):")
+    print(
+        f"  position error  median {acc.median_error_mm:6.2f} mm (limit {MAX_MEDIAN_ERROR_MM:g}) {_ok(acc.median_error_mm <= MAX_MEDIAN_ERROR_MM)}"
+        f"   max {acc.max_error_mm:6.2f} mm (limit {MAX_ERROR_MM:g}) {_ok(acc.max_error_mm <= MAX_ERROR_MM)}"
+    )
+    print(
+        f"  heading error   median {acc.median_heading_error_deg:6.2f} deg             max {acc.max_heading_error_deg:6.2f} deg (limit {MAX_HEADING_ERROR_DEG:g}) {_ok(acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG)}"
+    )
+    print(
+        f"  hidden frames   {acc.hidden_frames} hidden, {acc.hidden_frames_in_gaps} inside a marked gap; largest step between consecutive tracked frames outside gaps {acc.max_step_mm:.1f} mm"
+    )
+    print(
+        f"  run: fitness {run.fitness:.4f}, {run.targets_reached} targets, path {run.path_length_m:.3f} m, {len(run.gaps)} gap(s), {len(run.rejected)} outliers"
+    )
+
+
+def _print_throughput(frames: list[np.ndarray], tag_id: int, decode_fps: float) -> None:
+    """Time the tracker on the decoded frames and print each way's rate against a live feed."""
+    rates = throughput(frames, tag_id)
+    window = rates["window tracking (tracking.track)"]
+    print(f"throughput on this machine ({len(frames)} frames 1280x720; a live feed is {FEED_FPS:g} fps):")
+    print(f"  {'video decoding (mp4v)':36s} {decode_fps:7.1f} frames/s  {decode_fps / FEED_FPS:5.1f} x real time")
+    for name, fps in rates.items():
+        print(
+            f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time  ({window / fps:4.1f}x slower than window tracking)"
+            if fps != window
+            else f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time"
+        )
+    both = 1.0 / (1.0 / decode_fps + 1.0 / window)
+    print(f"  {'decode + window tracking':36s} {both:7.1f} frames/s  {both / FEED_FPS:5.1f} x real time")
+
+
+def _print_occlusion(frames: list[np.ndarray], tag_id: int) -> None:
+    """Time the search while the tag is hidden, both ways, and print them side by side."""
+    length = min(60, len(frames) // 3)
+    costs = occlusion(frames, tag_id, start=len(frames) // 3, length=length)
+    before, now = costs.values()
+    print(f"the tag hidden for {length} frames (a {1000 / FEED_FPS:.0f} ms budget a frame at {FEED_FPS:g} fps):")
+    for name, c in costs.items():
+        print(
+            f"  {name:38s} mean {c['mean_ms']:6.1f} ms, worst {c['max_ms']:6.1f} ms a hidden frame; "
+            f"found again {c['frames_to_find_again']:.0f} frame(s) after it came back"
+        )
+    print(f"  mean cost of a hidden frame, today's against before: {now['mean_ms'] / before['mean_ms']:.2f}x")
+
+
+def _decoded(path: Path) -> tuple[list[np.ndarray], float]:
+    """Every frame of the video at ``path``, and the rate they were decoded at (frames/s)."""
+    from tracking.source import FrameSource
+
+    frames = []
+    t = time.perf_counter()
+    with FrameSource(str(path)) as source:
+        for _, f in source:
+            frames.append(f)
+    return frames, len(frames) / (time.perf_counter() - t)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
 
     from tracking.calibration_files import load_camera
     from tracking.floor_calibration import calibrate_floor_from_source
-    from tracking.source import FrameSource
     from tracking.track import TrackSettings, track_source
 
     folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="tracking-bench-"))
@@ -254,59 +332,12 @@ def main(argv: list[str] | None = None) -> int:
     settings = TrackSettings(duration_s=args.duration - 0.5)
     run = track_source(str(video.path), camera, floor, settings)
     acc = accuracy(run, list(zip(video.poses, video.visible, strict=True)))
-    ok = lambda good: "ok" if good else "FAIL"  # noqa: E731
-    print(
-        f"accuracy over {acc.frames_compared} tracked frames (tag {settings.tag_height_m * 1000:.1f} mm above the floor):"
-    )
-    print(
-        f"  position error  median {acc.median_error_mm:6.2f} mm (limit {MAX_MEDIAN_ERROR_MM:g}) {ok(acc.median_error_mm <= MAX_MEDIAN_ERROR_MM)}"
-        f"   max {acc.max_error_mm:6.2f} mm (limit {MAX_ERROR_MM:g}) {ok(acc.max_error_mm <= MAX_ERROR_MM)}"
-    )
-    print(
-        f"  heading error   median {acc.median_heading_error_deg:6.2f} deg             max {acc.max_heading_error_deg:6.2f} deg (limit {MAX_HEADING_ERROR_DEG:g}) {ok(acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG)}"
-    )
-    print(
-        f"  hidden frames   {acc.hidden_frames} hidden, {acc.hidden_frames_in_gaps} inside a marked gap; largest step between consecutive tracked frames outside gaps {acc.max_step_mm:.1f} mm"
-    )
-    print(
-        f"  run: fitness {run.fitness:.4f}, {run.targets_reached} targets, path {run.path_length_m:.3f} m, {len(run.gaps)} gap(s), {len(run.rejected)} outliers"
-    )
-
-    frames = []
-    t = time.perf_counter()
-    with FrameSource(str(video.path)) as source:
-        for _, f in source:
-            frames.append(f)
-    decode_fps = len(frames) / (time.perf_counter() - t)
-    rates = throughput(frames, settings.tag_id)
-    window = rates["window tracking (tracking.track)"]
-    print(f"throughput on this machine ({len(frames)} frames 1280x720; a live feed is {FEED_FPS:g} fps):")
-    print(f"  {'video decoding (mp4v)':36s} {decode_fps:7.1f} frames/s  {decode_fps / FEED_FPS:5.1f} x real time")
-    for name, fps in rates.items():
-        print(
-            f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time  ({window / fps:4.1f}x slower than window tracking)"
-            if fps != window
-            else f"  {name:36s} {fps:7.1f} frames/s  {fps / FEED_FPS:5.1f} x real time"
-        )
-    both = 1.0 / (1.0 / decode_fps + 1.0 / window)
-    print(f"  {'decode + window tracking':36s} {both:7.1f} frames/s  {both / FEED_FPS:5.1f} x real time")
-    length = min(60, len(frames) // 3)
-    costs = occlusion(frames, settings.tag_id, start=len(frames) // 3, length=length)
-    before, now = costs.values()
-    print(f"the tag hidden for {length} frames (a {1000 / FEED_FPS:.0f} ms budget a frame at {FEED_FPS:g} fps):")
-    for name, c in costs.items():
-        print(
-            f"  {name:38s} mean {c['mean_ms']:6.1f} ms, worst {c['max_ms']:6.1f} ms a hidden frame; "
-            f"found again {c['frames_to_find_again']:.0f} frame(s) after it came back"
-        )
-    print(f"  mean cost of a hidden frame, today's against before: {now['mean_ms'] / before['mean_ms']:.2f}x")
+    _print_accuracy(acc, run, settings.tag_height_m)
+    frames, decode_fps = _decoded(video.path)
+    _print_throughput(frames, settings.tag_id, decode_fps)
+    _print_occlusion(frames, settings.tag_id)
     print(f"outputs: {folder}")
-    good = (
-        acc.median_error_mm <= MAX_MEDIAN_ERROR_MM
-        and acc.max_error_mm <= MAX_ERROR_MM
-        and acc.max_heading_error_deg <= MAX_HEADING_ERROR_DEG
-    )
-    return 0 if good else 1
+    return 0 if _good(acc) else 1
 
 
 if __name__ == "__main__":

@@ -228,7 +228,8 @@ def parse_squares(text: str) -> tuple[int, int]:
     return cols, rows
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> OneLineParser:
+    """The command line of ``python -m calibration.camera``."""
     parser = OneLineParser(
         prog="python -m calibration.camera",
         description="Calibrate the overhead camera (intrinsics + distortion) from views of a board.",
@@ -264,7 +265,11 @@ def main(argv: list[str] | None = None) -> int:
         default=0.5,
         help="seconds between views taken from a video or camera (default 0.5)",
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
         squares = parse_squares(args.squares)
     except ValueError:

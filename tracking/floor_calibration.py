@@ -230,7 +230,8 @@ def _preview(src: FrameSource, view: LiveView, scenes: FloorScenes) -> None:
             return
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> OneLineParser:
+    """The command line of ``python -m calibration.floor``."""
     parser = OneLineParser(
         prog="python -m calibration.floor",
         description="Find the floor tags and fit the camera's pose over the floor (pixel -> floor metres).",
@@ -256,7 +257,11 @@ def main(argv: list[str] | None = None) -> int:
     add_view_options(
         parser, "the floor tags found, then the fitted floor; with a camera, aim it there and press Enter to calibrate"
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
         camera = load_camera(args.camera)
         layout = load_layout(args.layout)

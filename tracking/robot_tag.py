@@ -31,12 +31,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from shared_cpg.files import write_json_atomic
 from shared_cpg.strict_json import DataFileError, FieldReader, describe, parse
+
+if TYPE_CHECKING:
+    import argparse
+
+    from shared_cpg.cli import OneLineParser
 
 FORMAT = "robot-tag"
 VERSION = 1
@@ -165,6 +170,79 @@ def height_from_size(camera: Any, floor: Any, corners_px: np.ndarray, size_m: fl
     return (lo + hi) / 2
 
 
+def _robot_tag_id(layout: Any, detections: list[list[Any]], tag_id: int | None) -> int:
+    """The robot's tag: ``tag_id`` checked against the floor tags, or the one other tag in view."""
+    floor_ids = {t.id for t in layout.tags}
+    if tag_id is None:
+        others = sorted({d.tag_id for frame in detections for d in frame if d.tag_id not in floor_ids})
+        if len(others) != 1:
+            raise RobotTagMeasurementError(
+                "--tag-id: expected exactly one tag in view besides the floor tags (the robot's), found "
+                + (", ".join(map(str, others)) if others else "none")
+                + ("; name it with --tag-id" if others else "")
+            )
+        return others[0]
+    if tag_id in floor_ids:
+        raise RobotTagMeasurementError(f"--tag-id: tag {tag_id} is a floor tag of the layout; expected the robot's")
+    return tag_id
+
+
+class _Standing(NamedTuple):
+    """The robot's tag on its plane in the frames read, the robot standing still."""
+
+    headings: list[float]  # the tag's heading per frame, radians
+    centre: np.ndarray  # the tag's median centre on the floor, metres
+    moved_m: float  # the farthest the tag's centre lay from ``centre``
+
+
+def _standing(camera: Any, floor: Any, seen: list[Any], height_m: float) -> _Standing:
+    """The tag's heading per frame and its median centre, refused where the robot moved."""
+    from .geometry import plane_homography, rays_to_plane, undistort_normalized
+
+    homography = plane_homography(np.array(floor.rvec), np.array(floor.tvec), height_m=height_m)
+    headings, centres = [], []
+    for d in seen:
+        c = rays_to_plane(undistort_normalized(camera, d.corners_px), homography)
+        forward = (c[1] + c[2] - c[0] - c[3]) / 2
+        headings.append(math.atan2(forward[1], forward[0]))
+        centres.append(c.mean(axis=0))
+    centre = np.median(np.array(centres), axis=0)
+    moved = float(np.max(np.linalg.norm(np.array(centres) - centre, axis=1)))
+    if moved > STANDING_TOLERANCE_M:
+        raise RobotTagMeasurementError(
+            f"--frames: the robot moved during the {len(seen)} frames read (its tag up to {1000 * moved:.1f} mm from "
+            f"where it stood, at most {1000 * STANDING_TOLERANCE_M:g} allowed); read only frames of it standing still "
+            "(fewer --frames: a run video's first frames, before it moves)"
+        )
+    return _Standing(headings, centre, moved)
+
+
+def _facing_heading(target: Any, centre: np.ndarray, facing: int) -> tuple[float, float]:
+    """The robot's heading towards floor tag ``target`` and its distance, refused when too close."""
+    to_target = np.array([target.x_m, target.y_m]) - centre
+    distance = float(np.hypot(*to_target))
+    if distance < 0.2:
+        raise RobotTagMeasurementError(
+            f"--facing: the robot's tag is {100 * distance:.0f} cm from floor tag {facing}; place the robot half a "
+            "metre or more away, facing it (the yaw error is about the aiming error over the distance)"
+        )
+    return math.atan2(to_target[1], to_target[0]), distance
+
+
+def _check_square(yaw: float, facing: int, skewed: bool) -> float:
+    """The yaw's degrees off the nearest quarter turn, refused beyond the tolerance unless ``skewed``."""
+    quarter = round(math.degrees(yaw) / 90.0) * 90.0
+    off_square = math.degrees(yaw) - quarter
+    if not skewed and abs(off_square) > QUARTER_TURN_TOLERANCE_DEG:
+        raise RobotTagMeasurementError(
+            f"--facing: the robot does not face floor tag {facing}: its tag sits at {math.degrees(yaw):+.1f} degrees "
+            f"on the robot, {off_square:+.1f} from the nearest quarter turn ({quarter:+.0f}), where a tag stuck square "
+            f"on the core is within {QUARTER_TURN_TOLERANCE_DEG:g}; aim the robot's front at the tag's centre and run "
+            "this again (--skewed-tag if the tag is mounted at an angle)"
+        )
+    return off_square
+
+
 def measure_mounting(
     camera: Any,
     floor: Any,
@@ -191,30 +269,17 @@ def measure_mounting(
     Raises:
         RobotTagMeasurementError: one line naming what is missing.
     """
-    from .geometry import plane_homography, rays_to_plane, undistort_normalized
-
     if (tag_height_m is None) == (tag_size_m is None):
         raise RobotTagMeasurementError(
             "--tag-height / --tag-size: expected exactly one (the height of the tag's face measured with a ruler, "
             "or the edge of its black square to measure the height from the image)"
         )
-    floor_ids = {t.id for t in layout.tags}
     by_id = {t.id: t for t in layout.tags}
     if facing not in by_id:
         raise RobotTagMeasurementError(
             f"--facing: expected one of the layout's floor tags ({', '.join(map(str, sorted(by_id)))}), got {facing}"
         )
-    if tag_id is None:
-        others = sorted({d.tag_id for frame in detections for d in frame if d.tag_id not in floor_ids})
-        if len(others) != 1:
-            raise RobotTagMeasurementError(
-                "--tag-id: expected exactly one tag in view besides the floor tags (the robot's), found "
-                + (", ".join(map(str, others)) if others else "none")
-                + ("; name it with --tag-id" if others else "")
-            )
-        tag_id = others[0]
-    elif tag_id in floor_ids:
-        raise RobotTagMeasurementError(f"--tag-id: tag {tag_id} is a floor tag of the layout; expected the robot's")
+    tag_id = _robot_tag_id(layout, detections, tag_id)
     seen = [d for frame in detections for d in frame if d.tag_id == tag_id]
     if not seen:
         raise RobotTagMeasurementError(f"tag {tag_id}: expected the robot's tag in view, it was never seen")
@@ -225,43 +290,13 @@ def measure_mounting(
     else:
         height = float(tag_height_m)
         height_from = "given (--tag-height)"
-    homography = plane_homography(np.array(floor.rvec), np.array(floor.tvec), height_m=height)
-    headings, centres = [], []
-    for d in seen:
-        c = rays_to_plane(undistort_normalized(camera, d.corners_px), homography)
-        forward = (c[1] + c[2] - c[0] - c[3]) / 2
-        headings.append(math.atan2(forward[1], forward[0]))
-        centres.append(c.mean(axis=0))
-    centre = np.median(np.array(centres), axis=0)
-    moved = float(np.max(np.linalg.norm(np.array(centres) - centre, axis=1)))
-    if moved > STANDING_TOLERANCE_M:
-        raise RobotTagMeasurementError(
-            f"--frames: the robot moved during the {len(seen)} frames read (its tag up to {1000 * moved:.1f} mm from "
-            f"where it stood, at most {1000 * STANDING_TOLERANCE_M:g} allowed); read only frames of it standing still "
-            "(fewer --frames: a run video's first frames, before it moves)"
-        )
-    target = by_id[facing]
-    to_target = np.array([target.x_m, target.y_m]) - centre
-    distance = float(np.hypot(*to_target))
-    if distance < 0.2:
-        raise RobotTagMeasurementError(
-            f"--facing: the robot's tag is {100 * distance:.0f} cm from floor tag {facing}; place the robot half a "
-            "metre or more away, facing it (the yaw error is about the aiming error over the distance)"
-        )
-    robot_heading = math.atan2(to_target[1], to_target[0])
-    unit = np.exp(1j * np.array(headings))
+    standing = _standing(camera, floor, seen, height)
+    robot_heading, distance = _facing_heading(by_id[facing], standing.centre, facing)
+    unit = np.exp(1j * np.array(standing.headings))
     tag_heading = float(np.angle(unit.mean()))
     spread = float(np.degrees(np.sqrt(max(0.0, -2 * math.log(min(1.0, abs(unit.mean())))))))
     yaw = math.remainder(robot_heading - tag_heading, 2 * math.pi)
-    quarter = round(math.degrees(yaw) / 90.0) * 90.0
-    off_square = math.degrees(yaw) - quarter
-    if not skewed and abs(off_square) > QUARTER_TURN_TOLERANCE_DEG:
-        raise RobotTagMeasurementError(
-            f"--facing: the robot does not face floor tag {facing}: its tag sits at {math.degrees(yaw):+.1f} degrees "
-            f"on the robot, {off_square:+.1f} from the nearest quarter turn ({quarter:+.0f}), where a tag stuck square "
-            f"on the core is within {QUARTER_TURN_TOLERANCE_DEG:g}; aim the robot's front at the tag's centre and run "
-            "this again (--skewed-tag if the tag is mounted at an angle)"
-        )
+    off_square = _check_square(yaw, facing, skewed)
     return RobotTag(
         robot_id=robot_id,
         tag_id=int(tag_id),
@@ -276,20 +311,14 @@ def measure_mounting(
             "tag_heading_rad": round(tag_heading, 6),
             "height_from": height_from,
             "off_quarter_turn_deg": round(off_square, 3),
-            "standing_spread_mm": round(1000 * moved, 2),
+            "standing_spread_mm": round(1000 * standing.moved_m, 2),
         },
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    import sys
-
-    from shared_cpg import RobotFileError, load_robot
+def _parser() -> OneLineParser:
+    """The command line of ``python -m calibration.robot_tag``."""
     from shared_cpg.cli import OneLineParser, integer, number
-
-    from .calibration_files import CalibrationFileError, load_camera, load_floor, load_layout
-    from .detect import detect_tags, make_detector
-    from .source import FrameSource, SourceError
 
     parser = OneLineParser(
         prog="python -m calibration.robot_tag",
@@ -323,37 +352,59 @@ def main(argv: list[str] | None = None) -> int:
         "(a tag mounted at an angle on purpose); without it such a yaw means the robot was not aimed at the tag",
     )
     parser.add_argument("--out", required=True, help="robot-tag file to write, e.g. best.tag.json")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _measure(args: argparse.Namespace) -> RobotTag:
+    """Load the robot and the calibration files, read the frames and measure the mounting."""
+    from shared_cpg import load_robot
+
+    from .calibration_files import load_camera, load_floor, load_layout
+    from .detect import detect_tags, make_detector
+    from .source import FrameSource, SourceError
+
+    robot = load_robot(args.robot)
+    camera = load_camera(args.camera)
+    floor = load_floor(args.floor)
+    layout = load_layout(args.layout)
+    detector = make_detector(decimate=1.0)
+    detections = []
+    with FrameSource(args.source) as frames:
+        for _, frame in frames:
+            detections.append(detect_tags(frame, detector))
+            if len(detections) >= max(args.frames, 1):
+                break
+    if not detections:
+        raise SourceError(f"{args.source}: source: expected at least one frame, got none")
+    return measure_mounting(
+        camera,
+        floor,
+        layout,
+        detections,
+        facing=args.facing,
+        robot_id=robot.id,
+        tag_id=args.tag_id,
+        tag_height_m=args.tag_height,
+        tag_size_m=args.tag_size,
+        skewed=args.skewed_tag,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    from shared_cpg import RobotFileError
+
+    from .calibration_files import CalibrationFileError
+    from .source import SourceError
+
+    args = _parser().parse_args(argv)
     for option, value in (("--tag-height", args.tag_height), ("--tag-size", args.tag_size)):
         if value is not None and not (math.isfinite(value) and 0 < value < 1):
             print(f"{option}: expected metres between 0 and 1, got {value}", file=sys.stderr)
             return 2
     try:
-        robot = load_robot(args.robot)
-        camera = load_camera(args.camera)
-        floor = load_floor(args.floor)
-        layout = load_layout(args.layout)
-        detector = make_detector(decimate=1.0)
-        detections = []
-        with FrameSource(args.source) as frames:
-            for _, frame in frames:
-                detections.append(detect_tags(frame, detector))
-                if len(detections) >= max(args.frames, 1):
-                    break
-        if not detections:
-            raise SourceError(f"{args.source}: source: expected at least one frame, got none")
-        tag = measure_mounting(
-            camera,
-            floor,
-            layout,
-            detections,
-            facing=args.facing,
-            robot_id=robot.id,
-            tag_id=args.tag_id,
-            tag_height_m=args.tag_height,
-            tag_size_m=args.tag_size,
-            skewed=args.skewed_tag,
-        )
+        tag = _measure(args)
     except (RobotFileError, CalibrationFileError, SourceError) as error:
         print(error, file=sys.stderr)
         return 2

@@ -119,6 +119,116 @@ def _check_sizes(camera: CameraCalibration, floor: FloorCalibration, frame: np.n
             raise TrackingError(f"frames: expected {size[0]}x{size[1]} frames (the {what}'s size), got {w}x{h}")
 
 
+class _RunClock:
+    """When the run is over, found online: ``duration_s`` after its start, once that is known.
+
+    The ``motion`` start is :func:`tracking.trajectory.motion_start`'s test done online: three
+    poses in a row away from, or turned from, where the robot stood.
+    """
+
+    def __init__(
+        self, settings: TrackSettings, start_event: threading.Event | None, key_time: list[float] | None
+    ) -> None:
+        self.settings = settings
+        self.start_event = start_event
+        self.key_time = key_time
+        self.stop_at = math.inf
+        self.rest: list[Observation] = []
+        self.beyond = 0
+
+    @property
+    def started(self) -> bool:
+        """Whether the run's start is known."""
+        return self.stop_at < math.inf
+
+    def update(self, t: float, observation: Observation | None) -> None:
+        """Take the frame at ``t`` (its observation, None where the tag was not found)."""
+        settings = self.settings
+        if settings.start == "now" and observation is not None:
+            self.stop_at = t + settings.duration_s
+        elif settings.start == "key" and self.start_event is not None and self.start_event.is_set():
+            self.stop_at = (self.key_time[0] if self.key_time else t) + settings.duration_s
+        elif settings.start == "motion" and observation is not None:
+            self.rest.append(observation)
+            if len(self.rest) > 5:
+                moved = motion_start(self.rest[:5] + [observation], threshold_m=settings.motion_threshold_m)
+                self.beyond = self.beyond + 1 if moved is not None else 0
+                if self.beyond >= 3:
+                    self.stop_at = t + settings.duration_s
+                self.rest.pop()
+
+
+def _warn_short_video(settings: TrackSettings, t: float, last_frame_s: float | None, say: Callable) -> None:
+    """Tell, at the first frame (time ``t``), a video shorter than a run."""
+    if last_frame_s is not None and last_frame_s - t < settings.duration_s - 1e-6:
+        say(
+            f"the video holds {last_frame_s - t:.2f} s of frames, less than a {settings.duration_s:g} s run: "
+            "the run cannot be complete (record the whole run"
+            + (" and a few seconds of the robot standing still before it moves)" if settings.start == "motion" else ")")
+        )
+
+
+def _warn_late_start(
+    settings: TrackSettings, records: list[FrameRecord], stop_at: float, last_frame_s: float | None, say: Callable
+) -> None:
+    """Tell, when the run starts, a video long enough for a run that ends before this one does."""
+    t0 = stop_at - settings.duration_s
+    if settings.start == "motion":
+        seen = [r.observation for r in records if r.observation is not None]
+        t0 = motion_start(seen, threshold_m=settings.motion_threshold_m) or t0
+    if last_frame_s is not None and settings.duration_s - 1e-6 <= last_frame_s - records[0].t_s:
+        if last_frame_s < t0 + settings.duration_s - 1e-6:
+            say(
+                f"the run starts at {t0:.2f} s of the video and the video ends at {last_frame_s:.2f} s: "
+                f"only {max(0.0, last_frame_s - t0):.2f} of the run's {settings.duration_s:g} s are in it, "
+                "so it will be incomplete"
+                + (
+                    " (the robot must stand still for a moment first: record longer before it moves)"
+                    if settings.start == "motion"
+                    else ""
+                )
+            )
+
+
+def _locate_frame(
+    k: int, t: float, frame: np.ndarray, tracker: RegionTracker, locator: TagLocator
+) -> tuple[FrameRecord, float]:
+    """Find and locate the tag in frame ``k``: (its record, the seconds that took)."""
+    started = time.perf_counter()
+    detection = tracker.update(frame)
+    observation = None
+    if detection is not None:
+        x, y, heading = locator.locate(detection)
+        observation = Observation(k, t, x, y, heading)
+    elapsed = time.perf_counter() - started
+    return FrameRecord(k, t, detection, observation, 1000 * elapsed), elapsed
+
+
+def _offer_frame(
+    view: LiveView,
+    scenes: TrackingScenes,
+    frame: np.ndarray,
+    records: list[FrameRecord],
+    live_start: tuple | None,
+    stop_at: float,
+    settings: TrackSettings,
+) -> None:
+    """Offer the view the latest frame; its scene is drawn on the view's thread."""
+    detection, t = records[-1].detection, records[-1].t_s
+    moment = TrackMoment(
+        frame,
+        None if detection is None else detection.corners_px,
+        records,
+        len(records),
+        t,
+        time.monotonic(),
+        live_start,
+        None if stop_at == math.inf else stop_at - settings.duration_s,
+        _phase(settings, stop_at, t),
+    )
+    view.show_lazy(lambda moment=moment: scenes.scene(moment))
+
+
 def track_frames(
     frames: Iterable[tuple[float, np.ndarray]],
     camera: CameraCalibration,
@@ -152,87 +262,31 @@ def track_frames(
     live_start: tuple[float, float, float] | None = None
     tracker = RegionTracker(settings.tag_id)
     locator = TagLocator(camera, floor, height_m=settings.tag_height_m, yaw_rad=settings.tag_yaw_rad)
+    clock = _RunClock(settings, start_event, key_time)
     records: list[FrameRecord] = []
     images: list[tuple[float, bytes]] = []
     next_image = 0.0
-    stop_at = math.inf
-    rest: list[Observation] = []
-    beyond = 0
     busy_s = 0.0
     for k, (t, frame) in enumerate(frames):
         if k == 0:
             _check_sizes(camera, floor, frame)
-            if last_frame_s is not None and last_frame_s - t < settings.duration_s - 1e-6:
-                say(
-                    f"the video holds {last_frame_s - t:.2f} s of frames, less than a {settings.duration_s:g} s run: "
-                    "the run cannot be complete (record the whole run"
-                    + (
-                        " and a few seconds of the robot standing still before it moves)"
-                        if settings.start == "motion"
-                        else ")"
-                    )
-                )
-        started = time.perf_counter()
-        detection = tracker.update(frame)
-        observation = None
-        if detection is not None:
-            x, y, heading = locator.locate(detection)
-            observation = Observation(k, t, x, y, heading)
-        elapsed = time.perf_counter() - started
+            _warn_short_video(settings, t, last_frame_s, say)
+        record, elapsed = _locate_frame(k, t, frame, tracker, locator)
         busy_s += elapsed
-        records.append(FrameRecord(k, t, detection, observation, 1000 * elapsed))
+        records.append(record)
         if t >= next_image:
-            images.append((t, frame_jpeg(frame, detection)))
+            images.append((t, frame_jpeg(frame, record.detection)))
             next_image = t + settings.image_every_s
-        # When is the run over? Known once the start is: it ends duration_s after it.
-        if stop_at == math.inf:
-            if settings.start == "now" and observation is not None:
-                stop_at = t + settings.duration_s
-            elif settings.start == "key" and start_event is not None and start_event.is_set():
-                stop_at = (key_time[0] if key_time else t) + settings.duration_s
-            elif settings.start == "motion" and observation is not None:
-                # the same test as motion_start, online: three poses in a row away or turned
-                rest.append(observation)
-                if len(rest) > 5:
-                    moved = motion_start(rest[:5] + [observation], threshold_m=settings.motion_threshold_m)
-                    beyond = beyond + 1 if moved is not None else 0
-                    if beyond >= 3:
-                        stop_at = t + settings.duration_s
-                    rest.pop()
-            if stop_at < math.inf:
-                live_start = _live_start(settings, rest, observation, records)
-                t0 = stop_at - settings.duration_s
-                if settings.start == "motion":
-                    seen = [r.observation for r in records if r.observation is not None]
-                    t0 = motion_start(seen, threshold_m=settings.motion_threshold_m) or t0
-                if last_frame_s is not None and settings.duration_s - 1e-6 <= last_frame_s - records[0].t_s:
-                    if last_frame_s < t0 + settings.duration_s - 1e-6:
-                        say(
-                            f"the run starts at {t0:.2f} s of the video and the video ends at {last_frame_s:.2f} s: "
-                            f"only {max(0.0, last_frame_s - t0):.2f} of the run's {settings.duration_s:g} s are in it, "
-                            "so it will be incomplete"
-                            + (
-                                " (the robot must stand still for a moment first: record longer before it moves)"
-                                if settings.start == "motion"
-                                else ""
-                            )
-                        )
-            if stop_at == math.inf and t > settings.max_wait_s:
+        if not clock.started:
+            clock.update(t, record.observation)
+            if clock.started:
+                live_start = _live_start(settings, clock.rest, record.observation, records)
+                _warn_late_start(settings, records, clock.stop_at, last_frame_s, say)
+            elif t > settings.max_wait_s:
                 break
         if scenes is not None:
-            moment = TrackMoment(
-                frame,
-                None if detection is None else detection.corners_px,
-                records,
-                len(records),
-                t,
-                time.monotonic(),
-                live_start,
-                None if stop_at == math.inf else stop_at - settings.duration_s,
-                _phase(settings, stop_at, t),
-            )
-            view.show_lazy(lambda moment=moment: scenes.scene(moment))
-        if t > stop_at + 1.0:
+            _offer_frame(view, scenes, frame, records, live_start, clock.stop_at, settings)
+        if t > clock.stop_at + 1.0:
             break
     fps = len(records) / busy_s if busy_s > 0 else 0.0
     return records, images, fps

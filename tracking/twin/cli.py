@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    pass
+    from shared_cpg import Robot
 
 from shared_cpg.cli import OneLineParser, number, output_folder, seed
 from shared_cpg.outputs import OutputError, OutputFolder
@@ -19,7 +19,7 @@ from tracking.calibration_files import (
 
 from .motion import place_on_floor, scripted_poses, simulated_poses
 from .render import TwinRenderer
-from .scene import Imaging, Pose, default_arena
+from .scene import Arena, Imaging, Pose, default_arena
 from .video import render_video, write_ground_truth
 
 
@@ -29,7 +29,8 @@ def print_progress(k: int, n: int) -> None:
         print(f"\rtracking.twin: frame {k}/{n}", end="\n" if k == n else "", file=sys.stderr, flush=True)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> OneLineParser:
+    """The command line of ``python -m tracking.twin``."""
     parser = OneLineParser(
         prog="python -m tracking.twin",
         description="Render an overhead video of a simulated robot in the tracking arena, with ground truth.",
@@ -53,7 +54,26 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=seed(), default=0, help="seed of the noise and floor texture (default 0)")
     parser.add_argument("--format", choices=("mp4", "avi"), default="mp4", help="video container (default mp4)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _write_mounting(robot: Robot, arena: Arena, out: Path) -> None:
+    """Write the twin's robot-tag file: its mounting is known exactly (on the floor it is measured:
+    calibration.robot_tag)."""
+    from tracking.robot_tag import RobotTag, save_robot_tag
+
+    mounting = RobotTag(
+        robot.id,
+        arena.robot_tag_id,
+        arena.robot_tag_yaw_rad,
+        arena.robot_tag_height_m,
+        measured={"height_from": "the twin's true mounting"},
+    )
+    save_robot_tag(mounting, out / "robot.tag.json")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
         sx, sy, sh = (float(v) for v in args.start.split(","))
@@ -99,17 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     write_ground_truth(video, out / "ground_truth.csv")
     save_camera(arena.camera, out / "camera.json")
     save_layout(arena.layout, out / "floor_layout.json")
-    if args.robot:  # the twin's mounting is known exactly (on the floor it is measured: calibration.robot_tag)
-        from tracking.robot_tag import RobotTag, save_robot_tag
-
-        mounting = RobotTag(
-            robot.id,
-            arena.robot_tag_id,
-            arena.robot_tag_yaw_rad,
-            arena.robot_tag_height_m,
-            measured={"height_from": "the twin's true mounting"},
-        )
-        save_robot_tag(mounting, out / "robot.tag.json")
+    if args.robot:
+        _write_mounting(robot, arena, out)
     folder.record(names)
     print(
         f"tracking.twin: wrote {video.path} ({len(video.poses)} frames), ground_truth.csv, camera.json, floor_layout.json"

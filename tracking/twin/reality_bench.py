@@ -26,6 +26,7 @@ small version the tests use. ``--no-video`` writes the same runs straight from t
 
 from __future__ import annotations
 
+import argparse
 import math
 import shutil
 import sys
@@ -266,7 +267,13 @@ def _manifest(args) -> dict:
     return {"format": "reality-bench", "version": 1, **doc}
 
 
-def main(argv: list[str] | None = None) -> int:
+def _say(line: str) -> None:
+    """Tell one progress line on stderr at once."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def _parser() -> OneLineParser:
+    """The command line: what to record, how to fit, where to keep it, and the reality's options."""
     parser = OneLineParser(prog="python -m tracking.twin.reality_bench", description=__doc__.split("\n\n")[1])
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), help="example robots (default: %(default)s)")
     parser.add_argument("--runs", type=integer(1, 1000), default=10, help="tracked runs per robot (default 10)")
@@ -303,6 +310,12 @@ def main(argv: list[str] | None = None) -> int:
         help="continue the benchmark in --out where it stopped: finished runs are kept, a fit replays the "
         "evaluations it stored (the settings that decide the runs must be the same)",
     )
+    _add_reality_options(parser)
+    return parser
+
+
+def _add_reality_options(parser: OneLineParser) -> None:
+    """Add the options of the videos, the fits' variants, the reality's seed, --slice and --quick."""
     parser.add_argument("--size", default="1280x720", help="video size WxH (default 1280x720)")
     parser.add_argument(
         "--align",
@@ -337,6 +350,11 @@ def main(argv: list[str] | None = None) -> int:
         "hidden values (a diagnostic of how sharply the runs hold it); a table and a plot go to --out",
     )
     parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
+
+
+def _parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, tuple[int, ...], tuple | None]:
+    """Parse the options and apply --quick and --no-video: (options, video size, the --slice asked for or None)."""
+    parser = _parser()
     args = parser.parse_args(argv)
     try:
         size = tuple(int(v) for v in args.size.lower().split("x"))
@@ -354,95 +372,125 @@ def main(argv: list[str] | None = None) -> int:
         cut = parse_slice(args.slice)
         if isinstance(cut, str):
             parser.error(f"--slice: {cut}")
+    return args, size, cut
+
+
+def _out_refusal(args: argparse.Namespace, manifest: dict) -> str | None:
+    """Why --out cannot take this benchmark (one line), or None where it can."""
     import json
 
-    from shared_cpg.files import write_json_atomic, write_text_atomic
+    if args.out is None:
+        return None
+    found = args.out / MANIFEST
+    if found.exists():
+        if not args.resume:
+            return f"tracking.twin.reality_bench: --out {args.out}: holds a benchmark; pass --resume to continue it"
+        if json.loads(found.read_text(encoding="utf-8")) != manifest:
+            return (
+                f"tracking.twin.reality_bench: {found}: recorded with other settings than these "
+                f"({', '.join(RECORDING)}); resume with the same ones or choose another --out"
+            )
+    elif args.out.exists() and any(args.out.iterdir()):
+        return f"tracking.twin.reality_bench: --out {args.out}: expected a new or empty folder, or a benchmark"
+    return None
+
+
+def _record_and_fit(
+    args: argparse.Namespace,
+    robots: list[Robot],
+    out: Path,
+    *,
+    size: tuple[int, ...],
+    cut: tuple | None,
+    motion: bool,
+    refine_budget: int,
+) -> tuple[float, dict[str, Validation]]:
+    """Record the runs, then slice or fit each wanted set: (the time recording ended, the fits by alignment)."""
     from sim.physics.parallel import process_pool
-    from sim.physics.robot_physics import PhysicsFile, save_physics
 
-    def say(line: str) -> None:
-        print(line, file=sys.stderr, flush=True)
-
-    manifest = _manifest(args)
-    refine_budget = resolved_refine_budget(args.budget, args.refine_budget)
-    if args.out is not None:
-        found = args.out / MANIFEST
-        if found.exists():
-            if not args.resume:
-                say(f"tracking.twin.reality_bench: --out {args.out}: holds a benchmark; pass --resume to continue it")
-                return 2
-            if json.loads(found.read_text(encoding="utf-8")) != manifest:
-                say(
-                    f"tracking.twin.reality_bench: {found}: recorded with other settings than these "
-                    f"({', '.join(RECORDING)}); resume with the same ones or choose another --out"
-                )
-                return 2
-        elif args.out.exists() and any(args.out.iterdir()):
-            say(f"tracking.twin.reality_bench: --out {args.out}: expected a new or empty folder, or a benchmark")
-            return 2
-    robots = [load_robot(robot_file(name)) for name in args.robots]
-    out = args.out or Path(tempfile.mkdtemp(prefix="calibrate-bench-"))
-    out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / MANIFEST, manifest)
-    started = time.perf_counter()
     validations = {}
     window = args.window or None
-    try:
-        with process_pool(args.workers) as pool:
-            executor = pool if args.workers > 1 else None
-            if args.no_video:
-                simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration, seed=args.seed)
-            else:
-                record_runs(
-                    robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
-                    image_size=size, synchronized=out / "synchronized", motion=manifest["motion"], progress=say,
-                    seed=args.seed,
-                )  # fmt: skip
-            recorded = time.perf_counter()
-            fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
-            for align, folder in [f for f in fits if args.align in ("both", f[0])]:
-                tag = f"{folder}-window{window or 0:g}"
-                if cut is not None:
-                    say(f"tracking.twin.reality_bench: the objective along {cut[0]} on the runs in {out / folder}")
-                    lines = slice_objective(robots, out / folder, *cut, align=align, window_s=window,
-                                            executor=executor, out=out / f"slice-{tag}-{cut[0]}")  # fmt: skip
-                    print("\n".join(lines))
-                    continue
-                say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
-                v = validate(
-                    robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
-                    bootstrap_budget=args.bootstrap_budget, refine_budget=refine_budget, executor=executor,
-                    align=align, window_s=window,
-                    store=out / f"evaluations-{tag}.jsonl",
-                )  # fmt: skip
-                c = v.calibration
-                save_physics(
-                    PhysicsFile(
-                        c.fitted,
-                        {n: u for n, u in c.uncertainty.items() if math.isfinite(u)},
-                        dict(c.identified),
-                    ),
-                    out / f"physics-{folder}.json",
-                )
-                settings = (
-                    f"budget {args.budget}, refine budget {refine_budget}, {args.bootstrap} bootstrap refits of "
-                    f"{args.bootstrap_budget}"
-                )
-                write_text_atomic(
-                    out / f"report-{tag}.txt", f"--align {align}, {settings}\n" + "\n".join(report(v)) + "\n"
-                )
-                validations[align] = v
-    finally:
-        if args.out is None:
-            shutil.rmtree(out, ignore_errors=True)
-    if cut is not None:
-        if args.out is not None:
-            print(f"\ntables, plots and evaluations in {out}")
-        return 0
+    with process_pool(args.workers) as pool:
+        executor = pool if args.workers > 1 else None
+        if args.no_video:
+            simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration, seed=args.seed)
+        else:
+            record_runs(
+                robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
+                image_size=size, synchronized=out / "synchronized", motion=motion, progress=_say,
+                seed=args.seed,
+            )  # fmt: skip
+        recorded = time.perf_counter()
+        fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
+        for align, folder in [f for f in fits if args.align in ("both", f[0])]:
+            tag = f"{folder}-window{window or 0:g}"
+            if cut is not None:
+                _say(f"tracking.twin.reality_bench: the objective along {cut[0]} on the runs in {out / folder}")
+                lines = slice_objective(robots, out / folder, *cut, align=align, window_s=window,
+                                        executor=executor, out=out / f"slice-{tag}-{cut[0]}")  # fmt: skip
+                print("\n".join(lines))
+                continue
+            validations[align] = _fit(
+                args, robots, out, folder, align=align, window=window, tag=tag, executor=executor,
+                refine_budget=refine_budget,
+            )  # fmt: skip
+    return recorded, validations
+
+
+def _fit(
+    args: argparse.Namespace,
+    robots: list[Robot],
+    out: Path,
+    folder: str,
+    *,
+    align: str,
+    window: float | None,
+    tag: str,
+    executor,
+    refine_budget: int,
+) -> Validation:
+    """Fit the runs in ``out / folder`` and write the fitted physics file and the report beside them."""
+    from shared_cpg.files import write_text_atomic
+    from sim.physics.robot_physics import PhysicsFile, save_physics
+
+    _say(f"tracking.twin.reality_bench: fitting the runs in {out / folder} (--align {align})")
+    v = validate(
+        robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
+        bootstrap_budget=args.bootstrap_budget, refine_budget=refine_budget, executor=executor,
+        align=align, window_s=window,
+        store=out / f"evaluations-{tag}.jsonl",
+    )  # fmt: skip
+    c = v.calibration
+    save_physics(
+        PhysicsFile(
+            c.fitted,
+            {n: u for n, u in c.uncertainty.items() if math.isfinite(u)},
+            dict(c.identified),
+        ),
+        out / f"physics-{folder}.json",
+    )
+    settings = (
+        f"budget {args.budget}, refine budget {refine_budget}, {args.bootstrap} bootstrap refits of "
+        f"{args.bootstrap_budget}"
+    )
+    write_text_atomic(out / f"report-{tag}.txt", f"--align {align}, {settings}\n" + "\n".join(report(v)) + "\n")
+    return v
+
+
+def _print_reports(
+    args: argparse.Namespace,
+    robots: list[Robot],
+    validations: dict[str, Validation],
+    *,
+    refine_budget: int,
+    record_s: float,
+    fit_s: float,
+) -> None:
+    """Print what was recorded and fitted in how long, then each fit's report under its title."""
     print(
         f"tracking.twin.reality_bench: {len(robots)} robots x {args.runs} tracked runs of {args.duration:g} s "
-        f"({'simulated, no video' if args.no_video else f'{args.fps:g} fps {args.size} twin videos'}) recorded in {recorded - started:.0f} s; fits (budget {args.budget}, "
-        f"refine budget {refine_budget}, {args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {time.perf_counter() - recorded:.0f} s "
+        f"({'simulated, no video' if args.no_video else f'{args.fps:g} fps {args.size} twin videos'}) recorded in {record_s:.0f} s; fits (budget {args.budget}, "
+        f"refine budget {refine_budget}, {args.bootstrap} bootstrap refits of {args.bootstrap_budget}) in {fit_s:.0f} s "
         f"on {args.workers} worker(s)"
     )
     titles = {
@@ -457,6 +505,38 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n== {titles[align]}: {v.calibration.evaluations} parameter sets simulated")
         for line in report(v):
             print(line)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, size, cut = _parse_args(argv)
+    from shared_cpg.files import write_json_atomic
+
+    manifest = _manifest(args)
+    refine_budget = resolved_refine_budget(args.budget, args.refine_budget)
+    refusal = _out_refusal(args, manifest)
+    if refusal is not None:
+        _say(refusal)
+        return 2
+    robots = [load_robot(robot_file(name)) for name in args.robots]
+    out = args.out or Path(tempfile.mkdtemp(prefix="calibrate-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / MANIFEST, manifest)
+    started = time.perf_counter()
+    try:
+        recorded, validations = _record_and_fit(
+            args, robots, out, size=size, cut=cut, motion=manifest["motion"], refine_budget=refine_budget
+        )
+    finally:
+        if args.out is None:
+            shutil.rmtree(out, ignore_errors=True)
+    if cut is not None:
+        if args.out is not None:
+            print(f"\ntables, plots and evaluations in {out}")
+        return 0
+    _print_reports(
+        args, robots, validations, refine_budget=refine_budget, record_s=recorded - started,
+        fit_s=time.perf_counter() - recorded,
+    )  # fmt: skip
     if args.out is not None:
         print(f"\nruns, evaluations, physics files and reports in {out}")
     return 0

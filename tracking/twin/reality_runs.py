@@ -170,6 +170,57 @@ def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
 LEAD_IN_S = 0.6
 
 
+def _draw_run(
+    rng: np.random.Generator, hidden: PhysicalParameters, variation: float
+) -> tuple[PhysicalParameters, tuple[float, float, float]]:
+    """One run's physics (the hidden one varied) and its start place and heading, drawn in that order."""
+    f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
+    physics = replace(
+        hidden,
+        sliding_friction=hidden.sliding_friction * f,
+        servo_effort_nm=hidden.servo_effort_nm * e,
+        servo_speed_rad_s=hidden.servo_speed_rad_s * s,
+    )
+    start = (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+    return physics, start
+
+
+def _calibrate_twin_floor(path: Path, *, image_size: tuple[int, int], seed: int, fps: float) -> None:
+    """Write ``path``, the floor calibrated from a short still video of the twin's arena."""
+    from tracking.calibration_files import load_layout, save_floor, save_layout
+    from tracking.floor_calibration import calibrate_floor_from_source
+    from tracking.twin import Pose, render_video
+
+    renderer = _renderer(tuple(image_size), seed)
+    with tempfile.TemporaryDirectory(prefix="reality-floor-") as tmp:
+        still = render_video(Path(tmp) / "floor.avi", renderer, [Pose(0.0, 0.0, 0.0, 0.0)] * 12, fps=fps)
+        save_layout(renderer.arena.layout, Path(tmp) / "floor_layout.json")
+        floor = calibrate_floor_from_source(
+            str(still.path), renderer.arena.camera, load_layout(Path(tmp) / "floor_layout.json")
+        )
+    save_floor(floor, path)
+
+
+def _record_tasks(tasks: list[_RunTask], *, executor, say: Callable[[str], None]) -> None:
+    """Record the tasks (in ``executor``'s processes where given), telling each run's fitness and
+    CPU seconds as it finishes and the total at the end."""
+    started = time.perf_counter()
+    results = map(_record_one, tasks) if executor is None else executor.map(_record_one, tasks)
+    total = dict.fromkeys(STAGES, 0.0)
+    for k, (task, (fitness, cpu)) in enumerate(zip(tasks, results, strict=True)):
+        rate = (k + 1) / (time.perf_counter() - started)
+        total = {stage: total[stage] + cpu[stage] for stage in STAGES}
+        where = Path(task.folder or task.synchronized_folder)
+        say(
+            f"reality: {where.parts[-3]} {where.name}: tracked fitness {fitness:.3f} "
+            f"({k + 1}/{len(tasks)} runs, {rate * 60:.1f} runs/min, ETA {(len(tasks) - k - 1) / rate:.0f} s; CPU s "
+            + ", ".join(f"{stage} {cpu[stage]:.1f}" for stage in STAGES)
+            + ")"
+        )
+    if tasks:
+        say("reality: CPU s over the runs recorded: " + ", ".join(f"{st} {total[st]:.0f}" for st in STAGES))
+
+
 def record_runs(
     robots: Sequence[Robot],
     out: Path,
@@ -198,35 +249,16 @@ def record_runs(
     come from ``seed`` and its index alone, so the runs recorded in pieces are those recorded in
     one go. Returns each run's physics."""
     from shared_cpg import robot_to_dict
-    from tracking.calibration_files import save_floor, save_layout
-    from tracking.floor_calibration import calibrate_floor_from_source
-    from tracking.twin import Pose, render_video
 
     say = progress or (lambda line: None)
     rng = np.random.default_rng(seed)
     out.mkdir(parents=True, exist_ok=True)
     if not (out / "floor.json").exists():
-        renderer = _renderer(tuple(image_size), seed)
-        with tempfile.TemporaryDirectory(prefix="reality-floor-") as tmp:
-            still = render_video(Path(tmp) / "floor.avi", renderer, [Pose(0.0, 0.0, 0.0, 0.0)] * 12, fps=fps)
-            save_layout(renderer.arena.layout, Path(tmp) / "floor_layout.json")
-            from tracking.calibration_files import load_layout
-
-            floor = calibrate_floor_from_source(
-                str(still.path), renderer.arena.camera, load_layout(Path(tmp) / "floor_layout.json")
-            )
-        save_floor(floor, out / "floor.json")
+        _calibrate_twin_floor(out / "floor.json", image_size=image_size, seed=seed, fps=fps)
     tasks = []
     for robot in robots:
         for k in range(runs):
-            f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
-            physics = replace(
-                hidden,
-                sliding_friction=hidden.sliding_friction * f,
-                servo_effort_nm=hidden.servo_effort_nm * e,
-                servo_speed_rad_s=hidden.servo_speed_rad_s * s,
-            )
-            start = (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+            physics, start = _draw_run(rng, hidden, variation)
             name = f"{robot.id}/flat/run{k + 1:02d}"
             tasks.append(
                 _RunTask(
@@ -238,21 +270,7 @@ def record_runs(
     todo = [t for t in tasks if not (_finished(t.folder) and _finished(t.synchronized_folder))]
     if len(todo) < len(tasks):
         say(f"reality: {len(tasks) - len(todo)} of {len(tasks)} runs already recorded, {len(todo)} to go")
-    started = time.perf_counter()
-    results = map(_record_one, todo) if executor is None else executor.map(_record_one, todo)
-    total = dict.fromkeys(STAGES, 0.0)
-    for k, (task, (fitness, cpu)) in enumerate(zip(todo, results, strict=True)):
-        rate = (k + 1) / (time.perf_counter() - started)
-        total = {stage: total[stage] + cpu[stage] for stage in STAGES}
-        where = Path(task.folder or task.synchronized_folder)
-        say(
-            f"reality: {where.parts[-3]} {where.name}: tracked fitness {fitness:.3f} "
-            f"({k + 1}/{len(todo)} runs, {rate * 60:.1f} runs/min, ETA {(len(todo) - k - 1) / rate:.0f} s; CPU s "
-            + ", ".join(f"{stage} {cpu[stage]:.1f}" for stage in STAGES)
-            + ")"
-        )
-    if todo:
-        say("reality: CPU s over the runs recorded: " + ", ".join(f"{st} {total[st]:.0f}" for st in STAGES))
+    _record_tasks(todo, executor=executor, say=say)
     return [t.physics for t in tasks]
 
 
@@ -284,14 +302,7 @@ def simulate_runs(
     targets = tuple(tuple(t) for t in targets)
     for robot in robots:
         for k in range(runs):
-            f, e, s = 1.0 + variation * rng.uniform(-1.0, 1.0, size=3)
-            (rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))  # record_runs' start
-            p = replace(
-                hidden,
-                sliding_friction=hidden.sliding_friction * f,
-                servo_effort_nm=hidden.servo_effort_nm * e,
-                servo_speed_rad_s=hidden.servo_speed_rad_s * s,
-            )
+            p, _ = _draw_run(rng, hidden, variation)  # record_runs' draws: its start is not used here
             physics.append(p)
             folder = out / robot.id / "flat" / f"run{k + 1:02d}"
             if _finished(str(folder)):
