@@ -206,8 +206,15 @@ def build_spec(
     for module in body.modules[1:]:
         placed[module.id] = _add_module(spec, body, module, placed, friction, boxes)
 
-    for module in body.hinges:
-        _add_servo(spec, f"hinge_{module.id}", physics.servo)
+    strength = physics.servo_strength
+    for k, module in enumerate(body.hinges):
+        servo = physics.servo
+        if strength:
+            servo = dataclasses.replace(servo, effort_nm=servo.effort_nm * strength[k % len(strength)])
+        _add_servo(spec, f"hinge_{module.id}", servo)
+    if physics.mass_scale != 1.0:
+        for geom in spec.geoms:
+            geom.mass = geom.mass * physics.mass_scale
     _set_contacts(spec, physics)
     if physics.merged_collision_boxes:
         merge_collision_boxes(spec)

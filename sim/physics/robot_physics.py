@@ -7,6 +7,10 @@ This file holds the numbers a lab cannot read off a data sheet, as fitted by
 * ``sliding_friction``: the sliding friction coefficient of every robot-ground contact;
 * ``servo_kp``, ``servo_kd``: the servo's position and velocity gains (N m / rad, N m s / rad);
 * ``servo_effort_nm``: its stall torque; ``servo_speed_rad_s``: its no-load speed;
+* ``module_mass_scale``: every module's mass times this (printed parts, screws, servo horns
+  and cables weigh more than SPEC 1's boxes; weigh the robot and divide by
+  ``sim.physics.model.body_mass_kg``). Fitted only when asked (``sim.calibrate --fit``): it
+  trades off against the servo torque, so a measured value is better;
 * ``control_latency_s``: seconds between reading the pose and the servos acting on the targets
   computed from it (camera, CPU, I2C and servo dead band together), a multiple of
   :data:`LATENCY_STEP_S` (one tick of the protocol's 20 Hz control rate: the simulator delays by
@@ -15,7 +19,7 @@ This file holds the numbers a lab cannot read off a data sheet, as fitted by
 Version 1 files held the latency in control ticks (``control_latency_ticks``); they still read,
 as ticks of the 20 Hz rate every version-1 file was fitted at. Version 2 (written since
 2026-12-24) holds seconds, so the file says a physical constant, not a count of some robot's
-ticks.
+ticks. Version 1 had no mass scale (1.0); version 2 files without it read as 1.0.
 
 Every command that simulates takes it with one option, ``--physics FILE`` (``sim.evaluate``,
 ``sim.evolve``, ``sim.gap``, ``sim.calibrate --start``, ``firmware_pi/run.py --plant sim``).
@@ -64,6 +68,7 @@ class PhysicalParameters:
     servo_effort_nm: float = 0.948
     servo_speed_rad_s: float = 6.34
     control_latency_ticks: int = 0  # in steps of LATENCY_STEP_S (control ticks at 20 Hz)
+    module_mass_scale: float = 1.0
 
     @property
     def control_latency_s(self) -> float:
@@ -79,11 +84,19 @@ RANGES: dict[str, tuple[float, float]] = {
     "servo_effort_nm": (0.1, 5.0),
     "servo_speed_rad_s": (0.5, 30.0),
     "control_latency_ticks": (0, 20),
+    "module_mass_scale": (0.5, 2.0),
 }
 NAMES = tuple(f.name for f in fields(PhysicalParameters))
+#: What ``sim.calibrate`` fits unless told otherwise (the mass scale is measured, or fitted on request).
+FITTED = NAMES[:6]
+#: The continuous parameters domain randomization draws (the mass scale is a measurement: kept).
+RANDOMIZED = ("sliding_friction", "servo_kp", "servo_kd", "servo_effort_nm", "servo_speed_rad_s")
+#: Version-1 files hold these.
+_V1_NAMES = FITTED
 DEFAULT = PhysicalParameters()
 #: The names in the file (version 2): the latency in seconds.
-FILE_NAMES = (*NAMES[:-1], "control_latency_s")
+FILE_NAMES = tuple("control_latency_s" if n == "control_latency_ticks" else n for n in NAMES)
+_OPTIONAL_IN_FILE = ("module_mass_scale",)
 _IN_FILE = dict(zip(NAMES, FILE_NAMES, strict=True))
 _IN_MEMORY = {v: k for k, v in _IN_FILE.items()}
 
@@ -137,9 +150,12 @@ def _latency_ticks(r: FieldReader, value: Any, field: str) -> int:
 
 
 def _parameters(r: FieldReader, value: Any, where: str, names: tuple[str, ...]) -> PhysicalParameters:
-    p = r.obj(value, where, allowed=set(names), required=names)
+    required = tuple(n for n in names if n not in _OPTIONAL_IN_FILE)
+    p = r.obj(value, where, allowed=set(names), required=required)
     values: dict[str, Any] = {}
     for name in names:
+        if name not in p:
+            continue
         field = f"{where}.{name}"
         if name == "control_latency_s":
             values["control_latency_ticks"] = _latency_ticks(r, p[name], field)
@@ -171,7 +187,7 @@ def physics_from_dict(data: Any, *, source: str = "<physics>") -> PhysicsFile:
         )
     if not is_int(top["version"]) or top["version"] not in SUPPORTED_VERSIONS:
         raise r.fail("version", f"expected one of {SUPPORTED_VERSIONS}, got {describe(top['version'])}")
-    names = NAMES if top["version"] == 1 else FILE_NAMES
+    names = _V1_NAMES if top["version"] == 1 else FILE_NAMES
     parameters = _parameters(r, top["parameters"], "parameters", names)
     uncertainty = None
     if "uncertainty" in top:
@@ -227,7 +243,7 @@ def save_physics(physics: PhysicsFile | PhysicalParameters, path: str | Path) ->
 
 def settings_with(parameters: PhysicalParameters, base=None):
     """``base`` (a :class:`sim.physics.model.PhysicsSettings`, default: the defaults) with these
-    parameters: sliding friction, servo model and control latency replaced, the rest kept."""
+    parameters: sliding friction, servo model, control latency and mass scale replaced, the rest kept."""
     from sim.physics.model import PhysicsSettings, ServoModel
 
     base = base or PhysicsSettings()
@@ -237,6 +253,7 @@ def settings_with(parameters: PhysicalParameters, base=None):
         friction=(p.sliding_friction, *base.friction[1:]),
         servo=ServoModel(p.servo_kp, p.servo_kd, p.servo_effort_nm, p.servo_speed_rad_s),
         latency_ticks=p.control_latency_ticks,
+        mass_scale=p.module_mass_scale,
     )
 
 
@@ -244,7 +261,13 @@ def parameters_of(settings) -> PhysicalParameters:
     """The physics-file parameters of a :class:`sim.physics.model.PhysicsSettings`."""
     s = settings.servo
     return PhysicalParameters(
-        float(settings.friction[0]), s.kp, s.kd, s.effort_nm, s.speed_rad_s, int(settings.latency_ticks)
+        float(settings.friction[0]),
+        s.kp,
+        s.kd,
+        s.effort_nm,
+        s.speed_rad_s,
+        int(settings.latency_ticks),
+        float(settings.mass_scale),
     )
 
 
@@ -268,11 +291,11 @@ class Randomization:
 
     def draw(self, around: PhysicalParameters, rng: np.random.Generator) -> PhysicalParameters:
         """One draw; always consumes the same number of random numbers from ``rng``."""
-        u = rng.uniform(-1.0, 1.0, size=len(NAMES) - 1)
+        u = rng.uniform(-1.0, 1.0, size=len(RANDOMIZED))
         k = int(rng.integers(-self.latency_spread, self.latency_spread + 1))
         scale = math.log1p(self.spread)
         values = {}
-        for name, ui in zip(NAMES[:-1], u, strict=True):
+        for name, ui in zip(RANDOMIZED, u, strict=True):
             low, high = RANGES[name]
             values[name] = float(min(max(getattr(around, name) * math.exp(scale * ui), low), high))
         values["control_latency_ticks"] = int(

@@ -97,6 +97,12 @@ class PhysicsSettings:
             collision shape are unchanged (:mod:`sim.physics.collision`).
         exclude_unreachable_pairs: robot body pairs proven never to touch (for every joint
             angle in range) are excluded from collision detection (:mod:`sim.physics.collision`).
+        mass_scale: every module's mass (and so its inertia) times this: real printed modules,
+            screws, horns and cables weigh more than SPEC 1's parts (``physics.json``'s
+            ``module_mass_scale``; 1 = SPEC 1).
+        servo_strength: per hinge (in hinge order, repeating), its stall torque times this: the
+            servo-to-servo spread of a real build, which no fit sees one servo at a time; empty =
+            every servo as ``servo`` says. Realities of the calibration benchmark use it.
     """
 
     timestep_s: float = 0.002
@@ -120,6 +126,8 @@ class PhysicsSettings:
     latency_ticks: int = 0
     merged_collision_boxes: bool = False
     exclude_unreachable_pairs: bool = False
+    mass_scale: float = 1.0
+    servo_strength: tuple[float, ...] = ()
 
     def for_terrain(self, kind: str) -> PhysicsSettings:
         """The settings one evaluation on terrain ``kind`` runs with (``flat_timestep_s``
@@ -156,6 +164,10 @@ class PhysicsSettings:
                 raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
         if isinstance(self.latency_ticks, bool) or not isinstance(self.latency_ticks, int) or self.latency_ticks < 0:
             raise ValueError(f"latency_ticks: expected a whole number of ticks >= 0, got {self.latency_ticks!r}")
+        if not 0.25 <= self.mass_scale <= 4.0:
+            raise ValueError(f"mass_scale: expected a number in [0.25, 4], got {self.mass_scale!r}")
+        if not isinstance(self.servo_strength, tuple) or not all(0.1 <= v <= 10.0 for v in self.servo_strength):
+            raise ValueError(f"servo_strength: expected a tuple of factors in [0.1, 10], got {self.servo_strength!r}")
 
 
 #: The settings of every evaluation before 2026-12-15 (commit 69cbe65; and of every database that does not record

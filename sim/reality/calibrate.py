@@ -84,6 +84,7 @@ import numpy as np
 
 from sim.physics.robot_physics import (
     DEFAULT,
+    FITTED,
     NAMES,
     PhysicalParameters,
 )
@@ -154,7 +155,7 @@ from sim.reality.search import (  # noqa: F401
 def calibrate(
     groups: Sequence[RunGroup],
     *,
-    names: Sequence[str] = NAMES,
+    names: Sequence[str] = FITTED,
     start: PhysicalParameters = DEFAULT,
     budget: int = 240,
     bootstrap: int = 8,

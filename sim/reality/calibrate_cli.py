@@ -10,7 +10,7 @@ from typing import Any
 
 from shared_cpg import RobotFileError, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, seed, workers
-from sim.physics.robot_physics import NAMES, PhysicalParameters, PhysicsFileError, load_physics, save_physics
+from sim.physics.robot_physics import FITTED, NAMES, PhysicalParameters, PhysicsFileError, load_physics, save_physics
 from sim.reality.calibrate import Calibration, calibrate
 from sim.reality.fit_report import physics_file, report_lines
 from sim.reality.gap import TERRAINS, GapInputError
@@ -43,8 +43,9 @@ def _parser() -> OneLineParser:
     parser.add_argument("--start", metavar="FILE", help="physics.json to start from (default: the SPEC 1 values)")
     parser.add_argument(
         "--fit",
-        default=",".join(NAMES),
-        help=f"comma-separated parameters to fit (default: all: {','.join(NAMES)}); the others keep --start's values",
+        default=",".join(FITTED),
+        help=f"comma-separated parameters to fit (default: {','.join(FITTED)}; also module_mass_scale, better "
+        "weighed than fitted); the others keep --start's values",
     )
     parser.add_argument(
         "--budget", type=integer(0, 100000), default=240, help="parameter sets the fit may simulate (default 240)"

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sim.physics.robot_physics import NAMES, PhysicalParameters, PhysicsFile
+from sim.physics.robot_physics import DEFAULT, FITTED, NAMES, PhysicalParameters, PhysicsFile
 from sim.reality.intervals import (
     CONFIDENCE,
     MIN_SENSITIVITY,
@@ -109,6 +109,8 @@ def report_lines(c: Calibration) -> list[str]:
     ]
     for name in NAMES:
         start, value = getattr(c.start, name), getattr(c.fitted, name)
+        if name not in FITTED and name not in c.names and start == getattr(DEFAULT, name):
+            continue  # a parameter fitted only on request, left at its default: not worth a line
         if name not in c.names:
             lines.append(f"{name:<24}{_fmt(start):>10}{_fmt(value):>12}{'(not fitted)':>14}")
             continue

@@ -133,6 +133,7 @@ def as_record(checks: Sequence[HeldOut]) -> list[dict]:
                 "servo_effort_nm": c.parameters.servo_effort_nm,
                 "servo_speed_rad_s": c.parameters.servo_speed_rad_s,
                 "control_latency_s": c.parameters.control_latency_s,
+                "module_mass_scale": c.parameters.module_mass_scale,
             },
         }
         for c in checks

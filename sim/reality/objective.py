@@ -31,6 +31,7 @@ SEARCH: dict[str, tuple[float, float]] = {
     "servo_kd": (0.005, 0.5),
     "servo_effort_nm": (0.2, 3.0),
     "servo_speed_rad_s": (1.5, 20.0),
+    "module_mass_scale": (0.5, 2.0),
 }
 LATENCY = "control_latency_ticks"
 #: Start offsets tried between a tracked run and its simulation (s; see

@@ -271,6 +271,8 @@ _NEUTRAL = {
     "nativeccd": True,
     "merged_collision_boxes": False,
     "exclude_unreachable_pairs": False,
+    "mass_scale": 1.0,
+    "servo_strength": (),
 }
 
 

@@ -131,7 +131,8 @@ def test_another_seed_is_another_reality_and_a_resume_keeps_its_seed(tmp_path, c
     # a benchmark recorded with seed 0 is not resumed with another one (exit 2, one line)
     bench = tmp_path / "bench"
     bench.mkdir()
-    settings = dict(robots=["spider"], runs=1, duration=1.0, fps=15.0, size="1280x720", no_video=True, align="none")
+    settings = dict(robots=["spider"], runs=1, duration=1.0, fps=15.0, size="1280x720", no_video=True, align="none",
+                    reality="model")  # fmt: skip
     manifest = reality_bench._manifest(argparse.Namespace(**settings, seed=0))
     (bench / reality_bench.MANIFEST).write_text(json.dumps(manifest))
     argv = ["--no-video", "--robots", "spider", "--runs", "1", "--duration", "1", "--out", str(bench), "--resume"]
@@ -223,3 +224,36 @@ def test_a_bad_slice_is_one_line_exit_2(tmp_path, capsys, value, message):
     err = capsys.readouterr().err.strip()
     assert message in err and "--slice" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "bench").exists()
+
+
+def test_a_reality_outside_the_model_is_drawn_as_declared_and_checked_on_held_out_robots(tmp_path, capsys):
+    """--reality outside: every robot a build of its own (mass and each servo's torque, from the
+    declared uniforms, its own stream: the runs' draws are those of the model's reality), the
+    manifest records the builds, and the report has the held-out check with its gap cut."""
+    from tracking.twin import reality_bench
+    from tracking.twin.reality_runs import OUTSIDE_MASS_SCALE, OUTSIDE_SERVO_STRENGTH, draw_builds, simulate_runs
+
+    robots = [load_robot(robot_file(n)) for n in ("spider", "gecko", "snake")]
+    builds = draw_builds(robots, 3)
+    assert builds == draw_builds(robots, 3) and builds != draw_builds(robots, 4)
+    for robot in robots:
+        b = builds[robot.id]
+        assert OUTSIDE_MASS_SCALE[0] <= b.mass_scale <= OUTSIDE_MASS_SCALE[1]
+        assert len(b.servo_strength) == len(robot.body.hinges)
+        assert all(OUTSIDE_SERVO_STRENGTH[0] <= v <= OUTSIDE_SERVO_STRENGTH[1] for v in b.servo_strength)
+    model = simulate_runs(robots[:1], tmp_path / "model", runs=2, duration_s=1.0, seed=3)
+    outside = simulate_runs(robots[:1], tmp_path / "outside", runs=2, duration_s=1.0, seed=3, builds=builds)
+    assert model == outside  # the same runs' physics; only the build differs
+    first = (tmp_path / "model" / robots[0].id / "flat" / "run01" / "trajectory.csv").read_text()
+    assert first != (tmp_path / "outside" / robots[0].id / "flat" / "run01" / "trajectory.csv").read_text()
+    out = tmp_path / "bench"
+    argv = ["--no-video", "--reality", "outside", "--robots", "spider", "gecko", "--runs", "2", "--duration", "4",
+            "--budget", "8", "--bootstrap", "0", "--refine-budget", "0", "--workers", "1", "--out", str(out)]  # fmt: skip
+    assert reality_bench.main(argv) == 0
+    printed = capsys.readouterr().out
+    manifest = json.loads((out / reality_bench.MANIFEST).read_text())
+    assert manifest["reality"] == "outside" and set(manifest["builds"]) == {"spider", "gecko"}
+    assert "held-out check (each robot under the physics fitted on the other robots):" in printed
+    assert "fitness gap removed on held-out robots" in printed
+    assert ("no held-out robot made worse" in printed) != ("warning: the physics fitted without them" in printed)
+    assert list(out.glob("evaluations-*-without-spider.jsonl"))  # each fold's evaluations kept: resumable

@@ -39,7 +39,7 @@ from pathlib import Path
 from shared_cpg import Robot, load_robot
 from shared_cpg.cli import OneLineParser, integer, number, output_folder, seed, workers
 from shared_cpg.protocol import PHYSICAL_PROTOCOL
-from sim.physics.robot_physics import NAMES, PhysicalParameters, settings_with
+from sim.physics.robot_physics import FITTED, NAMES, PhysicalParameters, settings_with
 from sim.reality.calibrate import (
     CONFIDENCE,
     WINDOW_S,
@@ -53,11 +53,16 @@ from tracking.twin.reality_runs import (  # noqa: F401  (re-exported: the benchm
     HIDDEN,
     LEAD_IN_S,
     MIN_GAP_CUT,
+    OUTSIDE_MASS_SCALE,
+    OUTSIDE_SERVO_STRENGTH,
     ROBOTS,
     ROOT,
     RUN_VARIATION,
     STAGES,
     TOLERANCES,
+    Build,
+    draw_builds,
+    reality_settings,
     record_runs,
     robot_file,
     simulate_runs,
@@ -79,6 +84,7 @@ class Validation:
     hidden_gap_cut: float | None = None  # what the hidden physics itself would remove
     covered: dict = None  # per identified parameter: the hidden value inside its 95 % interval
     resolved: dict = None  # per identified parameter: its 95 % interval within the tolerance
+    held_out: object = None  # tracking.twin.reality_holdout.HeldOutCheck (--reality outside)
 
 
 def validate(
@@ -86,7 +92,7 @@ def validate(
     runs_dir: Path,
     *,
     hidden: PhysicalParameters = HIDDEN,
-    names: Sequence[str] = NAMES,
+    names: Sequence[str] = FITTED,
     budget: int = 240,
     bootstrap: int = 8,
     bootstrap_budget: int = 60,
@@ -97,10 +103,13 @@ def validate(
     window_s: float | None = WINDOW_S,
     quiet: bool = False,
     store: Path | None = None,
+    builds: dict | None = None,
 ) -> Validation:
     """Calibrate from the tracked runs in ``runs_dir`` and compare with the hidden physics.
     ``store``: the fit's evaluation store (:class:`sim.reality.calibrate.Objective`): a fit interrupted
-    and started again replays what it had simulated."""
+    and started again replays what it had simulated. ``builds`` (a reality outside the model,
+    :func:`tracking.twin.reality_runs.draw_builds`): each robot's build, which the hidden physics
+    alone does not express; the held-out check runs too (:mod:`tracking.twin.reality_holdout`)."""
     from sim.reality.calibrate import ALIGNMENTS, Objective, calibrate, run_groups
     from sim.reality.gap import compare, gap_cut
 
@@ -121,9 +130,11 @@ def validate(
     )
     # what the hidden physics itself scores on the same objective: a fit that stops above it has
     # not found the optimum; one below it fits these runs' scatter
-    hidden_error = Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor, store=store)(
-        [hidden]
-    )[0]
+    hidden_error = (
+        Objective(groups, shifts_s=ALIGNMENTS[align], window_s=window_s, executor=executor, store=store)([hidden])[0]
+        if builds is None
+        else math.nan  # the truth is each robot's build: no parameter set of the fit is it
+    )
     within: dict[str, bool | None] = {}
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
@@ -139,10 +150,19 @@ def validate(
     after = [compare(g.robot, g.terrain, list(g.runs), physics=fitted) for g in groups]
     # the gap left with the true physics: the part of the gap the run-to-run variation makes
     # (the mean of runs that vary is not the run of the mean physics), which no fit can remove
-    truth = [compare(g.robot, g.terrain, list(g.runs), physics=settings_with(hidden)) for g in groups]
+    truth = [compare(g.robot, g.terrain, list(g.runs), physics=reality_settings(hidden, builds, g.robot.id))
+             for g in groups]  # fmt: skip
+    check = None
+    if builds is not None:
+        from tracking.twin.reality_holdout import held_out
+
+        fold_fit = dict(names=names, budget=budget, bootstrap=0, max_latency=max_latency, refine_budget=refine_budget)
+        check = held_out(groups, before, fold_fit, align=align, window_s=window_s, executor=executor,
+                         say=None if quiet else _say, store=store)  # fmt: skip
     return Validation(
-        c, within, before, after, gap_cut(before, after), hidden_error, truth, gap_cut(before, truth), covered, resolved
-    )
+        c, within, before, after, gap_cut(before, after), hidden_error, truth, gap_cut(before, truth), covered, resolved,
+        check,
+    )  # fmt: skip
 
 
 def coverage(c, hidden: PhysicalParameters = HIDDEN) -> tuple[dict[str, bool | None], dict[str, bool | None]]:
@@ -204,7 +224,7 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         f"{f'{100 * CONFIDENCE:.0f} % interval':>16}{'tolerance':>11}  verdict",
     ]
     default = PhysicalParameters()
-    for name in NAMES:
+    for name in (n for n in NAMES if n in FITTED or n in c.names):
         d, h, got = getattr(default, name), getattr(hidden, name), getattr(c.fitted, name)
         if name not in c.names:
             lines.append(f"{name:<24}{d:>9.4g}{h:>9.4g}{'not fitted':>11}")
@@ -247,6 +267,10 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         truth = "n/a" if v.hidden_gap_cut is None else f"{100 * v.hidden_gap_cut:.0f} %"
         gaps = ", ".join(f"{e.robot_id} {e.gap:+.3f}" for e in v.hidden)
         lines.append(f"the hidden physics itself would remove {truth} (its gap: {gaps})")
+    if v.held_out is not None:
+        from tracking.twin.reality_holdout import held_out_lines
+
+        lines += held_out_lines(v.held_out, v.before)
     met, failures = criterion(v)
     lines.append(
         "criterion (docs/physics.md, kp and kd as amended on 23 December 2026): "
@@ -262,8 +286,13 @@ MANIFEST = "reality.json"
 def _manifest(args) -> dict:
     doc = {name: getattr(args, name) for name in RECORDING}
     doc["motion"] = not args.no_video and args.align != "none"
-    doc["hidden"] = {n: getattr(HIDDEN, n) for n in NAMES}
+    doc["hidden"] = {n: getattr(HIDDEN, n) for n in FITTED}
     doc["run_variation"] = RUN_VARIATION
+    if args.reality == "outside":  # recorded only then: older benchmarks' manifests stay as they were
+        robots = [load_robot(robot_file(name)) for name in args.robots]
+        doc["reality"] = "outside"
+        doc["builds"] = {k: {"mass_scale": b.mass_scale, "servo_strength": list(b.servo_strength)}
+                         for k, b in draw_builds(robots, args.seed).items()}  # fmt: skip
     return {"format": "reality-bench", "version": 1, **doc}
 
 
@@ -349,6 +378,14 @@ def _add_reality_options(parser: OneLineParser) -> None:
         help="instead of fitting: the fit's objective on the runs at each value of one parameter, the others at the "
         "hidden values (a diagnostic of how sharply the runs hold it); a table and a plot go to --out",
     )
+    parser.add_argument(
+        "--reality",
+        choices=("model", "outside"),
+        default="model",
+        help="model: every robot's reality is the hidden physics (default); outside: each robot also a build of its "
+        "own (module mass 1.0-1.4 x, each servo's torque 0.8-1.2 x), which one physics file cannot express, and the "
+        "held-out check",
+    )
     parser.add_argument("--quick", action="store_true", help="small: 2 robots, 3 runs of 8 s, small budget")
 
 
@@ -412,13 +449,16 @@ def _record_and_fit(
     window = args.window or None
     with process_pool(args.workers) as pool:
         executor = pool if args.workers > 1 else None
+        builds = draw_builds(robots, args.seed) if args.reality == "outside" else None
         if args.no_video:
-            simulate_runs(robots, out / "simulated", runs=args.runs, duration_s=args.duration, seed=args.seed)
+            simulate_runs(
+                robots, out / "simulated", runs=args.runs, duration_s=args.duration, seed=args.seed, builds=builds
+            )
         else:
             record_runs(
                 robots, out / "runs", runs=args.runs, duration_s=args.duration, fps=args.fps, executor=executor,
                 image_size=size, synchronized=out / "synchronized", motion=motion, progress=_say,
-                seed=args.seed,
+                seed=args.seed, builds=builds,
             )  # fmt: skip
         recorded = time.perf_counter()
         fits = [("none", "simulated")] if args.no_video else [("none", "synchronized"), ("motion", "runs")]
@@ -432,7 +472,7 @@ def _record_and_fit(
                 continue
             validations[align] = _fit(
                 args, robots, out, folder, align=align, window=window, tag=tag, executor=executor,
-                refine_budget=refine_budget,
+                refine_budget=refine_budget, builds=builds,
             )  # fmt: skip
     return recorded, validations
 
@@ -448,6 +488,7 @@ def _fit(
     tag: str,
     executor,
     refine_budget: int,
+    builds: dict | None = None,
 ) -> Validation:
     """Fit the runs in ``out / folder`` and write the fitted physics file and the report beside them."""
     from shared_cpg.files import write_text_atomic
@@ -458,7 +499,7 @@ def _fit(
         robots, out / folder, budget=args.budget, bootstrap=args.bootstrap,
         bootstrap_budget=args.bootstrap_budget, refine_budget=refine_budget, executor=executor,
         align=align, window_s=window,
-        store=out / f"evaluations-{tag}.jsonl",
+        store=out / f"evaluations-{tag}.jsonl", builds=builds,
     )  # fmt: skip
     c = v.calibration
     save_physics(

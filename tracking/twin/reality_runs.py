@@ -52,6 +52,47 @@ MIN_GAP_CUT = 0.70
 ROBOTS = ("spider", "gecko", "snake")
 
 
+@dataclass(frozen=True)
+class Build:
+    """How one robot's real build differs from the model, beyond what one physics file for all
+    robots can say: its modules' mass (:attr:`PhysicsSettings.mass_scale`) and each servo's
+    stall torque (:attr:`PhysicsSettings.servo_strength`, in hinge order). The default is the
+    model's own build."""
+
+    mass_scale: float = 1.0
+    servo_strength: tuple[float, ...] = ()
+
+    def settings(self, physics: PhysicalParameters):
+        """The simulator settings of a run of this build under ``physics``."""
+        return replace(settings_with(physics), mass_scale=self.mass_scale, servo_strength=self.servo_strength)
+
+
+#: The declared distribution of realities outside the model (``reality_bench --reality
+#: outside``), one build per robot, independent uniforms: the modules weigh 1.0-1.4 times SPEC
+#: 1's (printed parts, screws, horns and cables; a robot's own figure, so one shared file cannot
+#: hold all robots'), and each servo's stall torque is 0.8-1.2 times the reality's (servo-to-servo
+#: spread: data sheets give +-10-20 %). Declared 2026-12-24, before any benchmark ran with it.
+OUTSIDE_MASS_SCALE = (1.0, 1.4)
+OUTSIDE_SERVO_STRENGTH = (0.8, 1.2)
+
+
+def reality_settings(hidden: PhysicalParameters, builds: dict[str, Build] | None, robot_id: str):
+    """The simulator settings of the reality itself for one robot (its build, where it has one)."""
+    return (builds or {}).get(robot_id, Build()).settings(hidden)
+
+
+def draw_builds(robots: Sequence[Robot], seed: int) -> dict[str, Build]:
+    """Each robot's build, drawn from the declared distribution with a stream of its own (the
+    runs' draws, from ``seed`` alone, stay those of the model's reality)."""
+    rng = np.random.default_rng([seed, 0xB11D])
+    builds = {}
+    for robot in robots:
+        mass = float(rng.uniform(*OUTSIDE_MASS_SCALE))
+        strength = tuple(float(v) for v in rng.uniform(*OUTSIDE_SERVO_STRENGTH, size=len(robot.body.hinges)))
+        builds[robot.id] = Build(round(mass, 6), tuple(round(v, 6) for v in strength))
+    return builds
+
+
 def robot_file(name: str) -> Path:
     return ROOT / "examples" / f"{name}.robot.json"
 
@@ -70,6 +111,7 @@ class _RunTask:
     seed: int
     floor_path: str
     synchronized_folder: str | None = None  # tracked from the controller's first tick
+    build: Build = Build()
 
 
 _RENDERERS: dict = {}
@@ -115,7 +157,11 @@ def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
     renderer = _renderer(task.image_size, task.seed)
     renderer.rng = np.random.default_rng([task.seed, task.index])  # fresh sensor noise per run
     local = simulated_poses(
-        robot, duration_s=task.duration_s + 1.0, fps=task.fps, targets=task.targets, physics=settings_with(task.physics)
+        robot,
+        duration_s=task.duration_s + 1.0,
+        fps=task.fps,
+        targets=task.targets,
+        physics=task.build.settings(task.physics),
     )
     poses = place_on_floor(local, start=Pose(0.0, *task.start))
     lead_in = round(LEAD_IN_S * task.fps)
@@ -237,6 +283,7 @@ def record_runs(
     synchronized: Path | None = None,
     motion: bool = True,
     progress: Callable[[str], None] | None = None,
+    builds: dict[str, Build] | None = None,
 ) -> list[PhysicalParameters]:
     """Film and track ``runs`` runs of every robot in the hidden reality; writes ``out/floor.json``
     (the floor calibrated from the twin's video) and, unless ``motion=False``,
@@ -247,7 +294,7 @@ def record_runs(
     Resumable: a run whose folders are finished (their ``fitness.json`` exists) is not recorded
     again, and an existing ``floor.json`` is kept; every run's physics, start and sensor noise
     come from ``seed`` and its index alone, so the runs recorded in pieces are those recorded in
-    one go. Returns each run's physics."""
+    one go. ``builds``: each robot's :class:`Build` (default: the model's). Returns each run's physics."""
     from shared_cpg import robot_to_dict
 
     say = progress or (lambda line: None)
@@ -264,7 +311,7 @@ def record_runs(
                 _RunTask(
                     robot_to_dict(robot), len(tasks), physics, start, str(out / name) if motion else None,
                     duration_s, tuple(tuple(t) for t in targets), fps, tuple(image_size), seed, str(out / "floor.json"),
-                    None if synchronized is None else str(synchronized / name),
+                    None if synchronized is None else str(synchronized / name), (builds or {}).get(robot.id, Build()),
                 )
             )  # fmt: skip
     todo = [t for t in tasks if not (_finished(t.folder) and _finished(t.synchronized_folder))]
@@ -284,6 +331,7 @@ def simulate_runs(
     targets: Sequence[tuple[float, float]] = PHYSICAL_TARGETS,
     variation: float = RUN_VARIATION,
     seed: int = 0,
+    builds: dict[str, Build] | None = None,
 ) -> list[PhysicalParameters]:
     """The runs of :func:`record_runs` (the same physics per run, drawn from the same seed)
     written straight from the simulation, without video or tracker: ``out/<robot id>/flat/runNN/``
@@ -308,7 +356,11 @@ def simulate_runs(
             if _finished(str(folder)):
                 continue
             path = np.asarray(
-                evaluate(robot, protocol=Protocol(duration_s, targets), physics=settings_with(p)).trajectory
+                evaluate(
+                    robot,
+                    protocol=Protocol(duration_s, targets),
+                    physics=(builds or {}).get(robot.id, Build()).settings(p),
+                ).trajectory
             )
             lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
             lines += [f"{t:.1f},{x},{y},0,{x},{y},0,0" for t, x, y in path[:, :3]]
