@@ -152,6 +152,8 @@ from sim.reality.search import (  # noqa: F401
 )
 
 
+# Its keyword arguments are sim.calibrate's options one for one (the stages resolve them into
+# _Stages at once); the body is about 60 lines.
 def calibrate(
     groups: Sequence[RunGroup],
     *,

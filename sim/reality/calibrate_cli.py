@@ -50,27 +50,7 @@ def _parser() -> OneLineParser:
     parser.add_argument(
         "--budget", type=integer(0, 100000), default=240, help="parameter sets the fit may simulate (default 240)"
     )
-    parser.add_argument(
-        "--latency-budget",
-        type=integer(0, 100000),
-        help=f"parameter sets of the latency profile per tick: the continuous parameters fitted again at every "
-        f"other tick (default {LATENCY_PROFILE_SHARE:g} x --budget; 0: none)",
-    )
-    parser.add_argument(
-        "--refine-budget",
-        type=integer(0, 100000),
-        help=f"parameter sets of the refinement: CMA-ES again from the best point, in rounds of {REFINE_ROUND}, "
-        f"until a round gains less than {100 * STALL_IMPROVEMENT:g} %% (default {REFINE_SHARE:g} x --budget; 0: none)",
-    )
-    parser.add_argument(
-        "--bootstrap", type=integer(0, 100000), default=8, help="bootstrap refits over resampled runs (default 8)"
-    )
-    parser.add_argument(
-        "--bootstrap-budget",
-        type=integer(0, 100000),
-        default=60,
-        help="parameter sets per bootstrap refit (default 60)",
-    )
+    _add_budget_options(parser)
     parser.add_argument(
         "--align",
         choices=tuple(ALIGNMENTS),
@@ -104,6 +84,31 @@ def _parser() -> OneLineParser:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
+
+
+def _add_budget_options(parser: OneLineParser) -> None:
+    """The stages' budgets beside ``--budget``: the latency profile, the refinement, the bootstrap."""
+    parser.add_argument(
+        "--latency-budget",
+        type=integer(0, 100000),
+        help=f"parameter sets of the latency profile per tick: the continuous parameters fitted again at every "
+        f"other tick (default {LATENCY_PROFILE_SHARE:g} x --budget; 0: none)",
+    )
+    parser.add_argument(
+        "--refine-budget",
+        type=integer(0, 100000),
+        help=f"parameter sets of the refinement: CMA-ES again from the best point, in rounds of {REFINE_ROUND}, "
+        f"until a round gains less than {100 * STALL_IMPROVEMENT:g} %% (default {REFINE_SHARE:g} x --budget; 0: none)",
+    )
+    parser.add_argument(
+        "--bootstrap", type=integer(0, 100000), default=8, help="bootstrap refits over resampled runs (default 8)"
+    )
+    parser.add_argument(
+        "--bootstrap-budget",
+        type=integer(0, 100000),
+        default=60,
+        help="parameter sets per bootstrap refit (default 60)",
+    )
 
 
 def _inputs(args) -> tuple[tuple[str, ...], PhysicalParameters, list[RunGroup]]:

@@ -146,15 +146,7 @@ def probe(
     if not continuous:
         return out
     n = len(continuous)
-    hessian = np.zeros((n, n))
-    for i, a in enumerate(continuous):
-        hessian[i, i] = (up[a][1] + up[a][2] - 2 * f0) / x**2
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    both = [
-        replace(up[continuous[i]][0], **{continuous[j]: getattr(up[continuous[j]][0], continuous[j])}) for i, j in pairs
-    ]
-    for (i, j), f in zip(pairs, objective(both), strict=True):
-        hessian[i, j] = hessian[j, i] = (f - up[continuous[i]][1] - up[continuous[j]][1] + f0) / x**2
+    hessian = _hessian(objective, continuous, up, f0, x)
     # the gradient's covariance over runs, combined as the objective combines errors, per robot
     groups = len(e0)
     if any(len(e) < 2 for e in e0):
@@ -191,6 +183,22 @@ def probe(
         sigma = math.inf if free else math.expm1(math.sqrt(variance))
         out[a] = replace(out[a], curvature_sigma=sigma, curvature_dof=_welch_dof(terms, counts))
     return out
+
+
+def _hessian(objective: Objective, continuous: list[str], up: dict, f0: float, x: float) -> np.ndarray:
+    """The objective's Hessian in log scale from the probes' moves (``up[name]``: the move up,
+    the objective there and at the move down) and one simulation per pair, both moved up."""
+    n = len(continuous)
+    hessian = np.zeros((n, n))
+    for i, a in enumerate(continuous):
+        hessian[i, i] = (up[a][1] + up[a][2] - 2 * f0) / x**2
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    both = [
+        replace(up[continuous[i]][0], **{continuous[j]: getattr(up[continuous[j]][0], continuous[j])}) for i, j in pairs
+    ]
+    for (i, j), f in zip(pairs, objective(both), strict=True):
+        hessian[i, j] = hessian[j, i] = (f - up[continuous[i]][1] - up[continuous[j]][1] + f0) / x**2
+    return hessian
 
 
 def sensitivity(objective: Objective, best: PhysicalParameters, names: Sequence[str], *, max_latency: int) -> dict:
