@@ -4,7 +4,7 @@ reference measured in the same run, so the ratios hold on any machine.
 
 Speed (default): for a 10-module robot on flat and rugged ground, 60 s simulated,
 
-* the default physics against the settings before issue 13 (``sim.physics.model.LEGACY_PHYSICS``),
+* the default physics against the legacy settings (``sim.physics.model.LEGACY_PHYSICS``),
   CPU seconds per evaluation and their ratio, timed alternately in the same run, and the
   projected core-hours of one paper-scale run in each environment from those CPU seconds
   (``--physics-only`` prints only this);
@@ -179,7 +179,7 @@ def _evaluation_row(robot: Robot, terrain: Terrain, repeats: int) -> str:
 
 def _physics_table(robot: Robot, terrains: Sequence[str], repeats: int) -> None:
     print(
-        f"the default against the settings before issue 13 ({_short(LEGACY_PHYSICS)}) and the stage-1 default, "
+        f"the default against the legacy settings ({_short(LEGACY_PHYSICS)}) and the stage-1 default, "
         "same robot, same run, timed alternately"
     )
     print(
@@ -542,7 +542,7 @@ def _build_parser() -> OneLineParser:
     parser.add_argument(
         "--physics-only",
         action="store_true",
-        help="speed: only the default physics against the settings before issue 13",
+        help="speed: only the default physics against the legacy settings",
     )
     parser.add_argument(
         "--first-rows", type=integer(1, 1000), metavar="N",

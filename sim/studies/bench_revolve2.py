@@ -12,7 +12,7 @@ heightmap geometry with the same samples, size and height). Brains are random CP
 same number of brains, drawn from the same seeds, in each tool; gaits differ, since the tools'
 modules differ). Revolve2 runs with its standard batch parameters (``make_standard_batch_parameters``:
 1 ms steps, 20 Hz control) as a new user gets them; this toolkit with its default physics and with
-the settings before issue 13 (``sim.physics.model.LEGACY_PHYSICS``: implicitfast at 1 ms on both terrains).
+the legacy settings (``sim.physics.model.LEGACY_PHYSICS``: implicitfast at 1 ms on both terrains).
 CPU seconds (the process and its children) per evaluation, the median over the brains, timed one
 evaluation after another in one run, and the ratios of Revolve2's to ours.
 
@@ -168,14 +168,14 @@ def _compare(parser: OneLineParser, args) -> int:
     if not python.exists():
         parser.error(f"--revolve2-python: {python}: no such interpreter (run with --setup to create it)")
     seeds = range(args.brains)
-    settings = (("default", PhysicsSettings()), ("before issue 13", LEGACY_PHYSICS))
+    settings = (("default", PhysicsSettings()), ("legacy", LEGACY_PHYSICS))
     print(
         f"CPU s per 60 s evaluation (model building included), median of {args.brains} random brains; "
         f"this machine: {os.cpu_count()} cores"
     )
     print(
-        "| body | terrain | Revolve2 1.2.4 | ours, default | ours, before issue 13 | "
-        "ratio (Revolve2 / default) | ratio (Revolve2 / before issue 13) |"
+        "| body | terrain | Revolve2 1.2.4 | ours, default | ours, legacy | "
+        "ratio (Revolve2 / default) | ratio (Revolve2 / legacy) |"
     )
     print("|---|---|---|---|---|---|---|")
     for body_name in args.body or BODIES:
@@ -187,8 +187,8 @@ def _compare(parser: OneLineParser, args) -> int:
             }
             print(
                 f"| {body_name} | {terrain_name} | {theirs:.3f} | {mine['default']:.3f} | "
-                f"{mine['before issue 13']:.3f} | {theirs / mine['default']:.2f}x | "
-                f"{theirs / mine['before issue 13']:.2f}x |",
+                f"{mine['legacy']:.3f} | {theirs / mine['default']:.2f}x | "
+                f"{theirs / mine['legacy']:.2f}x |",
                 flush=True,
             )
     return 0

@@ -240,7 +240,7 @@ def test_physics_settings_reach_the_compiled_model():
     body = vector_robot("spider").body
     default = build_model(body, terrain=FLAT)
     assert default.opt.solver == mujoco.mjtSolver.mjSOL_NEWTON and default.opt.tolerance == 1e-8
-    assert default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND  # off since issue 13
+    assert default.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND  # off by default since the fidelity study
     legacy = build_model(body, terrain=FLAT, physics=LEGACY_PHYSICS)
     assert not legacy.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
     settings = PhysicsSettings(solver="cg", tolerance=1e-6, cone="elliptic", condim=6, islands=False)
