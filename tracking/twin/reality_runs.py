@@ -112,6 +112,8 @@ class _RunTask:
     floor_path: str
     synchronized_folder: str | None = None  # tracked from the controller's first tick
     build: Build = Build()
+    terrain: str = "flat"
+    terrain_seed: int = 0
 
 
 _RENDERERS: dict = {}
@@ -140,8 +142,9 @@ def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
     """Simulate, film and track one run of the reality; returns its tracked fitness (the first
     wanted folder's) and the CPU seconds of each of :data:`STAGES`."""
     from shared_cpg import robot_from_dict, robot_sha256
+    from sim.physics.terrain import Terrain
     from tracking.calibration_files import load_floor
-    from tracking.track import TrackSettings, track_source, write_outputs
+    from tracking.track import TrackingError, TrackSettings, track_source, write_outputs
     from tracking.twin import Pose, place_on_floor, simulated_poses, video_writer
 
     cpu = dict.fromkeys(STAGES, 0.0)
@@ -162,6 +165,7 @@ def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
         fps=task.fps,
         targets=task.targets,
         physics=task.build.settings(task.physics),
+        terrain=Terrain(task.terrain, task.terrain_seed),
     )
     poses = place_on_floor(local, start=Pose(0.0, *task.start))
     lead_in = round(LEAD_IN_S * task.fps)
@@ -170,7 +174,7 @@ def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
     provenance = {
         "robot_id": robot.id,
         "robot_sha256": robot_sha256(robot),
-        "terrain": "flat",
+        "terrain": task.terrain,
         "source": "tracking.twin.reality_bench reality (tracking.twin video)",
         "camera": "twin",
         "floor": Path(task.floor_path).name,
@@ -203,9 +207,17 @@ def _record_one(task: _RunTask) -> tuple[float, dict[str, float]]:
         lap("encode")
         for kind, folder in wanted:
             start = "motion" if kind == "motion" else "now"
-            run = track_source(str(paths[kind]), renderer.arena.camera, floor, replace(settings, start=start))
-            lap("track")
             extra = {} if kind == "motion" else {"start_signal": "controller start (synchronised)"}
+            try:
+                run = track_source(str(paths[kind]), renderer.arena.camera, floor, replace(settings, start=start))
+            except TrackingError:
+                if start != "motion":
+                    raise
+                # a robot that never moves has no motion start: its run is scored from the first
+                # detection, as a lab would score a robot that stood still (said in the files)
+                run = track_source(str(paths[kind]), renderer.arena.camera, floor, replace(settings, start="now"))
+                extra = {"start_signal": "first detection: the robot never moved 10 mm"}
+            lap("track")
             write_outputs(run, folder, provenance={**provenance, **extra}, media=False)
             lap("write")
             fitness = run.fitness if math.isnan(fitness) else fitness
@@ -284,6 +296,8 @@ def record_runs(
     motion: bool = True,
     progress: Callable[[str], None] | None = None,
     builds: dict[str, Build] | None = None,
+    terrain: str = "flat",
+    terrain_seed: int = 0,
 ) -> list[PhysicalParameters]:
     """Film and track ``runs`` runs of every robot in the hidden reality; writes ``out/floor.json``
     (the floor calibrated from the twin's video) and, unless ``motion=False``,
@@ -294,7 +308,9 @@ def record_runs(
     Resumable: a run whose folders are finished (their ``fitness.json`` exists) is not recorded
     again, and an existing ``floor.json`` is kept; every run's physics, start and sensor noise
     come from ``seed`` and its index alone, so the runs recorded in pieces are those recorded in
-    one go. ``builds``: each robot's :class:`Build` (default: the model's). Returns each run's physics."""
+    one go. ``builds``: each robot's :class:`Build` (default: the model's). ``terrain`` and
+    ``terrain_seed``: the floor the reality's runs are simulated on (the twin films it flat; a
+    rugged floor's heights move the tag by up to the field's height). Returns each run's physics."""
     from shared_cpg import robot_to_dict
 
     say = progress or (lambda line: None)
@@ -306,12 +322,13 @@ def record_runs(
     for robot in robots:
         for k in range(runs):
             physics, start = _draw_run(rng, hidden, variation)
-            name = f"{robot.id}/flat/run{k + 1:02d}"
+            name = f"{robot.id}/{terrain}/run{k + 1:02d}"
             tasks.append(
                 _RunTask(
                     robot_to_dict(robot), len(tasks), physics, start, str(out / name) if motion else None,
                     duration_s, tuple(tuple(t) for t in targets), fps, tuple(image_size), seed, str(out / "floor.json"),
                     None if synchronized is None else str(synchronized / name), (builds or {}).get(robot.id, Build()),
+                    terrain, terrain_seed,
                 )
             )  # fmt: skip
     todo = [t for t in tasks if not (_finished(t.folder) and _finished(t.synchronized_folder))]

@@ -1,0 +1,63 @@
+"""The payoff protocol's pieces: which cells give the best robots, each robot's build, the losses
+and the declared verdicts. (The whole protocol, in small: ``python -m tracking.twin.payoff
+--try-small``, a few minutes; not in the suite.)"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from shared_cpg import load_robot
+from tracking.twin import payoff
+from tracking.twin.reality_runs import OUTSIDE_MASS_SCALE, robot_file
+
+
+def _cell(root, name, bests):
+    folder = root / name
+    folder.mkdir(parents=True)
+    lines = ["generation,terrain,mean_fitness,best_fitness"]
+    lines += [f"{g},flat,0.1,{b}" for g, b in enumerate(bests)]
+    (folder / "generations.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_the_best_cell_per_system_and_start_terrain_is_chosen_by_its_final_best(tmp_path):
+    _cell(tmp_path, "flat_0-lamarckian-00", [0.1, 0.5, 0.4])  # final 0.4 (not its peak 0.5)
+    _cell(tmp_path, "flat_5-lamarckian-03", [0.1, 0.2, 0.45])
+    _cell(tmp_path, "rugged_2-lamarckian-01", [0.3, 0.3, 0.3])
+    _cell(tmp_path, "flat_2-darwinian-02", [0.2, 0.2, 0.25])
+    best = payoff.best_cells(tmp_path)
+    assert best == {
+        ("lamarckian", "flat"): ("flat_5", 3, 0.45),
+        ("lamarckian", "rugged"): ("rugged_2", 1, 0.3),
+        ("darwinian", "flat"): ("flat_2", 2, 0.25),
+    }
+
+
+def test_a_robot_keeps_its_build_and_another_robot_gets_another():
+    spider, gecko = (load_robot(robot_file(n)) for n in ("spider", "gecko"))
+    assert payoff.build_of(spider) == payoff.build_of(load_robot(robot_file("spider")))
+    assert payoff.build_of(spider) != payoff.build_of(gecko)
+    for robot in (spider, gecko):
+        b = payoff.build_of(robot)
+        assert OUTSIDE_MASS_SCALE[0] <= b.mass_scale <= OUTSIDE_MASS_SCALE[1]
+        assert len(b.servo_strength) == len(robot.body.hinges)
+
+
+def test_losses_and_verdicts_as_declared():
+    rows = [
+        {"system": "lamarckian", "sim_fitness": 0.5, "real_mean": 0.3},
+        {"system": "lamarckian", "sim_fitness": 0.3, "real_mean": 0.22},
+        {"system": "darwinian", "sim_fitness": 0.4, "real_mean": 0.2},
+    ]
+    assert payoff.losses(rows) == pytest.approx({"lamarckian": 0.35, "darwinian": 0.5})
+    b = [{"env": "flat_0", "arm": arm, "real_mean": v, "gap": 0.0}
+         for arm, values in (("default", [0.1, 0.12, 0.11]), ("calibrated", [0.3, 0.31, 0.29]),
+                             ("randomized", [0.0, 0.25, 0.1]))
+         for v in values]  # fmt: skip
+    verdicts = {c["arm"]: c for c in payoff.compare_arms(b, "real_mean")}
+    assert verdicts["calibrated"]["verdict"] == "pays off" and verdicts["calibrated"]["interval"][0] > 0
+    assert verdicts["calibrated"]["difference"] == pytest.approx(0.19)
+    assert verdicts["randomized"]["verdict"] == "inconclusive"
+    assert payoff._verdict("abs_gap", -0.2, -0.1) == "pays off" and payoff._verdict("real_mean", -0.2, -0.1) == "harms"
+    assert math.isfinite(verdicts["calibrated"]["hedges_g"]) and verdicts["calibrated"]["hedges_g"] > 5
