@@ -199,7 +199,7 @@ def _holdout(args, groups, names, start, executor) -> list:
             held, seed=args.seed, executor=executor, shifts_s=ALIGNMENTS[args.align], window_s=args.window or None
         )
 
-    return leave_one_robot_out(groups, fit, start=start, objective=objective)
+    return leave_one_robot_out(groups, fit, start=start, objective=objective, terrain_seed=args.seed)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -80,7 +80,18 @@ def test_a_robot_the_fit_on_the_others_makes_worse_is_named(mismatched):
     assert all(c.worse and c.change > 0 for c in checks), checks
     warning = worse_warning(checks)
     assert warning.startswith("the physics fitted without them makes 2 held-out robot(s) worse: ")
-    assert f"{spider} ({1000 * by_robot[spider].error_start_m:.1f} -> " in warning
+    assert f"{spider} (trajectory error {1000 * by_robot[spider].error_start_m:.1f} -> " in warning
+    assert f"|fitness gap| {by_robot[spider].gap_start:.3f} -> {by_robot[spider].gap_fitted:.3f}" in warning
+
+
+def test_a_robot_whose_path_improves_but_whose_score_moves_away_is_worse():
+    """The spider of the first reality outside the model: its held-out trajectory error fell by
+    39 % while its fitness gap grew from 0.015 to 0.067 in size; that is a robot made worse."""
+    from sim.reality.holdout import HeldOut
+
+    spider = HeldOut("spider", ("gecko", "snake"), DEFAULT, 0.0115, 0.0070, 0.015, 0.067)
+    assert spider.worse and spider.change < 0
+    assert not HeldOut("gecko", ("spider",), DEFAULT, 0.0142, 0.0059, 0.191, 0.044).worse
 
 
 def test_cli_holdout_reports_warns_and_can_keep_the_start(mismatched, tmp_path, capsys):
