@@ -130,7 +130,7 @@ def test_every_out_option_is_typed():
         if "--out" in action.option_strings and action.type in (None, str, Path)
     ]
     # these write one file and decide on it themselves (exists: refused, or --overwrite), exit 2
-    assert sorted(untyped) == ["sim.reality.calibrate", "tracking.robot_tag"], untyped
+    assert sorted(untyped) == ["sim.reality.calibrate_cli", "tracking.robot_tag"], untyped
 
 
 def test_an_existing_file_as_the_trackers_out_is_exit_2(tmp_path):
