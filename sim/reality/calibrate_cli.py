@@ -177,8 +177,13 @@ def _fit(args, groups, names, start, executor, *, quiet: bool) -> Calibration:
 
 
 def _holdout(args, groups, names, start, executor) -> list:
-    """The leave-one-robot-out check (:mod:`sim.reality.holdout`) with the same settings."""
+    """The leave-one-robot-out check (:mod:`sim.reality.holdout`) with the same settings, less the
+    bootstrap (a fold's uncertainty is not used: only where its fit lands)."""
+    from argparse import Namespace
+
     from sim.reality.holdout import leave_one_robot_out, robots_of
+
+    fold_args = Namespace(**{**vars(args), "bootstrap": 0})
 
     total = len(robots_of(groups))
     done: list[str] = []
@@ -192,7 +197,7 @@ def _holdout(args, groups, names, start, executor) -> list:
                 file=sys.stderr,
                 flush=True,
             )
-        return _fit(args, rest, names, start, executor, quiet=args.quiet).fitted
+        return _fit(fold_args, rest, names, start, executor, quiet=args.quiet).fitted
 
     def objective(held) -> Objective:
         return Objective(
