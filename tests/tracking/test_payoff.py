@@ -4,6 +4,7 @@ and the declared verdicts. (The whole protocol, in small: ``python -m tracking.t
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -61,3 +62,23 @@ def test_losses_and_verdicts_as_declared():
     assert verdicts["randomized"]["verdict"] == "inconclusive"
     assert payoff._verdict("abs_gap", -0.2, -0.1) == "pays off" and payoff._verdict("real_mean", -0.2, -0.1) == "harms"
     assert math.isfinite(verdicts["calibrated"]["hedges_g"]) and verdicts["calibrated"]["hedges_g"] > 5
+
+
+def test_part_a_keeps_the_cell_it_chose_while_the_study_grows(tmp_path):
+    """The study's cells keep coming: a resumed part A keeps its first choice (cell.json), and a
+    folder made before cell.json was kept names its cell in its evolve/done.json."""
+    cells = tmp_path / "cells"
+    _cell(cells, "flat_0-lamarckian-00", [0.1, 0.4])
+    folder = tmp_path / "A" / "lamarckian-best-flat"
+    first = payoff._chosen_cell(folder, payoff.best_cells(cells)[("lamarckian", "flat")], cells, "lamarckian")
+    assert first == ("flat_0", 0, 0.4)
+    _cell(cells, "flat_5-lamarckian-01", [0.1, 0.9])  # a better cell arrives later
+    again = payoff._chosen_cell(folder, payoff.best_cells(cells)[("lamarckian", "flat")], cells, "lamarckian")
+    assert again == first
+    older = tmp_path / "A" / "darwinian-best-flat"
+    (older / "evolve").mkdir(parents=True)
+    _cell(cells, "flat_2-darwinian-03", [0.2, 0.3])
+    command = ["-m", "sim.evolve", "--env", "flat_2", "--system", "darwinian", "--first-run", "3"]
+    (older / "evolve" / "done.json").write_text(json.dumps({"command": command}))
+    _cell(cells, "flat_0-darwinian-04", [0.5, 0.6])
+    assert payoff._chosen_cell(older, ("flat_0", 4, 0.6), cells, "darwinian") == ("flat_2", 3, 0.3)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
 import math
 import subprocess
 import sys
@@ -131,9 +132,7 @@ def best_cells(cells_dir: Path) -> dict[tuple[str, str], tuple[str, int, float]]
     best: dict[tuple[str, str], tuple[str, int, float]] = {}
     for cell in sorted(p for p in cells_dir.iterdir() if p.is_dir()):
         env, system, run = cell.name.rsplit("-", 2)
-        with open(cell / "generations.csv", newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-        final = float(max(rows, key=lambda r: int(r["generation"]))["best_fitness"])
+        final = _final_best(cell)
         key = (system, env.split("_")[0])
         if key not in best or final > best[key][2]:
             best[key] = (env, int(run), final)
@@ -143,9 +142,11 @@ def best_cells(cells_dir: Path) -> dict[tuple[str, str], tuple[str, int, float]]
 def part_a(out: Path, cells_dir: Path, executor, w: int, sizes: Sizes) -> list[dict]:
     """The paper's validation: each best robot on both terrains in the reality."""
     rows = []
-    for (system, start), (env, k, final) in sorted(best_cells(cells_dir).items()):
+    chosen = best_cells(cells_dir)
+    for system, start in sorted(chosen):
         label = f"{system}-best-{start}"
         folder = out / "A" / label
+        env, k, final = _chosen_cell(folder, chosen[(system, start)], cells_dir, system)
         _say(f"tracking.twin.payoff: A: {label} is {env} run {k} (final best {final:.3f}); evolving it again")
         _evolve(folder / "evolve", env, system, seed=STUDY_SEED, first=k, runs=1, extra=[], w=w, preset=sizes.preset)
         robot = _exported(folder / "evolve", env, system, k)
@@ -157,6 +158,30 @@ def part_a(out: Path, cells_dir: Path, executor, w: int, sizes: Sizes) -> list[d
                          "terrain": terrain, "sim_fitness": entry.sim_fitness, "real_mean": entry.real_mean,
                          "real": [r.fitness for r in entry.runs]})  # fmt: skip
     return rows
+
+
+def _chosen_cell(folder: Path, best: tuple[str, int, float], cells_dir: Path, system: str) -> tuple[str, int, float]:
+    """The cell part A chose for this robot when it first ran (kept in ``cell.json``, so a resume
+    keeps it while the study's cells grow); ``best`` on the first run. A folder from before
+    ``cell.json`` was kept names its cell in the command of its ``evolve/done.json``."""
+    kept = folder / "cell.json"
+    if kept.exists():
+        doc = json.loads(kept.read_text(encoding="utf-8"))
+        return doc["env"], doc["run"], doc["cell_best"]
+    done = folder / "evolve" / "done.json"
+    if done.exists():
+        command = json.loads(done.read_text(encoding="utf-8"))["command"]
+        env, k = command[command.index("--env") + 1], int(command[command.index("--first-run") + 1])
+        best = (env, k, _final_best(cells_dir / f"{env}-{system}-{k:02d}"))
+    write_json_atomic(kept, {"env": best[0], "run": best[1], "cell_best": best[2]})
+    return best
+
+
+def _final_best(cell: Path) -> float:
+    """A cell's best fitness in its last generation."""
+    with open(cell / "generations.csv", newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    return float(max(rows, key=lambda r: int(r["generation"]))["best_fitness"])
 
 
 def losses(rows: list[dict]) -> dict[str, float]:
