@@ -73,8 +73,9 @@ def test_windowed_error_forgives_an_event_but_not_a_wrong_speed():
         windowed_position_error(faster, real, (0.0,), 0.0)
 
 
-def _write_run(folder: Path, trajectory, *, shift_s: float = 0.0) -> None:
-    """A tracking.track run folder from a simulated path, started ``shift_s`` late."""
+def _write_run(folder: Path, trajectory, *, shift_s: float = 0.0, robot_path: Path = SPIDER) -> None:
+    """A tracking.track run folder from a simulated path of the robot in ``robot_path``, started
+    ``shift_s`` late."""
     traj = np.asarray(trajectory)
     times = np.arange(0, DURATION_S + 1e-9, 0.2)
     x = np.interp(times + shift_s, traj[:, 0], traj[:, 1])
@@ -86,7 +87,7 @@ def _write_run(folder: Path, trajectory, *, shift_s: float = 0.0) -> None:
     score = point_navigation_fitness(list(zip(x, y, strict=True)), TARGETS)
     doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness, "targets_reached": score.targets_reached,
            "targets": [list(t) for t in TARGETS], "duration_s": DURATION_S, "robot_id": folder.parent.parent.name,
-           "terrain": folder.parent.name, "robot_sha256": robot_sha256(load_robot(SPIDER))}  # fmt: skip
+           "terrain": folder.parent.name, "robot_sha256": robot_sha256(load_robot(robot_path))}  # fmt: skip
     (folder / "fitness.json").write_text(json.dumps(doc))
 
 

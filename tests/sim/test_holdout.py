@@ -2,44 +2,29 @@
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from shared_cpg import load_robot, point_navigation_fitness, robot_sha256
+from shared_cpg import load_robot
 from sim.physics.evaluator import Protocol, evaluate
 from sim.physics.robot_physics import DEFAULT, load_physics, settings_with
 from sim.reality import calibrate, calibrate_cli
 from sim.reality.holdout import leave_one_robot_out, worse_warning
 from sim.reality.intervals import MAX_INTERVAL_SHARE, Probe, interval, judge
+from tests.sim.test_calibrate import DURATION_S, TARGETS
+from tests.sim.test_calibrate import _write_run as write_run
 
 ROOT = Path(__file__).resolve().parents[2]
 SPIDER = ROOT / "examples" / "spider.robot.json"
 GECKO = ROOT / "examples" / "gecko.robot.json"
-TARGETS = ((0.4, 0.0), (0.0, -0.4))
-DURATION_S = 4.0
 
 
 def _write_run(folder: Path, robot_path: Path, trajectory, shift_s: float) -> None:
-    """A tracking.track run folder from a simulated path, started ``shift_s`` late."""
-    import numpy as np
-
-    traj = np.asarray(trajectory)
-    times = np.arange(0, DURATION_S + 1e-9, 0.2)
-    x = np.interp(times + shift_s, traj[:, 0], traj[:, 1])
-    y = np.interp(times + shift_s, traj[:, 0], traj[:, 2])
-    folder.mkdir(parents=True)
-    lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
-    lines += [f"{t:.1f},{a},{b},0,{a},{b},0,0" for t, a, b in zip(times, x, y, strict=True)]
-    (folder / "trajectory.csv").write_text("\n".join(lines) + "\n")
-    score = point_navigation_fitness(list(zip(x, y, strict=True)), TARGETS)
-    doc = {"format": "tracked-run", "version": 1, "fitness": score.fitness, "targets_reached": score.targets_reached,
-           "targets": [list(t) for t in TARGETS], "duration_s": DURATION_S, "robot_id": folder.parent.parent.name,
-           "terrain": folder.parent.name, "robot_sha256": robot_sha256(load_robot(robot_path))}  # fmt: skip
-    (folder / "fitness.json").write_text(json.dumps(doc))
+    """A tracking.track run folder of the robot in ``robot_path`` (the calibration tests' writer)."""
+    write_run(folder, trajectory, shift_s=shift_s, robot_path=robot_path)
 
 
 @pytest.fixture(scope="module")
