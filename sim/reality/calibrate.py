@@ -90,6 +90,7 @@ from sim.physics.robot_physics import (
 )
 from sim.reality.fit_report import (  # noqa: F401  (re-exported)
     Calibration,
+    bounded,
     latency_profile_text,
     physics_file,
     refine_text,
@@ -100,6 +101,7 @@ from sim.reality.intervals import (  # noqa: F401  (re-exported: sim.reality.cal
     CONFIDENCE,
     MAX_INTERVAL_SHARE,
     MAX_LATENCY_STD_TICKS,
+    MIN_RUNS_IDENTIFIED,
     MIN_SENSITIVITY,
     PROBE_FACTOR,
     PROFILE_ROUNDS,
@@ -112,6 +114,7 @@ from sim.reality.intervals import (  # noqa: F401  (re-exported: sim.reality.cal
     probe,
     sensitivity,
     t_quantile,
+    too_few_runs,
     uncertainty_text,
 )
 from sim.reality.objective import (  # noqa: F401
@@ -223,7 +226,9 @@ def calibrate(
     sens = {n: pr.rise for n, pr in probes.items()}
     if align == "motion" and LATENCY in names and sens[LATENCY] < MIN_SENSITIVITY and not quiet:
         stream.write(LATENCY_HINT)
-    uncertainty, bootstrap_std, identified, notes, intervals = _verdicts(names, found.fitted, estimates, probes)
+    uncertainty, bootstrap_std, bounded, notes, intervals = _verdicts(names, found.fitted, estimates, probes)
+    runs_per_robot = min(len(g.runs) for g in groups)
+    identified = _enough_runs(bounded, notes, runs_per_robot, stream=None if quiet else stream)
     after = objective.run_errors([found.fitted])[0]
     return Calibration(
         start,
@@ -246,7 +251,27 @@ def calibrate(
         intervals,
         found.latency_errors if len(found.latency_errors) > 1 else None,
         (float(found.profiled_error), *found.refined) if found.refined else None,
+        bounded,
+        runs_per_robot,
     )
+
+
+def _enough_runs(bounded: dict[str, bool], notes: dict[str, str], runs_per_robot: int, *, stream) -> dict[str, bool]:
+    """The declared rule of the identifiability study: with fewer than :data:`MIN_RUNS_IDENTIFIED`
+    runs of some robot nothing is identified (the values are still fitted and written), and the
+    fit says so; ``notes`` gains the reason for each parameter the runs bound."""
+    reason = too_few_runs(runs_per_robot)
+    if not reason:
+        return dict(bounded)
+    for name, ok in bounded.items():
+        if ok:
+            notes[name] = f"not identified: {reason}; the runs bound it otherwise"
+    if stream is not None:
+        stream.write(
+            f"sim.calibrate: warning: {reason}: every verdict below is 'not identified'; the values are "
+            "still the best fit\n"
+        )
+    return dict.fromkeys(bounded, False)
 
 
 #: Said when the latency barely shows in motion-started runs.

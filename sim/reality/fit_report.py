@@ -11,6 +11,7 @@ from typing import Any
 from sim.physics.robot_physics import DEFAULT, FITTED, NAMES, PhysicalParameters, PhysicsFile
 from sim.reality.intervals import (
     CONFIDENCE,
+    MIN_RUNS_IDENTIFIED,
     MIN_SENSITIVITY,
     PROBE_FACTOR,
     curvature_text,
@@ -45,6 +46,14 @@ class Calibration:
     interval: dict[str, tuple[float, float]] | None = None  # CONFIDENCE interval, continuous parameters
     latency_errors: dict[int, float] | None = None  # latency_profile: the best error at each tick
     refine_errors: tuple[float, ...] | None = None  # refine: the error before it, then after each round
+    bounded: dict[str, bool] | None = None  # the runs bound it (judge); identified also needs enough runs
+    runs_per_robot: int | None = None  # the fewest runs of any robot
+
+
+def bounded(c: Calibration) -> dict[str, bool]:
+    """Per parameter, whether the runs bound it (:func:`sim.reality.intervals.judge`): the verdict
+    before the rule of :data:`MIN_RUNS_IDENTIFIED`, which the twin's benchmarks measure."""
+    return dict(c.identified if c.bounded is None else c.bounded)
 
 
 def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[str, Any]) -> PhysicsFile:
@@ -82,7 +91,10 @@ def physics_file(c: Calibration, groups: Sequence[RunGroup], *, settings: dict[s
             "rise_sigmas": _finite(c.rise_sigmas),
             "identifiability": f"{100 * CONFIDENCE:g} % interval (uncertainty in log scale x Student t) inside the "
             f"range searched, and a rise of at least {100 * MIN_SENSITIVITY:g} % for a "
-            f"{100 * (PROBE_FACTOR - 1):g} % move; the latency: its neighbouring ticks rejected at {100 * CONFIDENCE:g} %",
+            f"{100 * (PROBE_FACTOR - 1):g} % move; the latency: its neighbouring ticks rejected at {100 * CONFIDENCE:g} %"
+            f"; and at least {MIN_RUNS_IDENTIFIED} runs of every robot (below that nothing is identified)",
+            "bounded": None if c.bounded is None else dict(c.bounded),
+            "runs_per_robot": c.runs_per_robot,
             "interval_95": {
                 n: [lo, hi] if math.isfinite(lo) and math.isfinite(hi) else None
                 for n, (lo, hi) in (c.interval or {}).items()

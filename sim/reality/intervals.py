@@ -30,6 +30,23 @@ MAX_LATENCY_STD_TICKS = 0.5
 #: identified with an interval of 0.28-1.99 in a range of 0.2-2 (85 % of it), and kd over a
 #: factor of 29 (73 %). Half the range is a factor of about 3.2 for friction (0.2-2).
 MAX_INTERVAL_SHARE = 0.5
+#: The fewest runs of every robot before a fit calls anything identified. The identifiability
+#: study (docs/records/2026-12-24-identifiability.md: three fresh realities, the three example
+#: robots) found a wrong "identified" at 3, 5 and 10 runs a robot, so by its declared rule the
+#: minimum is more than 10. 11 is the least count that evidence does not rule out; it was not
+#: measured to be enough.
+MIN_RUNS_IDENTIFIED = 11
+
+
+def too_few_runs(runs_per_robot: int) -> str:
+    """Why nothing is identified at ``runs_per_robot`` (the fewest runs of any robot), or "" when
+    there are enough (:data:`MIN_RUNS_IDENTIFIED`)."""
+    if runs_per_robot >= MIN_RUNS_IDENTIFIED:
+        return ""
+    return (
+        f"a robot has {runs_per_robot} run(s), fewer than the {MIN_RUNS_IDENTIFIED} the identifiability study "
+        "asks for (at 3, 5 and 10 runs a robot it found a wrong 'identified')"
+    )
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from dataclasses import replace
@@ -113,7 +114,9 @@ def test_fit_recovers_a_hidden_friction_and_cuts_the_error(runs):
     )
     assert result.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)  # the stated friction tolerance
     assert result.error_after_m < 0.5 * result.error_before_m
-    assert result.identified["sliding_friction"]
+    assert result.bounded["sliding_friction"] and result.runs_per_robot == 2
+    # two runs are fewer than the identifiability study's minimum: bounded, yet not identified
+    assert not result.identified["sliding_friction"] and "fewer than the 11" in result.notes["sliding_friction"]
     assert result.fitted.servo_kp == DEFAULT.servo_kp  # not fitted: kept
 
 
@@ -154,7 +157,7 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
         groups, names=("sliding_friction",), budget=16, bootstrap=3, bootstrap_budget=7, quiet=True
     )
     value = alone.fitted.sliding_friction
-    assert value == pytest.approx(0.5, rel=0.15) and alone.identified["sliding_friction"], alone.notes
+    assert value == pytest.approx(0.5, rel=0.15) and alone.bounded["sliding_friction"], alone.notes
     # the bootstrap refits resolve a few per cent: they move (no +-0), and the curvature agrees
     assert 0 < alone.bootstrap_std["sliding_friction"] < 0.15 * value
     assert 0 < alone.curvature["sliding_friction"] < 0.15
@@ -163,11 +166,11 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     assert calibrate.SEARCH["sliding_friction"][0] < lo <= 0.5 <= hi < calibrate.SEARCH["sliding_friction"][1]
     assert alone.uncertainty["sliding_friction"] >= calibrate.BOOTSTRAP_STEP * value
     line = next(x for x in calibrate.report_lines(alone) if x.startswith("sliding_friction"))
-    assert line.split()[3] != "0" and line.endswith("yes")
+    assert line.split()[3] != "0" and line.endswith("the runs bound it otherwise")
     joint = calibrate.calibrate(
         groups, names=("sliding_friction", "servo_kd"), budget=40, bootstrap=2, bootstrap_budget=9, quiet=True
     )
-    assert joint.identified == {"sliding_friction": True, "servo_kd": True}, joint.notes
+    assert joint.bounded == {"sliding_friction": True, "servo_kd": True}, joint.notes
     for name in joint.names:
         lo, hi = joint.interval[name]
         assert lo <= getattr(HIDDEN, name) <= hi and hi < 5 * lo
@@ -182,7 +185,7 @@ def test_uncertainty_and_identifiability_on_runs_that_differ(varied):
     )
     assert short.error_after_m > 1.1 * joint.error_after_m and short.fitted.servo_kd < 0.5 * joint.fitted.servo_kd
     assert short.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
-    assert not short.identified["sliding_friction"] and "do not bound it" in short.notes["sliding_friction"]
+    assert not short.bounded["sliding_friction"] and "do not bound it" in short.notes["sliding_friction"]
     lo, hi = short.interval["servo_kd"]
     assert lo <= DEFAULT.servo_kd <= hi and hi > 10 * lo  # the runs' damping, within a factor of 20 at best
     # the sandwich's ridge, measured, curves up: its deviations are finite (the paired test widens)
@@ -319,6 +322,29 @@ def test_a_spread_below_the_refits_resolution_is_printed_as_a_bound():
     assert calibrate.curvature_text(0.5, math.inf) == "inf" and calibrate.curvature_text(2, math.nan) == "n/a"
 
 
+def test_identified_needs_the_minimum_runs_a_robot(tmp_path):
+    """With 11 runs of the robot (the identifiability study's minimum) a bounded friction is
+    identified; with one run fewer, from the same runs, it is not, and the fit warns once."""
+    robot = load_robot(SPIDER)
+    rng = np.random.default_rng(1)
+    for k in range(calibrate.MIN_RUNS_IDENTIFIED):
+        p = replace(HIDDEN, sliding_friction=0.5 * (1 + 0.03 * rng.uniform(-1, 1)))
+        sim = evaluate(robot, protocol=Protocol(DURATION_S + 1.2, TARGETS), physics=settings_with(p))
+        _write_run(tmp_path / robot.id / "flat" / f"run{k + 1:02d}", sim.trajectory, shift_s=0.2 + 0.01 * k)
+    groups = calibrate.run_groups([robot], [tmp_path], None)
+    fit = dict(names=("sliding_friction",), budget=16, bootstrap=2, bootstrap_budget=6)
+    enough = calibrate.calibrate(groups, quiet=True, **fit)
+    assert enough.runs_per_robot == 11 and enough.identified == enough.bounded == {"sliding_friction": True}
+    assert "sliding_friction" not in enough.notes
+    fewer = [replace(g, runs=g.runs[:-1]) for g in groups]
+    stream = io.StringIO()
+    short = calibrate.calibrate(fewer, stream=stream, **fit)
+    assert short.bounded == {"sliding_friction": True} and short.identified == {"sliding_friction": False}
+    assert stream.getvalue().count("warning: a robot has 10 run(s), fewer than the 11") == 1
+    assert short.fitted == replace(short.fitted, sliding_friction=short.fitted.sliding_friction)  # still fitted
+    assert short.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
+
+
 def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
     out = tmp_path / "physics.json"
     args = ["--robot", str(SPIDER), "--real", str(runs), "--out", str(out), "--fit", "sliding_friction",
@@ -329,7 +355,10 @@ def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):
     assert "trajectory error" in captured.out and "before" in captured.out
     physics = load_physics(out)
     assert physics.parameters.sliding_friction == pytest.approx(0.5, rel=0.15)
-    assert set(physics.uncertainty) == {"sliding_friction"} and physics.identified == {"sliding_friction": True}
+    assert set(physics.uncertainty) == {"sliding_friction"} and physics.identified == {"sliding_friction": False}
+    # the runs bound it, but two runs a robot are too few to call it identified, and the fit says so
+    assert physics.fit["bounded"] == {"sliding_friction": True} and physics.fit["runs_per_robot"] == 2
+    assert "warning: a robot has 2 run(s), fewer than the 11" in captured.err
     assert physics.fit["trajectory_error_after_m"] < physics.fit["trajectory_error_before_m"]
     # never overwrites what it did not create
     assert calibrate_cli.main(args) == 2

@@ -68,9 +68,10 @@ def test_fit_recovers_the_hidden_physics_and_closes_the_gap(reality):
         assert abs(got - true) <= TOLERANCES[name] * (1 if name == "control_latency_ticks" else true), table
         # the identifiability verdict is reported with its reason (docs/decisions.md: two runs a
         # robot give the noise one or two degrees of freedom, so an interval can reach the range
-        # searched); a parameter reported identified has a 95 % interval that covers the truth
-        assert c.identified[name] or c.notes[name].startswith("not identified: "), table
-        assert v.covered[name] is (True if c.identified[name] else None), table
+        # searched); a parameter the runs bound has a 95 % interval that covers the truth. Two
+        # runs a robot are too few for the tool to call anything identified (MIN_RUNS_IDENTIFIED)
+        assert not c.identified[name] and c.notes[name].startswith("not identified: "), table
+        assert v.covered[name] is (True if c.bounded[name] else None), table
     assert c.error_after_m < 0.3 * c.error_before_m, table
     # at least 70 %, or, where the runs' own variation leaves more of the gap than that even with
     # the true physics (the gecko's 6 s runs: docs/physics.md), as much as the true physics removes
@@ -181,7 +182,7 @@ def test_the_criterion_on_the_committed_camera_benchmark(tmp_path):
     assert fails(gap_cut=0.69) == ["gap cut 69 % < 70 %"]
     c = v.calibration
     unknown = {**v.within, "servo_kd": None, "servo_effort_nm": None}
-    calibration = replace(c, identified={**c.identified, "servo_kd": False, "servo_effort_nm": False})
+    calibration = replace(c, bounded={**c.bounded, "servo_kd": False, "servo_effort_nm": False})
     assert fails(calibration=calibration, within=unknown) == ["servo_effort_nm not identified"]
     assert "NOT met: servo_effort_nm not identified" in report(replace(v, calibration=calibration, within=unknown))[-1]
 

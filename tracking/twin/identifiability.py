@@ -19,6 +19,10 @@ covers the hidden value. The summary counts, per number of runs and parameter:
 * *not identified, but within*: a value the tool was too careful about;
 * the interval's coverage over every fit that gave a finite interval.
 
+"Identified" here is the runs' own verdict (:func:`sim.reality.fit_report.bounded`): the study
+measures it, and its result is the reason ``sim.calibrate`` itself calls nothing identified with
+fewer than :data:`sim.reality.intervals.MIN_RUNS_IDENTIFIED` runs of some robot.
+
 Resumable: each seed's runs and each fit's evaluations and result are kept in ``--out``; a fit
 whose ``result-runsR.json`` exists is not repeated. The protocol and its results:
 docs/records/2026-12-24-identifiability.md.
@@ -79,6 +83,7 @@ def _subset(runs_dir: Path, target: Path, count: int, robot_ids: list[str]) -> N
 def verdicts(v) -> dict[str, dict[str, Any]]:
     """Per fitted parameter of a :class:`tracking.twin.reality_bench.Validation`: what the fit said
     and whether it was right."""
+    from sim.reality.fit_report import bounded
     from sim.reality.intervals import interval_share
 
     c, out = v.calibration, {}
@@ -93,7 +98,7 @@ def verdicts(v) -> dict[str, dict[str, Any]]:
             finite = math.isfinite(lo) and math.isfinite(hi) and lo > 0
             covers = bool(finite and lo <= true <= hi)
         out[name] = {
-            "identified": bool(c.identified[name]),
+            "identified": bool(bounded(c)[name]),
             "fitted": got,
             "hidden": true,
             "within_tolerance": bool(within),

@@ -43,7 +43,9 @@ from sim.physics.robot_physics import FITTED, NAMES, PhysicalParameters, setting
 from sim.reality.calibrate import (
     CONFIDENCE,
     WINDOW_S,
+    bounded,
     curvature_text,
+    too_few_runs,
     interval_text,
     resolved_refine_budget,
     search_lines,
@@ -138,7 +140,7 @@ def validate(
     within: dict[str, bool | None] = {}
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
-        if not c.identified[name]:
+        if not bounded(c)[name]:
             within[name] = None
         elif name == "control_latency_ticks":
             within[name] = abs(got - true) <= TOLERANCES[name]
@@ -174,7 +176,7 @@ def coverage(c, hidden: PhysicalParameters = HIDDEN) -> tuple[dict[str, bool | N
     resolved: dict[str, bool | None] = {}
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
-        if not c.identified[name]:
+        if not bounded(c)[name]:
             covered[name] = resolved[name] = None
         elif name == "control_latency_ticks":
             covered[name], resolved[name] = got == true, True
@@ -200,7 +202,7 @@ def criterion(v: Validation) -> tuple[bool, list[str]]:
     identified, they are a finding, not a failure. The fitness gap is cut by :data:`MIN_GAP_CUT`."""
     failures = []
     for name in v.calibration.names:
-        identified, within = v.calibration.identified[name], v.within[name]
+        identified, within = bounded(v.calibration)[name], v.within[name]
         covered = (v.covered or {}).get(name)
         resolved = (v.resolved or {}).get(name)
         if not identified:
@@ -249,6 +251,8 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
         "hidden physics"
     )
     lines += search_lines(c)
+    if c.runs_per_robot is not None and (why := too_few_runs(c.runs_per_robot)):
+        lines.append(f"the verdicts judge whether the runs bound each parameter; sim.calibrate calls nothing identified: {why}")
     lines.append(
         f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
         f"{'final err before/after (m)':>28}{'DTW before/after (m)':>24}"
