@@ -226,9 +226,9 @@ def calibrate(
     sens = {n: pr.rise for n, pr in probes.items()}
     if align == "motion" and LATENCY in names and sens[LATENCY] < MIN_SENSITIVITY and not quiet:
         stream.write(LATENCY_HINT)
-    uncertainty, bootstrap_std, bounded, notes, intervals = _verdicts(names, found.fitted, estimates, probes)
+    uncertainty, bootstrap_std, bound, notes, intervals = _verdicts(names, found.fitted, estimates, probes)
     runs_per_robot = min(len(g.runs) for g in groups)
-    identified = _enough_runs(bounded, notes, runs_per_robot, stream=None if quiet else stream)
+    identified = _enough_runs(bound, notes, runs_per_robot, stream=None if quiet else stream)
     after = objective.run_errors([found.fitted])[0]
     return Calibration(
         start,
@@ -251,19 +251,19 @@ def calibrate(
         intervals,
         found.latency_errors if len(found.latency_errors) > 1 else None,
         (float(found.profiled_error), *found.refined) if found.refined else None,
-        bounded,
+        bound,
         runs_per_robot,
     )
 
 
-def _enough_runs(bounded: dict[str, bool], notes: dict[str, str], runs_per_robot: int, *, stream) -> dict[str, bool]:
+def _enough_runs(bound: dict[str, bool], notes: dict[str, str], runs_per_robot: int, *, stream) -> dict[str, bool]:
     """The declared rule of the identifiability study: with fewer than :data:`MIN_RUNS_IDENTIFIED`
     runs of some robot nothing is identified (the values are still fitted and written), and the
     fit says so; ``notes`` gains the reason for each parameter the runs bound."""
     reason = too_few_runs(runs_per_robot)
     if not reason:
-        return dict(bounded)
-    for name, ok in bounded.items():
+        return dict(bound)
+    for name, ok in bound.items():
         if ok:
             notes[name] = f"not identified: {reason}; the runs bound it otherwise"
     if stream is not None:
@@ -271,7 +271,7 @@ def _enough_runs(bounded: dict[str, bool], notes: dict[str, str], runs_per_robot
             f"sim.calibrate: warning: {reason}: every verdict below is 'not identified'; the values are "
             "still the best fit\n"
         )
-    return dict.fromkeys(bounded, False)
+    return dict.fromkeys(bound, False)
 
 
 #: Said when the latency barely shows in motion-started runs.

@@ -45,10 +45,10 @@ from sim.reality.calibrate import (
     WINDOW_S,
     bounded,
     curvature_text,
-    too_few_runs,
     interval_text,
     resolved_refine_budget,
     search_lines,
+    too_few_runs,
     uncertainty_text,
 )
 from tracking.twin.reality_runs import (  # noqa: F401  (re-exported: the benchmark's public names)
