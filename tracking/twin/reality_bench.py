@@ -252,7 +252,9 @@ def report(v: Validation, hidden: PhysicalParameters = HIDDEN) -> list[str]:
     )
     lines += search_lines(c)
     if c.runs_per_robot is not None and (why := too_few_runs(c.runs_per_robot)):
-        lines.append(f"the verdicts judge whether the runs bound each parameter; sim.calibrate calls nothing identified: {why}")
+        lines.append(
+            f"the verdicts judge whether the runs bound each parameter; sim.calibrate calls nothing identified: {why}"
+        )
     lines.append(
         f"{'robot':<10}{'real mean':>10}{'sim before':>11}{'gap before':>11}{'sim after':>10}{'gap after':>10}"
         f"{'final err before/after (m)':>28}{'DTW before/after (m)':>24}"
