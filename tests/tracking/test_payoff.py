@@ -62,6 +62,10 @@ def test_losses_and_verdicts_as_declared():
     assert verdicts["randomized"]["verdict"] == "inconclusive"
     assert payoff._verdict("abs_gap", -0.2, -0.1) == "pays off" and payoff._verdict("real_mean", -0.2, -0.1) == "harms"
     assert math.isfinite(verdicts["calibrated"]["hedges_g"]) and verdicts["calibrated"]["hedges_g"] > 5
+    # the scale the variance asks for: 16 runs an arm see g = 1 with 80 % power (2 x 2.80^2 / 1)
+    assert payoff.runs_for_power(1.0) == 16 and payoff.runs_for_power(-0.5) == 63
+    assert payoff.runs_for_power(0.0) is None and payoff.runs_for_power(math.nan) is None
+    assert verdicts["calibrated"]["runs_for_power"] == 1
 
 
 def test_part_a_keeps_the_cell_it_chose_while_the_study_grows(tmp_path):

@@ -250,6 +250,18 @@ def _hedges_g(a: np.ndarray, b: np.ndarray) -> float:
     return d * (1 - 3 / (4 * (n1 + n2) - 9))
 
 
+def runs_for_power(g: float, power: float = 0.8) -> int | None:
+    """Evolution runs an arm for ``power`` to see an effect of size ``g`` (two-sided 5 %, normal
+    approximation: 2 ((z_0.975 + z_power) / g)^2): the scale the measured variance asks for.
+    None where there is no effect to see."""
+    from statistics import NormalDist
+
+    if not math.isfinite(g) or g == 0:
+        return None
+    z = NormalDist().inv_cdf(0.975) + NormalDist().inv_cdf(power)
+    return math.ceil(2 * (z / abs(g)) ** 2)
+
+
 def compare_arms(rows: list[dict], measure: str) -> list[dict]:
     """Per environment and arm against the default arm: the difference of the means of
     ``measure`` over evolution runs, its bootstrap 95 % interval, Hedges' g and the verdict."""
@@ -265,8 +277,8 @@ def compare_arms(rows: list[dict], measure: str) -> list[dict]:
                      - base[rng.integers(len(base), size=(BOOTSTRAP, len(base)))].mean(axis=1))  # fmt: skip
             lo, hi = (float(v) for v in np.percentile(diffs, [2.5, 97.5]))
             out.append({"env": env, "arm": arm, "measure": measure, "difference": float(mine.mean() - base.mean()),
-                        "interval": [lo, hi], "hedges_g": _hedges_g(mine, base),
-                        "verdict": _verdict(measure, lo, hi)})  # fmt: skip
+                        "interval": [lo, hi], "hedges_g": (g := _hedges_g(mine, base)),
+                        "runs_for_power": runs_for_power(g), "verdict": _verdict(measure, lo, hi)})  # fmt: skip
     return out
 
 
@@ -291,12 +303,14 @@ def report(a_rows: list[dict], b_rows: list[dict]) -> list[str]:
     for system, loss in losses(a_rows).items():
         lines.append(f"loss of the {system} system: {100 * loss:.0f} % (the paper: {100 * PAPER_LOSS[system]:.0f} %)")
     lines.append("")
-    lines.append("B: each arm against the default physics (difference of means over evolution runs)")
+    lines.append("B: each arm against the default physics (difference of means over evolution runs; runs an arm "
+                 "for 80 % power at that effect size)")  # fmt: skip
     for c in compare_arms(b_rows, "real_mean") + compare_arms(
         [{**r, "abs_gap": abs(r["gap"])} for r in b_rows], "abs_gap"
     ):
         lines.append(f"{c['env']:<10}{c['arm']:<12}{c['measure']:<10}{c['difference']:>+9.3f}  "
-                     f"[{c['interval'][0]:+.3f}, {c['interval'][1]:+.3f}]  g {c['hedges_g']:+.2f}  {c['verdict']}")  # fmt: skip
+                     f"[{c['interval'][0]:+.3f}, {c['interval'][1]:+.3f}]  g {c['hedges_g']:+.2f}  "
+                     f"n80 {c['runs_for_power'] or '-':>4}  {c['verdict']}")  # fmt: skip
     return lines
 
 
