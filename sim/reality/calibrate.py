@@ -268,8 +268,7 @@ def _enough_runs(bound: dict[str, bool], notes: dict[str, str], runs_per_robot: 
             notes[name] = f"not identified: {reason}; the runs bound it otherwise"
     if stream is not None:
         stream.write(
-            f"sim.calibrate: warning: {reason}: this fit calls nothing identified; the values are "
-            "still the best fit\n"
+            f"sim.calibrate: warning: {reason}: this fit calls nothing identified; the values are still the best fit\n"
         )
     return dict.fromkeys(bound, False)
 
