@@ -86,3 +86,37 @@ def test_part_a_keeps_the_cell_it_chose_while_the_study_grows(tmp_path):
     (older / "evolve" / "done.json").write_text(json.dumps({"command": command}))
     _cell(cells, "flat_0-darwinian-04", [0.5, 0.6])
     assert payoff._chosen_cell(older, ("flat_0", 4, 0.6), cells, "darwinian") == ("flat_2", 3, 0.3)
+
+
+def test_part_a_on_the_robots_own_task_films_and_scores_that_task(tmp_path):
+    """Part A's robots run again in the reality on the targets they were evolved for, and the
+    simulated side is scored on the same task: both sides carry the preset's targets, and each
+    run's untracked share is counted from its trajectory's gap column."""
+    folder = tmp_path / "A" / "lamarckian-best-flat"
+    (folder / "evolve" / "best").mkdir(parents=True)
+    (folder / "cell.json").write_text(json.dumps({"env": "flat_2", "run": 1, "cell_best": 0.9}))
+    spider = robot_file("spider")
+    (folder / "evolve" / "best" / "flat_2-lamarckian-run1.robot.json").write_bytes(spider.read_bytes())
+    sizes = payoff.Sizes(runs_a=1, preset="micro", duration_s=2.0)
+    rows = payoff.part_a_task(tmp_path, None, sizes)
+    assert [(r["robot"], r["terrain"], r["system"]) for r in rows] == [
+        ("lamarckian-best-flat", "flat", "lamarckian"),
+        ("lamarckian-best-flat", "rugged", "lamarckian"),
+    ]
+    duration_s, targets = payoff.evolved_task(sizes)
+    assert targets != payoff.PHYSICAL_TARGETS and duration_s == 2.0
+    for terrain in ("flat", "rugged"):
+        run = tmp_path / "A-task" / "lamarckian-best-flat" / "real" / "spider" / terrain / "run01"
+        doc = json.loads((run / "fitness.json").read_text())
+        assert [tuple(t) for t in doc["targets"]] == list(targets) and doc["duration_s"] == duration_s
+    assert all(len(r["real"]) == 1 and math.isfinite(r["sim_fitness"]) for r in rows)
+    assert all(0 <= share <= 1 for r in rows for share in r["untracked_share"])
+    lines = payoff.report([], [], rows)
+    assert any(line.startswith("loss of the lamarckian system on its task") for line in lines)
+
+
+def test_untracked_share_counts_the_gap_samples(tmp_path):
+    lines = ["t_s,x_m,y_m,heading_rad,floor_x_m,floor_y_m,floor_heading_rad,gap"]
+    lines += [f"{0.2 * k:.1f},0,0,0,0,0,0,{1 if k in (3, 4) else 0}" for k in range(10)]
+    (tmp_path / "trajectory.csv").write_text("\n".join(lines) + "\n")
+    assert payoff.untracked_share(tmp_path) == pytest.approx(0.2)

@@ -41,6 +41,7 @@ import numpy as np
 from shared_cpg import Robot, load_robot, robot_sha256
 from shared_cpg.cli import OneLineParser, output_folder, workers
 from shared_cpg.files import write_json_atomic
+from shared_cpg.fitness import PHYSICAL_TARGETS
 from tracking.twin.reality_runs import HIDDEN, ROBOTS, Build, draw_builds, record_runs, robot_file
 
 REALITY_SEED = 21
@@ -84,11 +85,13 @@ def build_of(robot: Robot) -> Build:
     return draw_builds([robot], int.from_bytes(key[:4], "big"))[robot.id]
 
 
-def _record(robot: Robot, terrain: str, folder: Path, runs: int, executor, duration_s: float) -> Path:
+def _record(robot: Robot, terrain: str, folder: Path, runs: int, executor, duration_s: float, *,
+            targets=PHYSICAL_TARGETS) -> Path:  # fmt: skip
     """The robot's runs in the reality on ``terrain``, filmed and tracked (kept: resumable)."""
     record_runs(
         [robot], folder, hidden=HIDDEN, runs=runs, fps=15.0, seed=REALITY_SEED, executor=executor, duration_s=duration_s,
         builds={robot.id: build_of(robot)}, terrain=terrain, terrain_seed=TERRAIN_SEED if terrain != "flat" else 0,
+        targets=targets,
     )  # fmt: skip
     return folder
 
@@ -194,6 +197,49 @@ def losses(rows: list[dict]) -> dict[str, float]:
     return out
 
 
+# --------------------------------------------------------------- part A on the robots' own task
+
+
+def evolved_task(sizes: Sizes) -> tuple[float, tuple[tuple[float, float], ...]]:
+    """The task part A's robots were evolved for: the preset's targets, for the preset's time (the
+    study preset's 24 s; ``--try-small``'s shorter runs keep their own time)."""
+    from sim.evolution.config import PRESETS
+
+    config = PRESETS[sizes.preset]
+    duration_s = config.evaluation_duration_s if sizes.preset == STUDY_PRESET else sizes.duration_s
+    return duration_s, tuple(tuple(t) for t in config.targets)
+
+
+def part_a_task(out: Path, executor, sizes: Sizes) -> list[dict]:
+    """Part A's robots scored on the task they were evolved for (declared on its own after part
+    A's loss came out undefined): the same robots, reality and run count, the study preset's
+    time and targets in the simulator and in the reality."""
+    duration_s, targets = evolved_task(sizes)
+    rows = []
+    for folder in sorted(p for p in (out / "A").iterdir() if (p / "cell.json").exists()):
+        cell = json.loads((folder / "cell.json").read_text(encoding="utf-8"))
+        system = folder.name.split("-")[0]
+        robot = _exported(folder / "evolve", cell["env"], system, cell["run"])
+        for terrain in ("flat", "rugged"):
+            _say(f"tracking.twin.payoff: A on the robots' task: {folder.name} on {terrain}: {sizes.runs_a} runs")
+            real = out / "A-task" / folder.name / "real"
+            _record(robot, terrain, real, sizes.runs_a, executor, duration_s, targets=targets)
+            entry = _entry(robot, terrain, real)
+            rows.append({"system": system, "robot": folder.name, "cell": f"{cell['env']} run {cell['run']}",
+                         "terrain": terrain, "sim_fitness": entry.sim_fitness, "real_mean": entry.real_mean,
+                         "real": [r.fitness for r in entry.runs],
+                         "untracked_share": [untracked_share(r.path) for r in entry.runs]})  # fmt: skip
+    return rows
+
+
+def untracked_share(run: Path) -> float:
+    """The share of a tracked run's 5 Hz samples inside a gap (the robot not seen: occluded or out
+    of the camera's view)."""
+    with open(run / "trajectory.csv", newline="", encoding="utf-8") as f:
+        gaps = [row["gap"] != "0" for row in csv.DictReader(f)]
+    return sum(gaps) / len(gaps) if gaps else math.nan
+
+
 # ------------------------------------------------------------------------------------- part B
 
 
@@ -293,7 +339,7 @@ def _verdict(measure: str, lo: float, hi: float) -> str:
     return "inconclusive"
 
 
-def report(a_rows: list[dict], b_rows: list[dict]) -> list[str]:
+def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = ()) -> list[str]:
     lines = ["A: the best robots in the reality (sim: default physics, physical protocol)"]
     lines.append(f"{'robot':<26}{'cell':<18}{'terrain':<9}{'sim':>8}{'real mean':>11}{'loss':>8}")
     for r in a_rows:
@@ -302,6 +348,18 @@ def report(a_rows: list[dict], b_rows: list[dict]) -> list[str]:
                      f"{r['real_mean']:>11.3f}{100 * loss:>7.0f}%")  # fmt: skip
     for system, loss in losses(a_rows).items():
         lines.append(f"loss of the {system} system: {100 * loss:.0f} % (the paper: {100 * PAPER_LOSS[system]:.0f} %)")
+    if a_task:
+        lines.append("")
+        lines.append("A on the robots' own task (the study preset's time and targets, simulated and real)")
+        lines.append(f"{'robot':<26}{'cell':<18}{'terrain':<9}{'sim':>8}{'real mean':>11}{'loss':>8}{'untracked':>11}")
+        for r in a_task:
+            loss = 1 - r["real_mean"] / r["sim_fitness"] if r["sim_fitness"] > 0 else math.nan
+            lost = max(r["untracked_share"])
+            lines.append(f"{r['robot']:<26}{r['cell']:<18}{r['terrain']:<9}{r['sim_fitness']:>8.3f}"
+                         f"{r['real_mean']:>11.3f}{100 * loss:>7.0f}%{100 * lost:>10.0f}%")  # fmt: skip
+        for system, loss in losses(a_task).items():
+            lines.append(f"loss of the {system} system on its task: {100 * loss:.0f} % "
+                         f"(the paper: {100 * PAPER_LOSS[system]:.0f} %)")  # fmt: skip
     lines.append("")
     lines.append("B: each arm against the default physics (difference of means over evolution runs; runs an arm "
                  "for 80 % power at that effect size)")  # fmt: skip
@@ -319,7 +377,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=output_folder, required=True, help="folder of the protocol (resumable)")
     parser.add_argument("--cells", type=Path, default=Path("data/confirmatory/cells"),
                         help="the confirmatory study's cells, for part A (default data/confirmatory/cells)")  # fmt: skip
-    parser.add_argument("--part", choices=("A", "B", "both"), default="both", help="which part (default both)")
+    parser.add_argument("--part", choices=("A", "A-task", "B", "both", "all"), default="all",
+                        help="which part: A, A on the robots' own task (A-task, needs A's robots), B, both (A and "
+                        "B) or all (default)")  # fmt: skip
     parser.add_argument("--workers", type=workers(), default=2, help="processes (default 2)")
     parser.add_argument("--try-small", action="store_true",
                         help="not the declared protocol: 2 runs of 6 s everywhere and the micro preset, to try the "
@@ -327,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     small_fit = (("budget", 12), ("bootstrap", 0), ("refine_budget", 0), ("latency_budget", 0))
     sizes = Sizes(2, 2, 2, 2, "micro", 6.0, small_fit) if args.try_small else Sizes()
-    if args.part != "B" and not args.cells.is_dir():
+    if args.part in ("A", "both", "all") and not args.cells.is_dir():
         print(f"--cells {args.cells}: expected the confirmatory study's cells folder", file=sys.stderr)
         return 2
     from sim.physics.parallel import process_pool
@@ -335,11 +395,15 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     with process_pool(args.workers) as pool:
         executor = pool if args.workers > 1 else None
-        a_rows = part_a(args.out, args.cells, executor, args.workers, sizes) if args.part != "B" else []
-        b_rows = part_b(args.out, executor, args.workers, sizes) if args.part != "A" else []
-    lines = report(a_rows, b_rows)
+        a_rows = (
+            part_a(args.out, args.cells, executor, args.workers, sizes) if args.part in ("A", "both", "all") else []
+        )
+        a_task = part_a_task(args.out, executor, sizes) if args.part in ("A-task", "all") else []
+        b_rows = part_b(args.out, executor, args.workers, sizes) if args.part in ("B", "both", "all") else []
+    lines = report(a_rows, b_rows, a_task)
     print("\n".join(lines))
-    results = {"A": a_rows, "B": b_rows, "losses": losses(a_rows), "table": lines}
+    results = {"A": a_rows, "A_task": a_task, "B": b_rows, "losses": losses(a_rows), "losses_task": losses(a_task),
+               "table": lines}  # fmt: skip
     write_json_atomic(args.out / "results.json", _json_safe(results))
     print(f"tracking.twin.payoff: results in {args.out / 'results.json'}")
     return 0
