@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -120,3 +121,31 @@ def test_untracked_share_counts_the_gap_samples(tmp_path):
     lines += [f"{0.2 * k:.1f},0,0,0,0,0,0,{1 if k in (3, 4) else 0}" for k in range(10)]
     (tmp_path / "trajectory.csv").write_text("\n".join(lines) + "\n")
     assert payoff.untracked_share(tmp_path) == pytest.approx(0.2)
+
+
+def test_part_b_on_the_robots_own_task_carries_every_arms_robots_on_that_task(tmp_path):
+    """Part B's carried robots run again on the task they were evolved for, beside (not over)
+    the physical protocol's runs; every arm's robot is simulated in the physics it evolved in."""
+    root = tmp_path / "B"
+    root.mkdir()
+    committed = Path(__file__).resolve().parents[2] / "data" / "calibration" / "outside-video-seed3"
+    (root / "calibrated.physics.json").write_bytes((committed / "physics-runs.json").read_bytes())
+    spider = robot_file("spider").read_bytes()
+    for env in payoff.ENVIRONMENTS_B:
+        for arm in payoff.ARMS:
+            best = root / f"{arm}-{env}" / "evolve" / "best"
+            best.mkdir(parents=True)
+            (best / f"{env}-{payoff.SYSTEM_B}-run0.robot.json").write_bytes(spider)
+    sizes = payoff.Sizes(evolution_runs=1, carried_runs=1, preset="micro", duration_s=2.0)
+    rows = payoff.part_b(tmp_path, None, 1, sizes, own_task=True)
+    assert [(r["env"], r["arm"]) for r in rows] == [(e, a) for e in payoff.ENVIRONMENTS_B for a in payoff.ARMS]
+    _, targets = payoff.evolved_task(sizes)
+    run = root / "default-rugged_0" / "real-task-run0" / "spider" / "rugged" / "run01"
+    assert [tuple(t) for t in json.loads((run / "fitness.json").read_text())["targets"]] == list(targets)
+    assert not (root / "default-rugged_0" / "real-run0").exists()
+    # the same robot and runs: only the simulated side differs between the default and calibrated arms
+    flat = {r["arm"]: r for r in rows if r["env"] == "flat_0"}
+    assert flat["default"]["real_mean"] == flat["calibrated"]["real_mean"]
+    assert flat["default"]["sim_fitness"] != flat["calibrated"]["sim_fitness"]
+    lines = payoff.report([], [], (), rows)
+    assert "B on the robots' own task: each arm" in "\n".join(lines) and not any(x.startswith("B: ") for x in lines)

@@ -263,25 +263,32 @@ def calibrated_physics(out: Path, executor, sizes: Sizes) -> Path:
     return path
 
 
-def part_b(out: Path, executor, w: int, sizes: Sizes) -> list[dict]:
-    """Evolve each arm on each static environment and carry every run's best robot to the reality."""
+def part_b(out: Path, executor, w: int, sizes: Sizes, *, own_task: bool = False) -> list[dict]:
+    """Evolve each arm on each static environment and carry every run's best robot to the reality
+    (the physical protocol's task; ``own_task``: the task the robots were evolved for, declared on
+    its own after part B, into ``real-task-runK``: the evolutions must exist)."""
     from sim.physics.robot_physics import load_physics, settings_with
 
     cal = calibrated_physics(out, executor, sizes)
     calibrated = settings_with(load_physics(cal).parameters)
     extras = {"default": [], "calibrated": ["--physics", str(cal)],
               "randomized": ["--physics", str(cal), "--randomize", str(RANDOMIZE)]}  # fmt: skip
+    duration_s, targets = evolved_task(sizes) if own_task else (sizes.duration_s, PHYSICAL_TARGETS)
     rows = []
     for env in ENVIRONMENTS_B:
         terrain = env.split("_")[0]
         for arm in ARMS:
             folder = out / "B" / f"{arm}-{env}"
-            _say(f"tracking.twin.payoff: B: evolving {arm} on {env} ({sizes.evolution_runs} runs)")
-            _evolve(folder / "evolve", env, SYSTEM_B, seed=EVOLUTION_SEED, first=0, runs=sizes.evolution_runs,
-                    extra=extras[arm], w=w, preset=sizes.preset)  # fmt: skip
+            if own_task:
+                _say(f"tracking.twin.payoff: B on the robots' task: {arm} on {env}")
+            else:
+                _say(f"tracking.twin.payoff: B: evolving {arm} on {env} ({sizes.evolution_runs} runs)")
+                _evolve(folder / "evolve", env, SYSTEM_B, seed=EVOLUTION_SEED, first=0, runs=sizes.evolution_runs,
+                        extra=extras[arm], w=w, preset=sizes.preset)  # fmt: skip
             for k in range(sizes.evolution_runs):
                 robot = _exported(folder / "evolve", env, SYSTEM_B, k)
-                real = _record(robot, terrain, folder / f"real-run{k}", sizes.carried_runs, executor, sizes.duration_s)
+                real = folder / (f"real-task-run{k}" if own_task else f"real-run{k}")
+                _record(robot, terrain, real, sizes.carried_runs, executor, duration_s, targets=targets)
                 physics = None if arm == "default" else calibrated
                 entry = _entry(robot, terrain, real, physics=physics)
                 rows.append({"env": env, "arm": arm, "run": k, "sim_fitness": entry.sim_fitness,
@@ -339,7 +346,7 @@ def _verdict(measure: str, lo: float, hi: float) -> str:
     return "inconclusive"
 
 
-def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = ()) -> list[str]:
+def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = (), b_task: list[dict] = ()) -> list[str]:
     lines = ["A: the best robots in the reality (sim: default physics, physical protocol)"]
     lines.append(f"{'robot':<26}{'cell':<18}{'terrain':<9}{'sim':>8}{'real mean':>11}{'loss':>8}")
     for r in a_rows:
@@ -360,12 +367,19 @@ def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = ()) -> l
         for system, loss in losses(a_task).items():
             lines.append(f"loss of the {system} system on its task: {100 * loss:.0f} % "
                          f"(the paper: {100 * PAPER_LOSS[system]:.0f} %)")  # fmt: skip
-    lines.append("")
-    lines.append("B: each arm against the default physics (difference of means over evolution runs; runs an arm "
-                 "for 80 % power at that effect size)")  # fmt: skip
-    for c in compare_arms(b_rows, "real_mean") + compare_arms(
-        [{**r, "abs_gap": abs(r["gap"])} for r in b_rows], "abs_gap"
-    ):
+    for title, rows in (("B", b_rows), ("B on the robots' own task", b_task)):
+        if not rows:
+            continue
+        lines.append("")
+        lines.append(f"{title}: each arm against the default physics (difference of means over evolution runs; "
+                     "runs an arm for 80 % power at that effect size)")  # fmt: skip
+        lines += _arm_lines(rows)
+    return lines
+
+
+def _arm_lines(rows: list[dict]) -> list[str]:
+    lines = []
+    for c in compare_arms(rows, "real_mean") + compare_arms([{**r, "abs_gap": abs(r["gap"])} for r in rows], "abs_gap"):
         lines.append(f"{c['env']:<10}{c['arm']:<12}{c['measure']:<10}{c['difference']:>+9.3f}  "
                      f"[{c['interval'][0]:+.3f}, {c['interval'][1]:+.3f}]  g {c['hedges_g']:+.2f}  "
                      f"n80 {c['runs_for_power'] or '-':>4}  {c['verdict']}")  # fmt: skip
@@ -377,9 +391,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=output_folder, required=True, help="folder of the protocol (resumable)")
     parser.add_argument("--cells", type=Path, default=Path("data/confirmatory/cells"),
                         help="the confirmatory study's cells, for part A (default data/confirmatory/cells)")  # fmt: skip
-    parser.add_argument("--part", choices=("A", "A-task", "B", "both", "all"), default="all",
-                        help="which part: A, A on the robots' own task (A-task, needs A's robots), B, both (A and "
-                        "B) or all (default)")  # fmt: skip
+    parser.add_argument("--part", choices=("A", "A-task", "B", "B-task", "both", "all"), default="all",
+                        help="which part: A, A on the robots' own task (A-task, needs A's robots), B, B on the "
+                        "robots' own task (B-task, needs B's evolutions), both (A and B) or all (default)")  # fmt: skip
     parser.add_argument("--workers", type=workers(), default=2, help="processes (default 2)")
     parser.add_argument("--try-small", action="store_true",
                         help="not the declared protocol: 2 runs of 6 s everywhere and the micro preset, to try the "
@@ -400,10 +414,13 @@ def main(argv: list[str] | None = None) -> int:
         )
         a_task = part_a_task(args.out, executor, sizes) if args.part in ("A-task", "all") else []
         b_rows = part_b(args.out, executor, args.workers, sizes) if args.part in ("B", "both", "all") else []
-    lines = report(a_rows, b_rows, a_task)
+        b_task = (
+            part_b(args.out, executor, args.workers, sizes, own_task=True) if args.part in ("B-task", "all") else []
+        )
+    lines = report(a_rows, b_rows, a_task, b_task)
     print("\n".join(lines))
-    results = {"A": a_rows, "A_task": a_task, "B": b_rows, "losses": losses(a_rows), "losses_task": losses(a_task),
-               "table": lines}  # fmt: skip
+    results = {"A": a_rows, "A_task": a_task, "B": b_rows, "B_task": b_task, "losses": losses(a_rows),
+               "losses_task": losses(a_task), "table": lines}  # fmt: skip
     write_json_atomic(args.out / "results.json", _json_safe(results))
     print(f"tracking.twin.payoff: results in {args.out / 'results.json'}")
     return 0
