@@ -21,6 +21,11 @@ from the declared distribution, :data:`REALITY_SEED`; rugged runs on a floor of 
   default arm's: the difference of means with a bootstrap 95 % interval and Hedges' g; the
   verdict as declared.
 
+Both parts score the carried robots on the physical protocol's targets, as first declared. Two
+later declarations score the same robots on the task they were evolved for (the preset's time
+and targets, in the simulator and in the reality): ``--part A-task`` and ``--part B-task``.
+The default, ``--part all``, runs every part.
+
 Every stage keeps its outputs in ``--out`` and is skipped when they exist: run it again to
 resume. Progress goes to stderr, the tables to stdout and ``--out``/results.json.
 """
