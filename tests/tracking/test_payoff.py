@@ -67,6 +67,7 @@ def test_losses_and_verdicts_as_declared():
     assert payoff.runs_for_power(1.0) == 16 and payoff.runs_for_power(-0.5) == 63
     assert payoff.runs_for_power(0.0) is None and payoff.runs_for_power(math.nan) is None
     assert verdicts["calibrated"]["runs_for_power"] == 1
+    assert [payoff._runs_text(n) for n in (None, 17, 10_000, 1_193_395)] == ["-", "17", "10000", ">1e4"]
 
 
 def test_part_a_keeps_the_cell_it_chose_while_the_study_grows(tmp_path):

@@ -382,12 +382,18 @@ def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = (), b_ta
     return lines
 
 
+def _runs_text(runs: int | None) -> str:
+    """The runs an arm for the table: "-" where there is no effect, ">1e4" past what any study
+    here would run (the figure itself stays in results.json)."""
+    return "-" if runs is None else ">1e4" if runs > 10_000 else str(runs)
+
+
 def _arm_lines(rows: list[dict]) -> list[str]:
     lines = []
     for c in compare_arms(rows, "real_mean") + compare_arms([{**r, "abs_gap": abs(r["gap"])} for r in rows], "abs_gap"):
         lines.append(f"{c['env']:<10}{c['arm']:<12}{c['measure']:<10}{c['difference']:>+9.3f}  "
                      f"[{c['interval'][0]:+.3f}, {c['interval'][1]:+.3f}]  g {c['hedges_g']:+.2f}  "
-                     f"n80 {c['runs_for_power'] or '-':>4}  {c['verdict']}")  # fmt: skip
+                     f"n80 {_runs_text(c['runs_for_power']):>5}  {c['verdict']}")  # fmt: skip
     return lines
 
 
