@@ -341,8 +341,7 @@ def test_identified_needs_the_minimum_runs_a_robot(tmp_path):
     short = calibrate.calibrate(fewer, stream=stream, **fit)
     assert short.bounded == {"sliding_friction": True} and short.identified == {"sliding_friction": False}
     assert stream.getvalue().count("warning: a robot has 10 run(s), fewer than the 11") == 1
-    assert short.fitted == replace(short.fitted, sliding_friction=short.fitted.sliding_friction)  # still fitted
-    assert short.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)
+    assert short.fitted.sliding_friction == pytest.approx(0.5, rel=0.15)  # still fitted and written
 
 
 def test_cli_writes_a_strict_physics_file_with_progress(runs, tmp_path, capsys):

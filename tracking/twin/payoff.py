@@ -64,6 +64,8 @@ ARMS = ("default", "calibrated", "randomized")
 PAPER_LOSS = {"lamarckian": 0.35, "darwinian": 0.47}
 BOOTSTRAP = 10_000
 STUDY_SEED, STUDY_PRESET = 1, "study"
+#: ``--part`` values that name several parts; any other names one.
+PARTS = {"both": {"A", "B"}, "all": {"A", "A-task", "B", "B-task"}}
 
 
 @dataclass(frozen=True)
@@ -172,17 +174,24 @@ def _chosen_cell(folder: Path, best: tuple[str, int, float], cells_dir: Path, sy
     """The cell part A chose for this robot when it first ran (kept in ``cell.json``, so a resume
     keeps it while the study's cells grow); ``best`` on the first run. A folder from before
     ``cell.json`` was kept names its cell in the command of its ``evolve/done.json``."""
-    kept = folder / "cell.json"
-    if kept.exists():
-        doc = json.loads(kept.read_text(encoding="utf-8"))
-        return doc["env"], doc["run"], doc["cell_best"]
+    if (kept := _kept_cell(folder)) is not None:
+        return kept
     done = folder / "evolve" / "done.json"
     if done.exists():
         command = json.loads(done.read_text(encoding="utf-8"))["command"]
         env, k = command[command.index("--env") + 1], int(command[command.index("--first-run") + 1])
         best = (env, k, _final_best(cells_dir / f"{env}-{system}-{k:02d}"))
-    write_json_atomic(kept, {"env": best[0], "run": best[1], "cell_best": best[2]})
+    write_json_atomic(folder / "cell.json", {"env": best[0], "run": best[1], "cell_best": best[2]})
     return best
+
+
+def _kept_cell(folder: Path) -> tuple[str, int, float] | None:
+    """The cell kept in a part A folder's ``cell.json`` (env, run, its final best), or None."""
+    kept = folder / "cell.json"
+    if not kept.exists():
+        return None
+    doc = json.loads(kept.read_text(encoding="utf-8"))
+    return doc["env"], doc["run"], doc["cell_best"]
 
 
 def _final_best(cell: Path) -> float:
@@ -190,6 +199,12 @@ def _final_best(cell: Path) -> float:
     with open(cell / "generations.csv", newline="", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     return float(max(rows, key=lambda r: int(r["generation"]))["best_fitness"])
+
+
+def _loss(row: dict) -> float:
+    """One robot and terrain's loss, 1 - real mean / simulated fitness (nan where that is not
+    above zero)."""
+    return 1 - row["real_mean"] / row["sim_fitness"] if row["sim_fitness"] > 0 else math.nan
 
 
 def losses(rows: list[dict]) -> dict[str, float]:
@@ -222,15 +237,15 @@ def part_a_task(out: Path, executor, sizes: Sizes) -> list[dict]:
     duration_s, targets = evolved_task(sizes)
     rows = []
     for folder in sorted(p for p in (out / "A").iterdir() if (p / "cell.json").exists()):
-        cell = json.loads((folder / "cell.json").read_text(encoding="utf-8"))
+        env, k, _ = _kept_cell(folder)
         system = folder.name.split("-")[0]
-        robot = _exported(folder / "evolve", cell["env"], system, cell["run"])
+        robot = _exported(folder / "evolve", env, system, k)
         for terrain in ("flat", "rugged"):
             _say(f"tracking.twin.payoff: A on the robots' task: {folder.name} on {terrain}: {sizes.runs_a} runs")
             real = out / "A-task" / folder.name / "real"
             _record(robot, terrain, real, sizes.runs_a, executor, duration_s, targets=targets)
             entry = _entry(robot, terrain, real)
-            rows.append({"system": system, "robot": folder.name, "cell": f"{cell['env']} run {cell['run']}",
+            rows.append({"system": system, "robot": folder.name, "cell": f"{env} run {k}",
                          "terrain": terrain, "sim_fitness": entry.sim_fitness, "real_mean": entry.real_mean,
                          "real": [r.fitness for r in entry.runs],
                          "untracked_share": [untracked_share(r.path) for r in entry.runs]})  # fmt: skip
@@ -355,7 +370,7 @@ def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = (), b_ta
     lines = ["A: the best robots in the reality (sim: default physics, physical protocol)"]
     lines.append(f"{'robot':<26}{'cell':<18}{'terrain':<9}{'sim':>8}{'real mean':>11}{'loss':>8}")
     for r in a_rows:
-        loss = 1 - r["real_mean"] / r["sim_fitness"] if r["sim_fitness"] > 0 else math.nan
+        loss = _loss(r)
         lines.append(f"{r['robot']:<26}{r['cell']:<18}{r['terrain']:<9}{r['sim_fitness']:>8.3f}"
                      f"{r['real_mean']:>11.3f}{100 * loss:>7.0f}%")  # fmt: skip
     for system, loss in losses(a_rows).items():
@@ -365,7 +380,7 @@ def report(a_rows: list[dict], b_rows: list[dict], a_task: list[dict] = (), b_ta
         lines.append("A on the robots' own task (the study preset's time and targets, simulated and real)")
         lines.append(f"{'robot':<26}{'cell':<18}{'terrain':<9}{'sim':>8}{'real mean':>11}{'loss':>8}{'untracked':>11}")
         for r in a_task:
-            loss = 1 - r["real_mean"] / r["sim_fitness"] if r["sim_fitness"] > 0 else math.nan
+            loss = _loss(r)
             lost = max(r["untracked_share"])
             lines.append(f"{r['robot']:<26}{r['cell']:<18}{r['terrain']:<9}{r['sim_fitness']:>8.3f}"
                          f"{r['real_mean']:>11.3f}{100 * loss:>7.0f}%{100 * lost:>10.0f}%")  # fmt: skip
@@ -412,7 +427,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     small_fit = (("budget", 12), ("bootstrap", 0), ("refine_budget", 0), ("latency_budget", 0))
     sizes = Sizes(2, 2, 2, 2, "micro", 6.0, small_fit) if args.try_small else Sizes()
-    if args.part in ("A", "both", "all") and not args.cells.is_dir():
+    parts = PARTS.get(args.part, {args.part})
+    if "A" in parts and not args.cells.is_dir():
         print(f"--cells {args.cells}: expected the confirmatory study's cells folder", file=sys.stderr)
         return 2
     from sim.physics.parallel import process_pool
@@ -420,14 +436,10 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     with process_pool(args.workers) as pool:
         executor = pool if args.workers > 1 else None
-        a_rows = (
-            part_a(args.out, args.cells, executor, args.workers, sizes) if args.part in ("A", "both", "all") else []
-        )
-        a_task = part_a_task(args.out, executor, sizes) if args.part in ("A-task", "all") else []
-        b_rows = part_b(args.out, executor, args.workers, sizes) if args.part in ("B", "both", "all") else []
-        b_task = (
-            part_b(args.out, executor, args.workers, sizes, own_task=True) if args.part in ("B-task", "all") else []
-        )
+        a_rows = part_a(args.out, args.cells, executor, args.workers, sizes) if "A" in parts else []
+        a_task = part_a_task(args.out, executor, sizes) if "A-task" in parts else []
+        b_rows = part_b(args.out, executor, args.workers, sizes) if "B" in parts else []
+        b_task = part_b(args.out, executor, args.workers, sizes, own_task=True) if "B-task" in parts else []
     lines = report(a_rows, b_rows, a_task, b_task)
     print("\n".join(lines))
     results = {"A": a_rows, "A_task": a_task, "B": b_rows, "B_task": b_task, "losses": losses(a_rows),

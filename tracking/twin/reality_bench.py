@@ -138,9 +138,10 @@ def validate(
         else math.nan  # the truth is each robot's build: no parameter set of the fit is it
     )
     within: dict[str, bool | None] = {}
+    bound = bounded(c)
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
-        if not bounded(c)[name]:
+        if not bound[name]:
             within[name] = None
         elif name == "control_latency_ticks":
             within[name] = abs(got - true) <= TOLERANCES[name]
@@ -174,9 +175,10 @@ def coverage(c, hidden: PhysicalParameters = HIDDEN) -> tuple[dict[str, bool | N
     where not identified."""
     covered: dict[str, bool | None] = {}
     resolved: dict[str, bool | None] = {}
+    bound = bounded(c)
     for name in c.names:
         true, got = getattr(hidden, name), getattr(c.fitted, name)
-        if not bounded(c)[name]:
+        if not bound[name]:
             covered[name] = resolved[name] = None
         elif name == "control_latency_ticks":
             covered[name], resolved[name] = got == true, True
@@ -201,8 +203,9 @@ def criterion(v: Validation) -> tuple[bool, list[str]]:
     wider than it (the tool says itself that the runs do not hold the value that tightly); not
     identified, they are a finding, not a failure. The fitness gap is cut by :data:`MIN_GAP_CUT`."""
     failures = []
+    bound = bounded(v.calibration)
     for name in v.calibration.names:
-        identified, within = bounded(v.calibration)[name], v.within[name]
+        identified, within = bound[name], v.within[name]
         covered = (v.covered or {}).get(name)
         resolved = (v.resolved or {}).get(name)
         if not identified:
