@@ -4,7 +4,8 @@
 (:mod:`sim.studies.confirm`), computes every declared measure per run, the tests, their
 corrections (Holm over the six primary tests; Benjamini-Hochberg over all secondary ones), the
 effect sizes with bootstrap intervals and the verdicts, and writes ``results.csv``,
-``verdicts.md`` and one figure per environment into ``OUT/analysis``. Only run indices complete
+``verdicts.md`` (with the measured cost and the scale that would settle each inconclusive verdict,
+from ``OUT/cost.csv``) and one figure per environment into ``OUT/analysis``. Only run indices complete
 in every environment and both systems count (K runs a side); with K below the declared 20 every
 output says "at K runs" and that it is not the declared analysis.
 """
@@ -328,39 +329,118 @@ def analyse(cells, k: int) -> tuple[list[Test], Test | None]:
 
 
 def runs_for_power(t: Test, *, power: float = 0.8) -> float:
-    """Runs a side for ``power`` at the measured standardized difference and the test's own
-    corrected level (normal approximation, Mann-Whitney's efficiency 0.955); inf: no difference."""
-    sd = math.sqrt((t.lam.var(ddof=1) + t.dar.var(ddof=1)) / 2)
-    d = abs(t.lam.mean() - t.dar.mean()) / sd if sd > 0 else 0.0
+    """Runs a side for ``power`` at the measured standardized difference (one-sample tests: the
+    mean over its standard deviation) and the test's own corrected level (normal approximation,
+    the rank tests' efficiency 0.955); inf: no difference. The pooled test: van Elteren's z at n
+    runs a side in each of the six environments has mean S n sqrt(2 / (2n + 1)), S the sum of the
+    six (A - 0.5), and about unit variance."""
+    z = stats.norm.isf(ALPHA / 2) + stats.norm.isf(1 - power)
+    if t.family == "pooled":
+        spread = len(ENVIRONMENTS) * abs(t.effect - 0.5)
+        if spread == 0:
+            return math.inf
+        c = z * z / (2 * spread * spread)
+        return math.ceil(c + math.sqrt(c * c + c))
+    if t.dar is not None:
+        sd = math.sqrt((t.lam.var(ddof=1) + t.dar.var(ddof=1)) / 2)
+        d, sides = (abs(t.lam.mean() - t.dar.mean()) / sd if sd > 0 else 0.0), 2
+    else:
+        sd = t.lam.std(ddof=1)
+        d, sides = (abs(t.lam.mean()) / sd if sd > 0 else 0.0), 1
     alpha = ALPHA * t.p / t.p_adjusted if t.p_adjusted > 0 else ALPHA
     if d == 0:
         return math.inf
     z = stats.norm.isf(alpha / 2) + stats.norm.isf(1 - power)
-    return math.ceil(2 * z * z / (d * d) / 0.955)
+    return math.ceil(sides * z * z / (d * d) / 0.955)
+
+
+@dataclass
+class Cost:
+    """The measured CPU time of one pair of cells (both systems of one environment and run) per
+    environment, from ``cost.csv`` (written beside the cells while the study runs; pairs resumed
+    after a restart are left out, their CPU time being only a part)."""
+
+    cpu_s: dict[str, list[float]]
+
+    @classmethod
+    def read(cls, path: Path) -> Cost:
+        by: dict[str, list[float]] = {env: [] for env in ENVIRONMENTS}
+        if path.is_file():
+            for row in _read(path):
+                if row.get("resumed") == "0" and row.get("env") in by:
+                    by[row["env"]].append(float(row["cpu_s"]))
+        return cls(by)
+
+    def pair_hours(self, env: str) -> float:
+        values = self.cpu_s.get(env, [])
+        return float(np.mean(values)) / 3600 if values else math.nan
+
+    def hours(self, t: Test, runs: float) -> float:
+        """CPU-hours of ``runs`` runs a side of the test's environment (the pooled test: of all six)."""
+        if not math.isfinite(runs):
+            return math.inf
+        per_run = sum(self.pair_hours(e) for e in ENVIRONMENTS) if t.env == "all" else self.pair_hours(t.env)
+        return runs * per_run
 
 
 # --- outputs ---------------------------------------------------------------------------------
 
 RESULTS_HEADER = ("family", "claim", "env", "what", "n_lamarckian", "n_darwinian", "lamarckian_mean", "darwinian_mean",
                   "p", "p_adjusted", "effect", "effect_lo", "effect_hi", "difference", "difference_lo",
-                  "difference_hi", "verdict", "runs_a_side_for_80_percent_power")  # fmt: skip
+                  "difference_hi", "verdict", "runs_a_side_for_80_percent_power",
+                  "cpu_hours_for_80_percent_power")  # fmt: skip
 
 
-def _row(t: Test) -> list:
+def _row(t: Test, cost: Cost) -> list:
     two = t.dar is not None and len(t.dar) > 1
-    needed = runs_for_power(t) if two and t.verdict == INCONCLUSIVE else ""
+    needed = runs_for_power(t) if t.verdict == INCONCLUSIVE else ""
+    hours = cost.hours(t, needed) if needed != "" else math.nan
     return [t.family, t.claim, t.env, t.what, len(t.lam), len(t.dar) if two else "",
             repr(float(t.lam.mean())) if len(t.lam) else "", repr(float(t.dar.mean())) if two else "",
             repr(t.p), repr(t.p_adjusted), repr(t.effect), repr(t.effect_ci[0]), repr(t.effect_ci[1]),
             repr(t.difference) if two else "", repr(t.difference_ci[0]) if two else "",
-            repr(t.difference_ci[1]) if two else "", t.verdict, needed]  # fmt: skip
+            repr(t.difference_ci[1]) if two else "", t.verdict, needed,
+            f"{hours:.1f}" if math.isfinite(hours) else ("inf" if needed == math.inf else "")]  # fmt: skip
 
 
 def _fmt_p(p: float) -> str:
     return "< 0.001" if p < 0.001 else f"{p:.3f}"
 
 
-def verdicts_markdown(tests: list[Test], pooled: Test | None, descriptive: list[Test], k: int, runs: int) -> str:
+def _hours(h: float) -> str:
+    return "-" if math.isnan(h) else ("never (no difference measured)" if math.isinf(h) else f"{h:,.0f}")
+
+
+def cost_and_scale_markdown(tests: list[Test], cost: Cost) -> list[str]:
+    """The cost per pair of cells, and the scale that would settle every inconclusive verdict."""
+    lines = ["", "## Cost", "",
+             "CPU time of a pair of cells (both systems of one run), measured while the study ran",
+             "(`cost.csv`; pairs resumed after a restart left out):", "",
+             "| env | pairs measured | CPU-minutes a pair: mean (min-max) | CPU-hours for 20 runs |", "|---|---|---|---|"]  # fmt: skip
+    for env in ENVIRONMENTS:
+        v = cost.cpu_s.get(env, [])
+        if v:
+            lines.append(f"| {env} | {len(v)} | {np.mean(v) / 60:.1f} ({min(v) / 60:.1f}-{max(v) / 60:.1f}) | "
+                         f"{20 * cost.pair_hours(env):.1f} |")  # fmt: skip
+        else:
+            lines.append(f"| {env} | 0 | - | - |")
+    open_tests = [t for t in tests if t.verdict == INCONCLUSIVE]
+    if open_tests:
+        lines += ["", "## What would settle the inconclusive verdicts", "",
+                  "Runs a side for 80 % power at the measured effect and variance, at the test's corrected",
+                  "level (normal approximation; the pooled test: the measured mean A in all six environments),",
+                  "and the CPU-hours they cost at the measured cost per pair:", "",
+                  "| claim | env | what | runs a side | CPU-hours |", "|---|---|---|---|---|"]  # fmt: skip
+        for t in open_tests:
+            n = runs_for_power(t)
+            lines.append(f"| {t.claim} | {t.env} | {t.what} | {'never' if math.isinf(n) else n} | "
+                         f"{_hours(cost.hours(t, n))} |")  # fmt: skip
+    return lines
+
+
+def verdicts_markdown(
+    tests: list[Test], pooled: Test | None, descriptive: list[Test], k: int, runs: int, cost: Cost | None = None
+) -> str:
     label = f"at {k} runs a side" + (
         "" if k >= runs else f" (the study is incomplete: {k} of {runs}; not the declared analysis)"
     )
@@ -383,6 +463,8 @@ def verdicts_markdown(tests: list[Test], pooled: Test | None, descriptive: list[
         for t in descriptive:
             lines.append(f"| {t.claim} | {t.env} | {len(t.lam)}/{len(t.dar)} | {_fmt_p(t.p)} | "
                          f"{t.effect:.3f} [{t.effect_ci[0]:.3f}, {t.effect_ci[1]:.3f}] |")  # fmt: skip
+    if cost is not None:
+        lines += cost_and_scale_markdown([*([pooled] if pooled else []), *tests], cost)
     return "\n".join(lines) + "\n"
 
 
@@ -442,7 +524,8 @@ def analyze(study: Path, *, runs: int, say=print) -> int:
     descriptive = paper_transfer(cells, k)
     out = study / "analysis"
     out.mkdir(exist_ok=True)
-    rows = [_row(t) for t in [*([pooled] if pooled else []), *tests, *descriptive]]
+    cost = Cost.read(study / "cost.csv")
+    rows = [_row(t, cost) for t in [*([pooled] if pooled else []), *tests, *descriptive]]
     import io
 
     buffer = io.StringIO()
@@ -450,7 +533,7 @@ def analyze(study: Path, *, runs: int, say=print) -> int:
     writer.writerow(RESULTS_HEADER)
     writer.writerows(rows)
     write_text_atomic(out / "results.csv", buffer.getvalue())
-    text = verdicts_markdown(tests, pooled, descriptive, k, runs)
+    text = verdicts_markdown(tests, pooled, descriptive, k, runs, cost)
     write_text_atomic(out / "verdicts.md", text)
     paths = figures(cells, k, out)
     say(text)

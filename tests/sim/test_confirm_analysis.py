@@ -119,9 +119,58 @@ def test_analyze_writes_results_verdicts_and_figures(tmp_path):
             header = list(rows[0]) if rows else list(confirm.SWITCHES_HEADER)
             lines = [",".join(header)] + [",".join(r[h] for h in header) for r in rows]
             (folder / f"{name}.csv").write_text("\n".join(lines) + "\n")
+    pairs = [f"{env},{run},{600.0 + run},300,0" for env in ca.ENVIRONMENTS for run in range(4)]
+    (tmp_path / "cost.csv").write_text("env,run,cpu_s,wall_s,resumed\n" + "\n".join(pairs) + "\n")
     assert ca.analyze(tmp_path, runs=20, say=lambda line: None) == 0
     text = (tmp_path / "analysis" / "verdicts.md").read_text()
+    assert "| flat_0 | 4 | 10.0 (10.0-10.1) | 3.3 |" in text  # 20 runs of 601.5 CPU-s a pair
     assert "at 4 runs a side (the study is incomplete: 4 of 20; not the declared analysis)" in text
     assert (tmp_path / "analysis" / "fitness-rugged_2.png").read_bytes()[:4] == b"\x89PNG"
     rows = (tmp_path / "analysis" / "results.csv").read_text().splitlines()
     assert rows[0].startswith("family,claim,env") and any(r.startswith("pooled,") for r in rows)
+
+
+def _simulated_power(n: int, d: float, strata: int, test, *, draws: int = 300) -> float:
+    rng = np.random.default_rng(11)
+    hits = 0
+    for _ in range(draws):
+        samples = [(rng.normal(d, 1, n), rng.normal(0, 1, n)) for _ in range(strata)]
+        hits += test(samples) < ca.ALPHA
+    return hits / draws
+
+
+def test_the_runs_for_80_percent_power_give_80_percent_power():
+    d = 0.35
+    a_value = float(stats.norm.cdf(d / math.sqrt(2)))  # A of two normal samples d apart
+    pooled = ca.Test("pooled", "P", "all", "L vs D", 1, effect=a_value, p=0.2, p_adjusted=0.2)
+    n = ca.runs_for_power(pooled)
+    assert 20 < n < 40
+    power = _simulated_power(n, d, 6, lambda s: ca.van_elteren(s)[1])
+    assert 0.72 < power < 0.88
+    z = stats.norm.ppf((np.arange(400) + 0.5) / 400)
+    z = (z - z.mean()) / z.std(ddof=1)  # samples exactly d standard deviations apart
+    two = ca.Test("primary", "P", "flat_0", "L vs D", 1, z + d, z, p=0.2, p_adjusted=0.2)
+    n = ca.runs_for_power(two)
+    power = _simulated_power(n, d, 1, lambda s: stats.mannwhitneyu(*s[0]).pvalue)
+    assert 0.72 < power < 0.88
+    # a corrected level four times stricter asks for more runs; no difference: never
+    assert (
+        ca.runs_for_power(ca.Test("primary", "P", "flat_0", "L vs D", 1, two.lam, two.dar, p=0.05, p_adjusted=0.2)) > n
+    )
+    assert ca.runs_for_power(ca.Test("pooled", "P", "all", "L vs D", 1, effect=0.5)) == math.inf
+    one = ca.Test("secondary", "S3", "flat_0", "darwinian", 1, z + d, p=0.2, p_adjusted=0.2)
+    m = ca.runs_for_power(one)
+    assert m < n  # a one-sample trend needs about half the runs of a comparison
+    assert 0.72 < _simulated_power(m, d, 1, lambda s: stats.wilcoxon(s[0][0]).pvalue) < 0.88
+
+
+def test_the_cost_reads_measured_pairs_and_prices_the_scale(tmp_path):
+    (tmp_path / "cost.csv").write_text(
+        "env,run,cpu_s,wall_s,resumed\nflat_0,7,300.0,160,0\nflat_0,8,420.0,200,0\nflat_0,9,50.0,,1\nrugged_5,7,720.0,400,0\n"
+    )
+    cost = ca.Cost.read(tmp_path / "cost.csv")
+    assert cost.cpu_s["flat_0"] == [300.0, 420.0]  # the resumed pair is only a part: left out
+    assert cost.pair_hours("flat_0") == pytest.approx(0.1) and math.isnan(cost.pair_hours("rugged_0"))
+    assert cost.hours(ca.Test("primary", "P", "flat_0", "L vs D", 1), 30) == pytest.approx(3.0)
+    assert math.isnan(cost.hours(ca.Test("pooled", "P", "all", "L vs D", 1), 30))  # four environments unmeasured
+    assert ca.Cost.read(tmp_path / "missing.csv").cpu_s["flat_0"] == []
