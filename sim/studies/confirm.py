@@ -11,7 +11,10 @@ folder beside ``--out``; as soon as a pair ends, its two cells are exported as c
 (:func:`export_cell`) into ``OUT/cells/ENV-SYSTEM-RR/`` and the databases are removed. A cell is
 done when its folder is whole (written through a rename), so a killed or interrupted ``run``
 continues where it stopped, and a cell already exported is never evolved again. Databases are
-never kept: the CSV files hold every number the declared analysis uses.
+never kept: the CSV files hold every number the declared analysis uses. Each pair's cost goes
+into ``OUT/cost.csv`` as it ends: the CPU time of ``sim.evolve`` and its pool workers (the
+driver's waited-for children, from ``getrusage``) and the wall time; a pair resumed after an
+interruption is marked ``resumed`` (its figures hold only the part after the resume).
 
 Per cell, three files:
 
@@ -201,6 +204,26 @@ def power_table(*, sizes: Sequence[int] = (5, 10, 20, 30, 40, 60, 80), alpha: fl
 # --- the driver -------------------------------------------------------------------------------
 
 
+COST_HEADER = ("env", "run", "cpu_s", "wall_s", "resumed")
+
+
+def _children_cpu_s() -> float:
+    """CPU seconds of this process's finished, waited-for children and theirs (0 where the
+    platform does not count them)."""
+    try:
+        import resource
+    except ImportError:  # not on POSIX
+        return 0.0
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _record_cost(path: Path, env: str, run: int, cpu_s: float, wall_s: float, resumed: bool) -> None:
+    """One row of ``cost.csv`` per pair of cells, the whole file rewritten through a rename."""
+    text = path.read_text(encoding="utf-8") if path.is_file() else ",".join(COST_HEADER) + "\n"
+    write_text_atomic(path, text + f"{env},{run},{cpu_s:.2f},{wall_s:.1f},{int(resumed)}\n")
+
+
 def planned_cells(runs: int) -> list[tuple[int, str, str]]:
     from sim.evolution.environments import ENVIRONMENTS
 
@@ -229,9 +252,12 @@ def run_study(out: Path, *, runs: int, workers: int, preset: str = PRESET, say=p
             command = [sys.executable, "-m", "sim.evolve", "--preset", preset, "--env", env, "--system", "both",
                        "--seed", str(SEED), "--first-run", str(k), "--runs", "1", "--workers", str(workers),
                        "--out", str(folder), "--no-export", "--no-plot"]  # fmt: skip
-            if folder.exists():
+            resumed = folder.exists()
+            if resumed:
                 command.append("--resume")
+            cpu, wall = _children_cpu_s(), time.monotonic()
             code = subprocess.run(command).returncode
+            _record_cost(out / "cost.csv", env, k, _children_cpu_s() - cpu, time.monotonic() - wall, resumed)
             if code != 0:
                 say(
                     f"sim.studies.confirm: sim.evolve stopped with exit code {code} at {env} run {k}; run again to resume"

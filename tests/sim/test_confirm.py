@@ -112,6 +112,12 @@ def test_the_driver_runs_every_cell_once_and_resumes(tmp_path, capsys):
     names = sorted(p.name for p in (out / "cells").iterdir())
     assert len(names) == 12 and names[0] == "flat_0-darwinian-00"
     assert not any((tmp_path / ".study-scratch").iterdir())
+    cost = (out / "cost.csv").read_text().splitlines()
+    assert cost[0] == "env,run,cpu_s,wall_s,resumed" and len(cost) == 7  # one row a pair
+    rows = [line.split(",") for line in cost[1:]]
+    assert [r[0] for r in rows][:2] == ["flat_0", "rugged_0"] and all(r[1] == "0" and r[4] == "0" for r in rows)
+    # the pool workers' CPU time is counted: a pair of micro runs spends seconds, not the driver's milliseconds
+    assert all(float(r[2]) > 0.5 and float(r[3]) > 0.5 for r in rows)
     before = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*.csv")}
     capsys.readouterr()
     assert confirm.run_study(out, runs=1, workers=1, preset="micro") == 0  # nothing left to do
