@@ -3,6 +3,7 @@
     python -m sim.studies.confirm power                 # the power analysis on the pilot's cells
     python -m sim.studies.confirm run --out data/confirmatory [--runs 20] [--workers 2]
     python -m sim.studies.confirm export DB --run K --out data/confirmatory
+    python -m sim.studies.confirm status --out data/confirmatory    # done, left, time left
     python -m sim.studies.confirm analyze --out data/confirmatory   # the declared analysis (sim.studies.confirm_analysis)
 
 ``run`` evolves the declared cells one run index at a time (run k of all six environments, both
@@ -276,6 +277,49 @@ def run_study(out: Path, *, runs: int, workers: int, preset: str = PRESET, say=p
     return 0
 
 
+def _hours(value: float, pairs_left: int) -> str:
+    return "0.0" if not pairs_left else ("-" if math.isnan(value) else f"{value:.1f}")
+
+
+def study_status(out: Path, *, runs: int = RUNS) -> list[str]:
+    """What a running study has done and has left: cells per environment and system, the run
+    indices complete everywhere, and the CPU and wall time left at the measured cost a pair."""
+    from sim.studies.confirm_analysis import Cost
+
+    cells_dir = out / "cells"
+    done = {p.name for p in cells_dir.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    plan = planned_cells(runs)
+    left = [(k, env, s) for k, env, s in plan if cell_name(env, s, k) not in done]
+    complete = next((k for k in range(runs) if any(kk == k for kk, _, _ in left)), runs)
+    cost = Cost.read(out / "cost.csv")
+    lines = [f"sim.studies.confirm: {len(plan) - len(left)} of {len(plan)} cells in {cells_dir}; "
+             + (f"runs 0-{complete - 1} complete in every environment and system" if complete else
+                "no run complete in every environment and system yet")
+             + (f"; next: {left[0][1]} run {left[0][0]}" if left else "; the study is complete")]  # fmt: skip
+    lines.append("| env | lamarckian | darwinian | CPU-minutes a pair (pairs measured) | CPU-hours left | hours left |")
+    lines.append("|---|---|---|---|---|---|")
+    cpu_left = wall_left = 0.0
+    unmeasured = []
+    for env in sorted({env for _, env, _ in plan}, key=[e for _, e, _ in plan].index):
+        counts = [sum(1 for k in range(runs) if cell_name(env, s, k) in done) for s in SYSTEMS]
+        pairs_left = len({k for k, e, _ in left if e == env})
+        cpu, wall = cost.cpu_s.get(env, []), cost.wall_s.get(env, [])
+        if pairs_left and not (cpu and wall):
+            unmeasured.append(env)
+        env_cpu = pairs_left * _mean(cpu) / 3600 if cpu else math.nan
+        env_wall = pairs_left * _mean(wall) / 3600 if wall else math.nan
+        cpu_left += env_cpu if pairs_left else 0.0
+        wall_left += env_wall if pairs_left else 0.0
+        measured = f"{_mean(cpu) / 60:.1f} ({len(cpu)})" if cpu else "- (0)"
+        lines.append(f"| {env} | {counts[0]}/{runs} | {counts[1]}/{runs} | {measured} | "
+                     f"{_hours(env_cpu, pairs_left)} | {_hours(env_wall, pairs_left)} |")  # fmt: skip
+    if unmeasured:
+        lines.append(f"left: not yet priced: no pair measured (CPU and wall time) in {', '.join(unmeasured)}")
+    else:
+        lines.append(f"left: about {cpu_left:.1f} CPU-hours, {wall_left:.1f} hours at the measured wall time a pair")
+    return lines
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(prog="python -m sim.studies.confirm", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -289,6 +333,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     export.add_argument("database", help="experiment database (.sqlite)")
     export.add_argument("--run", type=seed(), required=True, help="run id")
     export.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
+    status = sub.add_parser("status", help="cells done and left, and the time left at the measured cost")
+    status.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
+    status.add_argument("--runs", type=integer(1, 1000), default=RUNS, help=f"runs a side (default {RUNS})")
     analysis = sub.add_parser("analyze", help="the declared analysis of the cells so far (into OUT/analysis)")
     analysis.add_argument("--out", type=output_folder, required=True, help="study folder (cells/ inside)")
     args = parser.parse_args(argv)
@@ -296,6 +343,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         from sim.studies.confirm_analysis import analyze
 
         return analyze(args.out, runs=RUNS)
+    if args.command == "status":
+        if not (args.out / "cells").is_dir():
+            print(f"python -m sim.studies.confirm: error: {args.out}: expected a study folder with cells/ "
+                  "(sim.studies.confirm run)", file=sys.stderr)  # fmt: skip
+            return 2
+        print("\n".join(study_status(args.out, runs=args.runs)))
+        return 0
     if args.command == "power":
         print("\n".join(power_table()))
         return 0

@@ -361,15 +361,19 @@ class Cost:
     after a restart are left out, their CPU time being only a part)."""
 
     cpu_s: dict[str, list[float]]
+    wall_s: dict[str, list[float]] = field(default_factory=dict)
 
     @classmethod
     def read(cls, path: Path) -> Cost:
-        by: dict[str, list[float]] = {env: [] for env in ENVIRONMENTS}
+        cpu: dict[str, list[float]] = {env: [] for env in ENVIRONMENTS}
+        wall: dict[str, list[float]] = {env: [] for env in ENVIRONMENTS}
         if path.is_file():
             for row in _read(path):
-                if row.get("resumed") == "0" and row.get("env") in by:
-                    by[row["env"]].append(float(row["cpu_s"]))
-        return cls(by)
+                if row.get("resumed") == "0" and row.get("env") in cpu:
+                    cpu[row["env"]].append(float(row["cpu_s"]))
+                    if row.get("wall_s"):
+                        wall[row["env"]].append(float(row["wall_s"]))
+        return cls(cpu, wall)
 
     def pair_hours(self, env: str) -> float:
         values = self.cpu_s.get(env, [])

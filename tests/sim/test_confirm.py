@@ -118,6 +118,19 @@ def test_the_driver_runs_every_cell_once_and_resumes(tmp_path, capsys):
     assert [r[0] for r in rows][:2] == ["flat_0", "rugged_0"] and all(r[1] == "0" and r[4] == "0" for r in rows)
     # the pool workers' CPU time is counted: a pair of micro runs spends seconds, not the driver's milliseconds
     assert all(float(r[2]) > 0.5 and float(r[3]) > 0.5 for r in rows)
+    status = confirm.study_status(out, runs=2)
+    assert status[0].endswith("12 of 24 cells in " + str(out / "cells") + "; runs 0-0 complete in every environment "
+                              "and system; next: flat_0 run 1")  # fmt: skip
+    flat_0 = next(line for line in status if line.startswith("| flat_0 |")).split(" | ")
+    cpu_minutes = float(rows[0][2]) / 60
+    assert flat_0[1:3] == ["1/2", "1/2"] and flat_0[3] == f"{cpu_minutes:.1f} (1)"
+    assert status[-1].startswith("left: about ")
+    # priced at the measured cost: a pair of 900 CPU-s and 600 s left in each of the six environments
+    priced = ["env,run,cpu_s,wall_s,resumed", *(f"{r[0]},0,900.0,600.0,0" for r in rows), "flat_0,1,5.0,,1"]
+    (out / "cost.csv").write_text("\n".join(priced) + "\n")
+    status = confirm.study_status(out, runs=3)  # two pairs left a environment
+    assert next(line for line in status if line.startswith("| rugged_5 |")).endswith("| 15.0 (1) | 0.5 | 0.3 |")
+    assert status[-1] == "left: about 3.0 CPU-hours, 2.0 hours at the measured wall time a pair"
     before = {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("*.csv")}
     capsys.readouterr()
     assert confirm.run_study(out, runs=1, workers=1, preset="micro") == 0  # nothing left to do
@@ -126,8 +139,9 @@ def test_the_driver_runs_every_cell_once_and_resumes(tmp_path, capsys):
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path, capsys):
-    assert confirm.main(["analyze", "--out", str(tmp_path)]) == 2
-    assert "expected a study folder with cells/" in capsys.readouterr().err
+    for command in ("analyze", "status"):
+        assert confirm.main([command, "--out", str(tmp_path)]) == 2
+        assert "expected a study folder with cells/" in capsys.readouterr().err
     (tmp_path / "cells").mkdir()
     assert confirm.main(["analyze", "--out", str(tmp_path)]) == 2
     assert "expected at least 2 runs complete" in capsys.readouterr().err
