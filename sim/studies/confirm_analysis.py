@@ -428,6 +428,8 @@ def cost_and_scale_markdown(tests: list[Test], cost: Cost) -> list[str]:
                          f"{20 * cost.pair_hours(env):.1f} |")  # fmt: skip
         else:
             lines.append(f"| {env} | 0 | - | - |")
+    total = sum(20 * cost.pair_hours(env) for env in ENVIRONMENTS)
+    lines.append(f"| all six | {sum(len(v) for v in cost.cpu_s.values())} | | {_hours(total)} |")
     open_tests = [t for t in tests if t.verdict == INCONCLUSIVE]
     if open_tests:
         lines += ["", "## What would settle the inconclusive verdicts", "",

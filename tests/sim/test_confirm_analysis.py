@@ -124,6 +124,7 @@ def test_analyze_writes_results_verdicts_and_figures(tmp_path):
     assert ca.analyze(tmp_path, runs=20, say=lambda line: None) == 0
     text = (tmp_path / "analysis" / "verdicts.md").read_text()
     assert "| flat_0 | 4 | 10.0 (10.0-10.1) | 3.3 |" in text  # 20 runs of 601.5 CPU-s a pair
+    assert "| all six | 24 | | 20 |" in text
     assert "at 4 runs a side (the study is incomplete: 4 of 20; not the declared analysis)" in text
     assert (tmp_path / "analysis" / "fitness-rugged_2.png").read_bytes()[:4] == b"\x89PNG"
     rows = (tmp_path / "analysis" / "results.csv").read_text().splitlines()
