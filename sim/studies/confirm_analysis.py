@@ -354,7 +354,7 @@ def runs_for_power(t: Test, *, power: float = 0.8) -> float:
     return math.ceil(sides * z * z / (d * d) / 0.955)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Cost:
     """The measured CPU time of one pair of cells (both systems of one environment and run) per
     environment, from ``cost.csv`` (written beside the cells while the study runs; pairs resumed
