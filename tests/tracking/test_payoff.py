@@ -144,9 +144,12 @@ def test_part_b_on_the_robots_own_task_carries_every_arms_robots_on_that_task(tm
     run = root / "default-rugged_0" / "real-task-run0" / "spider" / "rugged" / "run01"
     assert [tuple(t) for t in json.loads((run / "fitness.json").read_text())["targets"]] == list(targets)
     assert not (root / "default-rugged_0" / "real-run0").exists()
-    # the same robot and runs: only the simulated side differs between the default and calibrated arms
+    # the same robot and runs: only the simulated side differs between the default and calibrated arms.
+    # Each arm films and tracks its own copy of the runs, and that is not always bit-identical (seen
+    # once on a loaded machine: 0.0705859 against 0.0705856; most likely the AprilTag detector's two
+    # threads), so the real side is equal to 1e-5, far below what another robot or physics moves it
     flat = {r["arm"]: r for r in rows if r["env"] == "flat_0"}
-    assert flat["default"]["real_mean"] == flat["calibrated"]["real_mean"]
-    assert flat["default"]["sim_fitness"] != flat["calibrated"]["sim_fitness"]
+    assert flat["default"]["real_mean"] == pytest.approx(flat["calibrated"]["real_mean"], rel=1e-5)
+    assert flat["default"]["sim_fitness"] != pytest.approx(flat["calibrated"]["sim_fitness"], rel=1e-3)
     lines = payoff.report([], [], (), rows)
     assert "B on the robots' own task: each arm" in "\n".join(lines) and not any(x.startswith("B: ") for x in lines)
