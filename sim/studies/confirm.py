@@ -277,13 +277,14 @@ def run_study(out: Path, *, runs: int, workers: int, preset: str = PRESET, say=p
     return 0
 
 
-def _hours(value: float, pairs_left: int) -> str:
+def _left(value: float, pairs_left: int) -> str:
     return "0.0" if not pairs_left else ("-" if math.isnan(value) else f"{value:.1f}")
 
 
 def study_status(out: Path, *, runs: int = RUNS) -> list[str]:
     """What a running study has done and has left: cells per environment and system, the run
     indices complete everywhere, and the CPU and wall time left at the measured cost a pair."""
+    from sim.evolution.environments import ENVIRONMENTS
     from sim.studies.confirm_analysis import Cost
 
     cells_dir = out / "cells"
@@ -300,19 +301,17 @@ def study_status(out: Path, *, runs: int = RUNS) -> list[str]:
     lines.append("|---|---|---|---|---|---|")
     cpu_left = wall_left = 0.0
     unmeasured = []
-    for env in sorted({env for _, env, _ in plan}, key=[e for _, e, _ in plan].index):
+    for env in ENVIRONMENTS:
         counts = [sum(1 for k in range(runs) if cell_name(env, s, k) in done) for s in SYSTEMS]
         pairs_left = len({k for k, e, _ in left if e == env})
-        cpu, wall = cost.cpu_s.get(env, []), cost.wall_s.get(env, [])
-        if pairs_left and not (cpu and wall):
-            unmeasured.append(env)
-        env_cpu = pairs_left * _mean(cpu) / 3600 if cpu else math.nan
-        env_wall = pairs_left * _mean(wall) / 3600 if wall else math.nan
-        cpu_left += env_cpu if pairs_left else 0.0
-        wall_left += env_wall if pairs_left else 0.0
-        measured = f"{_mean(cpu) / 60:.1f} ({len(cpu)})" if cpu else "- (0)"
+        env_cpu, env_wall = pairs_left * cost.pair_hours(env), pairs_left * cost.pair_hours(env, wall=True)
+        if pairs_left:
+            if math.isnan(env_cpu + env_wall):
+                unmeasured.append(env)
+            cpu_left, wall_left = cpu_left + env_cpu, wall_left + env_wall
+        measured = f"{cost.pair_hours(env) * 60:.1f} ({len(cost.cpu_s[env])})" if cost.cpu_s[env] else "- (0)"
         lines.append(f"| {env} | {counts[0]}/{runs} | {counts[1]}/{runs} | {measured} | "
-                     f"{_hours(env_cpu, pairs_left)} | {_hours(env_wall, pairs_left)} |")  # fmt: skip
+                     f"{_left(env_cpu, pairs_left)} | {_left(env_wall, pairs_left)} |")  # fmt: skip
     if unmeasured:
         lines.append(f"left: not yet priced: no pair measured (CPU and wall time) in {', '.join(unmeasured)}")
     else:
@@ -344,9 +343,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return analyze(args.out, runs=RUNS)
     if args.command == "status":
-        if not (args.out / "cells").is_dir():
-            print(f"python -m sim.studies.confirm: error: {args.out}: expected a study folder with cells/ "
-                  "(sim.studies.confirm run)", file=sys.stderr)  # fmt: skip
+        from sim.studies.confirm_analysis import is_study
+
+        if not is_study(args.out):
             return 2
         print("\n".join(study_status(args.out, runs=args.runs)))
         return 0

@@ -334,11 +334,11 @@ def runs_for_power(t: Test, *, power: float = 0.8) -> float:
     the rank tests' efficiency 0.955); inf: no difference. The pooled test: van Elteren's z at n
     runs a side in each of the six environments has mean S n sqrt(2 / (2n + 1)), S the sum of the
     six (A - 0.5), and about unit variance."""
-    z = stats.norm.isf(ALPHA / 2) + stats.norm.isf(1 - power)
     if t.family == "pooled":
         spread = len(ENVIRONMENTS) * abs(t.effect - 0.5)
         if spread == 0:
             return math.inf
+        z = stats.norm.isf(ALPHA / 2) + stats.norm.isf(1 - power)
         c = z * z / (2 * spread * spread)
         return math.ceil(c + math.sqrt(c * c + c))
     if t.dar is not None:
@@ -361,7 +361,7 @@ class Cost:
     after a restart are left out, their CPU time being only a part)."""
 
     cpu_s: dict[str, list[float]]
-    wall_s: dict[str, list[float]] = field(default_factory=dict)
+    wall_s: dict[str, list[float]]
 
     @classmethod
     def read(cls, path: Path) -> Cost:
@@ -375,8 +375,9 @@ class Cost:
                         wall[row["env"]].append(float(row["wall_s"]))
         return cls(cpu, wall)
 
-    def pair_hours(self, env: str) -> float:
-        values = self.cpu_s.get(env, [])
+    def pair_hours(self, env: str, *, wall: bool = False) -> float:
+        """The mean CPU-hours (``wall``: hours) of a pair in ``env``; nan where none was measured."""
+        values = (self.wall_s if wall else self.cpu_s).get(env, [])
         return float(np.mean(values)) / 3600 if values else math.nan
 
     def hours(self, t: Test, runs: float) -> float:
@@ -415,20 +416,20 @@ def _hours(h: float) -> str:
     return "-" if math.isnan(h) else ("never (no difference measured)" if math.isinf(h) else f"{h:,.0f}")
 
 
-def cost_and_scale_markdown(tests: list[Test], cost: Cost) -> list[str]:
+def cost_and_scale_markdown(tests: list[Test], cost: Cost, runs: int) -> list[str]:
     """The cost per pair of cells, and the scale that would settle every inconclusive verdict."""
     lines = ["", "## Cost", "",
              "CPU time of a pair of cells (both systems of one run), measured while the study ran",
              "(`cost.csv`; pairs resumed after a restart left out):", "",
-             "| env | pairs measured | CPU-minutes a pair: mean (min-max) | CPU-hours for 20 runs |", "|---|---|---|---|"]  # fmt: skip
+             f"| env | pairs measured | CPU-minutes a pair: mean (min-max) | CPU-hours for {runs} runs |", "|---|---|---|---|"]  # fmt: skip
     for env in ENVIRONMENTS:
         v = cost.cpu_s.get(env, [])
         if v:
             lines.append(f"| {env} | {len(v)} | {np.mean(v) / 60:.1f} ({min(v) / 60:.1f}-{max(v) / 60:.1f}) | "
-                         f"{20 * cost.pair_hours(env):.1f} |")  # fmt: skip
+                         f"{runs * cost.pair_hours(env):.1f} |")  # fmt: skip
         else:
             lines.append(f"| {env} | 0 | - | - |")
-    total = sum(20 * cost.pair_hours(env) for env in ENVIRONMENTS)
+    total = sum(runs * cost.pair_hours(env) for env in ENVIRONMENTS)
     lines.append(f"| all six | {sum(len(v) for v in cost.cpu_s.values())} | | {_hours(total)} |")
     open_tests = [t for t in tests if t.verdict == INCONCLUSIVE]
     if open_tests:
@@ -470,7 +471,7 @@ def verdicts_markdown(
             lines.append(f"| {t.claim} | {t.env} | {len(t.lam)}/{len(t.dar)} | {_fmt_p(t.p)} | "
                          f"{t.effect:.3f} [{t.effect_ci[0]:.3f}, {t.effect_ci[1]:.3f}] |")  # fmt: skip
     if cost is not None:
-        lines += cost_and_scale_markdown([*([pooled] if pooled else []), *tests], cost)
+        lines += cost_and_scale_markdown([*([pooled] if pooled else []), *tests], cost, runs)
     return "\n".join(lines) + "\n"
 
 
@@ -512,13 +513,20 @@ def figures(cells, k: int, out: Path) -> list[Path]:
     return paths
 
 
+def is_study(study: Path) -> bool:
+    """Whether ``study`` holds cells/; if not, says so in one line on stderr."""
+    if (study / "cells").is_dir():
+        return True
+    print(f"python -m sim.studies.confirm: error: {study}: expected a study folder with cells/ (sim.studies.confirm run)",
+          file=sys.stderr)  # fmt: skip
+    return False
+
+
 def analyze(study: Path, *, runs: int, say=print) -> int:
     """Write ``study/analysis``: results.csv, verdicts.md, figures; returns 0 (2: no complete run)."""
     from shared_cpg.files import write_text_atomic
 
-    if not (study / "cells").is_dir():
-        print(f"python -m sim.studies.confirm: error: {study}: expected a study folder with cells/ (sim.studies.confirm run)",
-              file=sys.stderr)  # fmt: skip
+    if not is_study(study):
         return 2
     cells = read_cells(study / "cells")
     k = complete_runs(cells)
