@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from shared_cpg import BrainParameters, Robot, robot_to_dict
+from shared_cpg import Robot, robot_to_dict
 from sim.evolution import storage
 from sim.evolution.learning import LearningOutcome
 from sim.evolution.step import GenerationRecord, RunContext
@@ -28,7 +28,8 @@ def robot_json(outcome: LearningOutcome, *, name: str, control_hz: float, meta: 
     """The phenotype with its learned brain, as the canonical ``robot.json`` text."""
     body = develop(outcome.job.body_genotype)
     slots = bg.gene_slots(body)
-    brain = bg.brain_parameters(slots, outcome.best_vector) if slots.size else BrainParameters((), ())
+    # A hinge that reads no gene (in the core's grid cell) has weight 0, as the learner assessed it.
+    brain = bg.brain_parameters(slots, outcome.best_vector)
     robot = Robot(id=name, body=body, brain=brain, control_hz=control_hz, meta=meta)
     return json.dumps(robot_to_dict(robot), sort_keys=False)
 
