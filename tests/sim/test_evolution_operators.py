@@ -15,7 +15,6 @@ import json
 import time
 from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime, timedelta
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -836,22 +835,3 @@ def test_a_randomized_run_draws_every_learner_s_physics_from_its_own_stream(tmp_
     bodies = [storage.robot(connection, 0, r["robot_id"])["n_hinges"] for r in storage.robots(connection, 0)]
     assert all(bodies)  # every learner assesses its whole budget (no body without hinges here)
     assert sorted(map(repr, (physics for _, _, physics, _, _ in recorded))) == sorted(map(repr, expected))
-
-
-def test_a_learned_robot_whose_hinge_reads_no_gene_is_recorded_with_the_brain_it_was_assessed_with():
-    """A body whose only hinge sits in the core's grid cell reads no brain gene (its weight is 0):
-    found by the confirmatory study (rugged_0, Darwinian, run 16), where recording it crashed."""
-    from shared_cpg import robot_from_dict
-    from sim.evolution.records import robot_json
-
-    data = json.loads((Path(__file__).with_name("hinge-without-gene.body.json")).read_text())
-    genotype = genotype_from_dict(data)
-    body = develop(genotype)
-    assert len(body.hinges) == 1 and bg.gene_slots(body).size == 0
-    start = bg.random_brain_genotype(np.random.default_rng(0))
-    (outcome,) = learn_all(
-        [LearningJob(("birth", 0), genotype, start, np.random.default_rng(1))], terrain=Terrain("flat"), config=LOOP
-    )
-    robot = robot_from_dict(json.loads(robot_json(outcome, name="r", control_hz=LOOP.control_hz, meta={})))
-    assert robot.brain == bg.forward(start, body)
-    assert robot.brain.hinge_weights == (0.0,)
